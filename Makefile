@@ -1,0 +1,58 @@
+# Two commands for a newcomer: `make train` and `make test`. Both set everything up first.
+PY      ?= python3
+VENV    := .venv
+BIN     := $(VENV)/bin
+STAMP   := $(VENV)/.installed
+APT_PKGS := gcc-avr avr-libc arduino-core-avr simavr libsimavr-dev libelf-dev pkg-config make
+
+.PHONY: setup apt train test lint typecheck pytest drive firmware bench bench-quick clean
+
+setup: apt $(STAMP)
+
+# Debian packages the firmware build and the simavr tests need; installed only when root and missing.
+apt:
+	@missing=""; for p in $(APT_PKGS); do dpkg -s $$p >/dev/null 2>&1 || missing="$$missing $$p"; done; \
+	if [ -n "$$missing" ]; then \
+	  if [ "$$(id -u)" = "0" ]; then \
+	    echo "apt-get install$$missing"; \
+	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $$missing >/dev/null; \
+	  else echo "note: Debian packages missing ($$missing); firmware tests will be skipped unless installed"; fi; \
+	fi
+
+$(STAMP): pyproject.toml
+	@test -x $(BIN)/python || $(PY) -m venv $(VENV)
+	$(BIN)/pip install -q --upgrade pip
+	$(BIN)/pip install -q -e ".[dev,sweep]"
+	@touch $(STAMP)
+
+train: setup
+	$(BIN)/imitcli train
+
+drive: setup
+	$(BIN)/imitcli drive
+
+lint: setup
+	$(BIN)/ruff check imitcli tests benchmarks
+
+typecheck: setup
+	$(BIN)/mypy imitcli
+
+pytest: setup
+	$(BIN)/pytest -q
+
+test: setup
+	$(BIN)/ruff check imitcli tests benchmarks
+	$(BIN)/mypy imitcli
+	$(BIN)/pytest -q
+
+firmware: apt
+	$(MAKE) -C firmware
+
+bench: setup
+	$(BIN)/python -m benchmarks.run
+
+bench-quick: setup
+	$(BIN)/python -m benchmarks.run --quick
+
+clean:
+	rm -rf $(VENV) .mypy_cache .ruff_cache .pytest_cache firmware/build

@@ -1,0 +1,24 @@
+# `imitcli drive`: one episode with the autopilot, or with a saved policy (drive.policy=...).
+defaults:
+  - scene: overtake
+  - camera: default
+  - expert: autopilot
+  - _self_
+
+seed: 0
+run_name: drive
+drive:
+  frames: 2000
+  policy: null
+  video: true
+  video_format: avi
+
+hydra:
+  run:
+    dir: runs/${run_name}_${now:%Y%m%d-%H%M%S}
+  sweep:
+    dir: runs/sweep_${now:%Y%m%d-%H%M%S}
+    subdir: ${hydra:job.num}_${hydra:job.override_dirname}
+  job:
+    chdir: false
+  output_subdir: .hydra

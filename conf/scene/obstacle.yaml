@@ -1,0 +1,4 @@
+# The 'obstacle' scene (scenes/obstacle.yaml).
+name: obstacle
+condition: noon
+start: 0

@@ -1,0 +1,3 @@
+from imitcli.cli import main
+
+main()

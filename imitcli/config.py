@@ -1,0 +1,217 @@
+"""Config schemas (dataclasses) and their validation.
+
+Hydra composes ``conf/``; :func:`validate` merges the result onto these schemas so that an unknown
+key, a wrong type or an out-of-range value becomes one :class:`ConfigError` line naming the key.
+Ranges and choices are declared next to each field with :func:`spec`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from omegaconf import DictConfig, OmegaConf
+from omegaconf.errors import OmegaConfBaseException
+
+from imitcli.errors import ConfigError
+from imitcli.paths import conf_dir
+
+
+def spec(
+    default: Any = dataclasses.MISSING,
+    *,
+    low: float | None = None,
+    high: float | None = None,
+    open_low: bool = False,
+    open_high: bool = False,
+    choices: tuple[Any, ...] | None = None,
+    factory: Any = dataclasses.MISSING,
+    doc: str = "",
+) -> Any:
+    """A dataclass field with its allowed range or choices and a one-line description."""
+    meta = {
+        "low": low,
+        "high": high,
+        "open_low": open_low,
+        "open_high": open_high,
+        "choices": choices,
+        "doc": doc,
+    }
+    if factory is not dataclasses.MISSING:
+        return field(default_factory=factory, metadata=meta)
+    return field(default=default, metadata=meta)
+
+
+# --------------------------------------------------------------------------------------- simulator
+@dataclass
+class SceneConfig:
+    """Which track scene to load and under which lighting condition."""
+
+    name: str = spec("overtake", doc="shipped scene name (scenes/<name>.yaml) or a path to a scene file")
+    condition: str = spec("noon", doc="named condition of the scene file (lighting, colours)")
+    start: int = spec(0, low=0, doc="index of the start pose in the scene file")
+
+
+@dataclass
+class CameraConfig:
+    """The robot's forward camera."""
+
+    width: int = spec(128, low=16, high=1024, doc="image width in pixels")
+    height: int = spec(128, low=16, high=1024, doc="image height in pixels")
+    fov_deg: float = spec(75.0, low=10.0, high=170.0, doc="vertical field of view")
+    rate_hz: float = spec(10.0, low=0.5, high=120.0, open_low=False, doc="frames (control steps) per second")
+    mount_height_m: float = spec(0.12, low=0.01, high=1.0, doc="camera height above the ground")
+    pitch_deg: float = spec(-20.0, low=-89.0, high=30.0, doc="camera pitch, negative looks down")
+    near_m: float = spec(0.02, low=0.001, high=1.0, doc="near clipping plane")
+    far_m: float = spec(8.0, low=0.5, high=100.0, doc="far clipping plane")
+    renderer: str = spec("tiny", choices=("tiny", "egl"), doc="pybullet TinyRenderer or the EGL plugin")
+
+
+@dataclass
+class ExpertConfig:
+    """The autopilot expert (ground truth controller)."""
+
+    kind: str = spec("autopilot", choices=("autopilot",), doc="which expert labels the frames")
+    lookahead_m: float = spec(0.45, low=0.05, high=5.0, doc="pure-pursuit lookahead distance")
+    cruise_throttle: float = spec(0.6, low=0.0, high=1.0, doc="throttle on a clear road")
+    steer_gain: float = spec(1.0, low=0.0, high=10.0, doc="scale from curvature command to steer")
+    pass_lateral: float = spec(
+        0.75, low=0.0, high=1.5, doc="lateral shift to pass, in lane widths"
+    )
+    pass_ahead_m: float = spec(1.6, low=0.1, high=10.0, doc="start moving out this far before an obstacle")
+    pass_behind_m: float = spec(0.5, low=0.0, high=10.0, doc="return to the own lane this far after it")
+    brake_distance_m: float = spec(0.45, low=0.05, high=5.0, doc="stop this far before a wall or a blockage")
+
+
+@dataclass
+class DriveConfig:
+    """`imitcli drive`: one episode with the autopilot or a saved policy."""
+
+    frames: int = spec(2000, low=1, doc="number of frames (control steps) to drive")
+    policy: str | None = spec(None, doc="path to a saved policy (pi_N.pt); null drives the autopilot")
+    video: bool = spec(True, doc="write the camera frames as a video")
+    video_format: str = spec("avi", choices=("avi", "mp4"), doc="MJPG .avi or mp4v .mp4")
+
+
+@dataclass
+class DriveApp:
+    """Top-level config of `imitcli drive`."""
+
+    seed: int = spec(0, low=0, doc="seed of every random choice")
+    run_name: str = spec("drive", doc="name prefix of the run directory")
+    scene: SceneConfig = spec(factory=SceneConfig)
+    camera: CameraConfig = spec(factory=CameraConfig)
+    expert: ExpertConfig = spec(factory=ExpertConfig)
+    drive: DriveConfig = spec(factory=DriveConfig)
+
+
+SCHEMAS: dict[str, type] = {"drive": DriveApp}
+
+
+# -------------------------------------------------------------------------------------- validation
+def _check_field(value: Any, f: dataclasses.Field[Any], key: str) -> None:
+    meta = f.metadata
+    if value is None:
+        return
+    choices = meta.get("choices")
+    if choices is not None and value not in choices:
+        allowed = ", ".join(str(c) for c in choices)
+        raise ConfigError(f"config error: {key}={value!r} is not one of: {allowed}")
+    low, high = meta.get("low"), meta.get("high")
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        return
+    if low is not None and (value < low or (meta.get("open_low") and value == low)):
+        raise ConfigError(f"config error: {key}={value} is out of range; {_range_text(meta)}")
+    if high is not None and (value > high or (meta.get("open_high") and value == high)):
+        raise ConfigError(f"config error: {key}={value} is out of range; {_range_text(meta)}")
+
+
+def _range_text(meta: Any) -> str:
+    low, high = meta.get("low"), meta.get("high")
+    left = "(" if meta.get("open_low") else "["
+    right = ")" if meta.get("open_high") else "]"
+    lo = "-inf" if low is None else f"{low:g}"
+    hi = "inf" if high is None else f"{high:g}"
+    return f"allowed {left}{lo}, {hi}{right}"
+
+
+def check_ranges(obj: Any, prefix: str = "") -> None:
+    """Check every field of a schema instance (recursively) against its declared range/choices."""
+    for f in dataclasses.fields(obj):
+        value = getattr(obj, f.name)
+        key = f"{prefix}{f.name}"
+        if dataclasses.is_dataclass(value):
+            check_ranges(value, key + ".")
+        else:
+            _check_field(value, f, key)
+    post = getattr(obj, "check", None)
+    if callable(post):
+        post(prefix)
+
+
+def validate(cfg: DictConfig | dict[str, Any], schema: type) -> Any:
+    """Merge a composed config onto ``schema`` and return the validated dataclass instance.
+
+    Raises:
+        ConfigError: one line naming the key for unknown keys, wrong types and bad values.
+    """
+    data = OmegaConf.to_container(cfg, resolve=True) if isinstance(cfg, DictConfig) else dict(cfg)
+    assert isinstance(data, dict)
+    data.pop("hydra", None)
+    try:
+        merged = OmegaConf.merge(OmegaConf.structured(schema), data)
+        obj = OmegaConf.to_object(merged)
+    except OmegaConfBaseException as exc:
+        key = getattr(exc, "full_key", None) or "?"
+        msg = str(exc).splitlines()[0]
+        if "Key '" in msg and "not in" in msg:
+            msg = f"unknown key (check its spelling; `imitcli {_name(schema)} --cfg job` lists the keys)"
+        raise ConfigError(f"config error: {key}: {msg}") from None
+    check_ranges(obj)
+    return obj
+
+
+def _name(schema: type) -> str:
+    for name, sch in SCHEMAS.items():
+        if sch is schema:
+            return name
+    return "train"
+
+
+def compose(command: str, overrides: list[str]) -> Any:
+    """Compose ``conf/<command>.yaml`` with Hydra's compose API and validate it.
+
+    Used for preflight checks before a Hydra app starts, and by tests.
+    """
+    from hydra import compose as hydra_compose
+    from hydra import initialize_config_dir
+    from hydra.errors import HydraException
+
+    try:
+        with initialize_config_dir(config_dir=str(conf_dir()), version_base="1.3", job_name=command):
+            cfg = hydra_compose(config_name=command, overrides=list(overrides))
+    except HydraException as exc:
+        raise ConfigError(f"config error: {_hydra_message(exc)}") from None
+    return validate(cfg, SCHEMAS[command])
+
+
+def _hydra_message(exc: Exception) -> str:
+    lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
+    text = lines[0] if lines else type(exc).__name__
+    if "Available options" in str(exc):
+        start = next(i for i, ln in enumerate(lines) if ln.startswith("Available options")) + 1
+        end = next((i for i, ln in enumerate(lines) if ln.startswith("Config search path")), len(lines))
+        text = f"{text}; available: {', '.join(lines[start:end])}"
+    elif text.startswith("Could not override"):
+        text = f"{text} It is not a known key; check its spelling (`--cfg job` lists the keys)."
+    return text
+
+
+def resolve_file(value: str, folder: Path, suffix: str = ".yaml") -> Path:
+    """A shipped name (looked up in ``folder``) or a path given by the user."""
+    path = Path(value).expanduser()
+    if path.suffix == suffix or path.exists() or "/" in value:
+        return path
+    return folder / f"{value}{suffix}"

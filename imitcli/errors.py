@@ -1,0 +1,18 @@
+"""Errors a user can cause. The CLI prints them as one line and exits non-zero; tracebacks are for bugs."""
+
+
+class UserError(Exception):
+    """A mistake the user can fix: a bad config value, a missing file, a busy port.
+
+    The message is one line that names the thing and says how to fix it.
+    """
+
+    exit_code = 2
+
+
+class ConfigError(UserError):
+    """A config value, key or group option is invalid."""
+
+
+class SceneError(UserError):
+    """A scene file is malformed."""

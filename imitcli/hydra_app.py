@@ -1,0 +1,86 @@
+"""The module-level Hydra apps behind the Typer commands.
+
+Typer owns the command line; Hydra owns composition, multirun, launchers and output directories.
+Each command first composes and validates its config (a preflight that turns every mistake into
+one line), then calls its ``@hydra.main`` function with ``sys.argv`` rewritten to the overrides and
+restored afterwards (Hydra reads argv itself; see Hydra issues #1964 and #2459).
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import hydra
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig
+
+from imitcli.config import SCHEMAS, compose, validate
+from imitcli.errors import UserError
+from imitcli.paths import conf_dir
+
+CONF = str(conf_dir())
+
+
+def output_dir() -> Path:
+    """The output directory Hydra made for the current job."""
+    return Path(HydraConfig.get().runtime.output_dir)
+
+
+def _guarded(command: str, body: Callable[[Any, Path], None], cfg: DictConfig) -> None:
+    try:
+        body(validate(cfg, SCHEMAS[command]), output_dir())
+    except UserError as exc:
+        # Hydra would print a stack trace for an exception; a user mistake gets one line.
+        print(f"error: {exc}", file=sys.stderr)
+        raise SystemExit(exc.exit_code) from None
+
+
+@hydra.main(config_path=CONF, config_name="drive", version_base="1.3")
+def drive_app(cfg: DictConfig) -> None:
+    """`imitcli drive`: one episode with the autopilot (or a saved policy)."""
+    from imitcli.sim.drive import run_drive
+
+    _guarded("drive", run_drive, cfg)
+
+
+APPS: dict[str, Callable[[], Any]] = {"drive": drive_app}
+
+
+_VALUED_FLAGS = {"--cfg", "-c", "--package", "-p", "--config-dir", "-cd", "--info", "-i"}
+
+
+def split_flags(args: list[str]) -> tuple[list[str], list[str]]:
+    """Separate Hydra's own flags (``--cfg job``, ``-m``) from config overrides."""
+    flags: list[str] = []
+    overrides: list[str] = []
+    it = iter(args)
+    for arg in it:
+        if arg.startswith("-"):
+            flags.append(arg)
+            if arg in _VALUED_FLAGS:
+                nxt = next(it, None)
+                if nxt is not None:
+                    flags.append(nxt)
+        else:
+            overrides.append(arg)
+    return flags, overrides
+
+
+def run(command: str, args: list[str], multirun: bool = False) -> None:
+    """Preflight the overrides in ``args`` for ``command``, then run its Hydra app."""
+    _, overrides = split_flags(args)
+    compose(command, overrides)
+    run_app(command, args, multirun)
+
+
+def run_app(command: str, args: list[str], multirun: bool = False) -> None:
+    """Call the Hydra app of ``command`` with ``sys.argv`` set to ``args``, restoring it after."""
+    argv = sys.argv
+    sys.argv = [argv[0], *(["--multirun"] if multirun else []), *args]
+    try:
+        APPS[command]()
+    finally:
+        sys.argv = argv

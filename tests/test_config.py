@@ -1,0 +1,57 @@
+"""Config composition and validation: every mistake is one line naming the key."""
+
+from __future__ import annotations
+
+import pytest
+
+from imitcli.config import DriveApp, compose
+from imitcli.errors import ConfigError
+from imitcli.hydra_app import split_flags
+
+
+def test_default_drive_config_composes() -> None:
+    cfg = compose("drive", [])
+    assert isinstance(cfg, DriveApp)
+    assert (cfg.camera.width, cfg.camera.height) == (128, 128)
+    assert cfg.scene.name == "overtake"
+
+
+@pytest.mark.parametrize("scene", ["lane_keep", "brake_wall", "obstacle", "overtake"])
+def test_every_scene_option_composes(scene: str) -> None:
+    assert compose("drive", [f"scene={scene}"]).scene.name == scene
+
+
+@pytest.mark.parametrize(
+    ("override", "needle"),
+    [
+        ("camera.width=abc", "camera.width"),
+        ("camera.width=3", "camera.width=3 is out of range"),
+        ("camera.widht=64", "camera.widht"),
+        ("+camera.widht=64", "camera.widht: unknown key"),
+        ("scene=nowhere", "scene/nowhere"),
+        ("expert.kind=human", "expert.kind='human' is not one of"),
+        ("camera.renderer=opengl", "camera.renderer"),
+        ("drive.frames=0", "drive.frames=0 is out of range"),
+        ("expert.cruise_throttle=1.5", "expert.cruise_throttle"),
+    ],
+)
+def test_bad_values_are_one_line_errors(override: str, needle: str) -> None:
+    with pytest.raises(ConfigError) as info:
+        compose("drive", [override])
+    message = str(info.value)
+    assert needle in message
+    assert "\n" not in message
+
+
+def test_bad_value_on_command_line_exits_nonzero_without_traceback(cli) -> None:
+    result = cli("drive", "camera.width=abc")
+    assert result.returncode == 2
+    assert "Traceback" not in result.stderr
+    assert result.stderr.strip().count("\n") == 0
+    assert "camera.width" in result.stderr
+
+
+def test_hydra_flags_are_not_overrides() -> None:
+    flags, overrides = split_flags(["--cfg", "job", "scene=lane_keep", "-m"])
+    assert flags == ["--cfg", "job", "-m"]
+    assert overrides == ["scene=lane_keep"]
