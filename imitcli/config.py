@@ -107,7 +107,127 @@ class DriveApp:
     drive: DriveConfig = spec(factory=DriveConfig)
 
 
-SCHEMAS: dict[str, type] = {"drive": DriveApp}
+# ---------------------------------------------------- perception and learning module (issue 3)
+MOBILENET_MEAN_STD = [0.5, 0.5, 0.5]
+
+
+@dataclass
+class BackboneConfig:
+    """The frozen CNN of the perception module (the paper's Section 3.1)."""
+
+    name: str = spec("mobilenet", choices=("mobilenet", "vgg19", "inceptionv3"), doc="convolutional backbone")
+    weights: str = spec(
+        "random",
+        doc="'random' (seeded by perception.seed), 'imagenet' (files under TORCH_HOME) or a checkpoint path",
+    )
+    download: bool = spec(True, doc="with weights=imagenet, try to fetch missing torchvision files")
+    input_size: int = spec(
+        96, low=32, high=512, doc="side of the square network input; frames are resized to it"
+    )
+    mean: list[float] = spec(
+        factory=lambda: list(MOBILENET_MEAN_STD), doc="per-channel mean of [0, 1] pixels"
+    )
+    std: list[float] = spec(factory=lambda: list(MOBILENET_MEAN_STD), doc="per-channel std of [0, 1] pixels")
+
+    def check(self, prefix: str) -> None:
+        """Three channels, positive std, an input large enough for the backbone."""
+        if len(self.mean) != 3 or len(self.std) != 3:
+            raise ConfigError(f"config error: {prefix}mean and {prefix}std need 3 values (R, G, B)")
+        if min(self.std) <= 0:
+            raise ConfigError(f"config error: {prefix}std={self.std} must be positive")
+        if self.name == "inceptionv3" and self.input_size < 75:
+            raise ConfigError(f"config error: {prefix}input_size={self.input_size}: inceptionv3 needs >= 75")
+
+
+@dataclass
+class PoolingConfig:
+    """Pooling of the last feature map into the hypervector."""
+
+    kind: str = spec("avg", choices=("avg", "max"), doc="global average (the paper's choice) or max pooling")
+
+
+@dataclass
+class HeadConfig:
+    """The learning module: a steering head (tanh) and a throttle head (sigmoid) on the hypervector."""
+
+    layout: str = spec("linear", doc="name of the layout in reports: linear, 1024-8, 1024-512, 1024-1024")
+    hidden: list[int] = spec(factory=list, doc="hidden layer sizes, given for a 1024 hypervector")
+    scale_hidden: bool = spec(True, doc="scale hidden sizes by hypervector_size / 1024 for other backbones")
+    l2: float = spec(1e-3, low=0.0, doc="L2 penalty on the head weights (per row of D)")
+    max_iter: int = spec(100, low=1, high=100000, doc="L-BFGS iterations per training of the heads")
+
+    def check(self, prefix: str) -> None:
+        """Hidden sizes are positive."""
+        if any(h < 1 for h in self.hidden):
+            raise ConfigError(f"config error: {prefix}hidden={self.hidden} needs positive sizes")
+
+
+@dataclass
+class PerceptionConfig:
+    """Transfer learning of the perception module (`imitcli pretrain`) and its checkpoint cache."""
+
+    checkpoint: str | None = spec(
+        None, doc="a perception checkpoint to use as is; null = cache lookup/pretrain"
+    )
+    scenes: list[str] = spec(
+        factory=lambda: ["lane_keep", "obstacle", "brake_wall", "overtake"], doc="scenes drawn"
+    )
+    conditions: list[str] | None = spec(
+        None, doc="conditions to draw; null = every condition of the first scene"
+    )
+    holdout_conditions: int = spec(2, low=0, doc="conditions left out of training, for the R^2 report")
+    images_per_condition: int = spec(500, low=1, doc="scene images per condition (the paper: 500 x 10)")
+    trainable_layers: int = spec(2, low=0, doc="last layers (units) trained; every other layer stays frozen")
+    dropout: float = spec(0.5, low=0.0, high=1.0, open_high=True, doc="dropout on the trained layers' inputs")
+    epochs: int = spec(30, low=0, doc="epochs over the cached activations; 0 = BatchNorm re-estimation only")
+    lr: float = spec(1e-3, low=0.0, open_low=True, doc="Adam learning rate of the trained layers")
+    weight_decay: float = spec(1e-4, low=0.0, doc="AdamW weight decay of the trained layers")
+    batch_size: int = spec(64, low=1, doc="batch size of feature extraction and training")
+    bn_reestimate: str = spec(
+        "auto", choices=("auto", "always", "never"), doc="auto: only with random weights"
+    )
+    bn_images: int = spec(1000, low=1, doc="scene images used to re-estimate BatchNorm statistics")
+    lateral_sigma: float = spec(0.08, low=0.0, doc="std of the lateral pose perturbation, metres")
+    heading_sigma: float = spec(0.35, low=0.0, doc="std of the heading perturbation, radians")
+    drive_steps: int = spec(3, low=0, doc="autopilot steps recorded after each perturbed pose")
+    ridge: float = spec(1.0, low=0.0, doc="ridge penalty of the held-out R^2 report")
+    seed: int = spec(0, low=0, doc="seed of weight init, image sampling and training")
+    cache_dir: str = spec(
+        "runs/perception_cache", doc="where perception checkpoints are stored by content key"
+    )
+
+
+@dataclass
+class PretrainApp:
+    """Top-level config of `imitcli pretrain`."""
+
+    seed: int = spec(0, low=0, doc="seed of the run (the perception's own seed is perception.seed)")
+    run_name: str = spec("pretrain", doc="name prefix of the run directory")
+    threads: int = spec(0, low=0, doc="torch threads; 0 = torch's default")
+    backbone: BackboneConfig = spec(factory=BackboneConfig)
+    pooling: PoolingConfig = spec(factory=PoolingConfig)
+    perception: PerceptionConfig = spec(factory=PerceptionConfig)
+    camera: CameraConfig = spec(factory=CameraConfig)
+    expert: ExpertConfig = spec(factory=ExpertConfig)
+
+
+@dataclass
+class DescribeApp:
+    """Top-level config of `imitcli describe`."""
+
+    seed: int = spec(0, low=0, doc="seed of the run")
+    backbone: BackboneConfig = spec(factory=BackboneConfig)
+    pooling: PoolingConfig = spec(factory=PoolingConfig)
+    head: HeadConfig = spec(factory=HeadConfig)
+    perception: PerceptionConfig = spec(factory=PerceptionConfig)
+    camera: CameraConfig = spec(factory=CameraConfig)
+    expert: ExpertConfig = spec(factory=ExpertConfig)
+
+
+# ------------------------------------------------------------- end of perception and learning module
+
+
+SCHEMAS: dict[str, type] = {"drive": DriveApp, "pretrain": PretrainApp, "describe": DescribeApp}
 
 
 # -------------------------------------------------------------------------------------- validation

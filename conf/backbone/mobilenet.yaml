@@ -1,0 +1,8 @@
+# MobileNet v1, width 1.0 (written in imitcli): 1024-channel hypervector, 3,206,976 parameters.
+# Keras' [-1, 1] input scaling; weights: random | imagenet | path/to/checkpoint.pt
+name: mobilenet
+weights: random
+download: true
+input_size: 96
+mean: [0.5, 0.5, 0.5]
+std: [0.5, 0.5, 0.5]

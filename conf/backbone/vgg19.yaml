@@ -1,0 +1,7 @@
+# VGG19 convolutional part (torchvision): 512-channel hypervector, 20,024,384 parameters.
+name: vgg19
+weights: random
+download: true
+input_size: 96
+mean: [0.485, 0.456, 0.406]
+std: [0.229, 0.224, 0.225]

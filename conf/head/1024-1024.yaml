@@ -1,0 +1,6 @@
+# Head layout 1024-1024: 1024 -> 1024 -> 1 per head; hidden sizes scale with the hypervector size.
+layout: 1024-1024
+hidden: [1024]
+scale_hidden: true
+l2: 0.001
+max_iter: 100

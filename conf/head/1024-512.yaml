@@ -1,0 +1,6 @@
+# Head layout 1024-512: 1024 -> 512 -> 1 per head; hidden sizes scale with the hypervector size.
+layout: 1024-512
+hidden: [512]
+scale_hidden: true
+l2: 0.001
+max_iter: 100

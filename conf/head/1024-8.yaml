@@ -1,0 +1,6 @@
+# Head layout 1024-8: 1024 -> 8 -> 1 per head; hidden sizes scale with the hypervector size.
+layout: 1024-8
+hidden: [8]
+scale_hidden: true
+l2: 0.001
+max_iter: 100

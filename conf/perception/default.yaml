@@ -1,0 +1,20 @@
+# Transfer learning of the perception module (imitcli pretrain) and its content-keyed cache.
+checkpoint: null
+scenes: [lane_keep, obstacle, brake_wall, overtake]
+conditions: null
+holdout_conditions: 2
+images_per_condition: 500
+trainable_layers: 2
+dropout: 0.5
+epochs: 30
+lr: 0.001
+weight_decay: 0.0001
+batch_size: 64
+bn_reestimate: auto
+bn_images: 1000
+lateral_sigma: 0.08
+heading_sigma: 0.35
+drive_steps: 3
+ridge: 1.0
+seed: 0
+cache_dir: runs/perception_cache

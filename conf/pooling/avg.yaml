@@ -1,0 +1,2 @@
+# Global average pooling of the last feature map (the paper's choice).
+kind: avg

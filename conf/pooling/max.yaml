@@ -1,0 +1,2 @@
+# Global max pooling of the last feature map.
+kind: max

@@ -1,0 +1,22 @@
+# `imitcli pretrain`: transfer learning of the perception module on simulator scene-state targets.
+defaults:
+  - backbone: mobilenet
+  - pooling: avg
+  - perception: default
+  - camera: default
+  - expert: autopilot
+  - _self_
+
+seed: 0
+run_name: pretrain
+threads: 0
+
+hydra:
+  run:
+    dir: runs/${run_name}_${now:%Y%m%d-%H%M%S}
+  sweep:
+    dir: runs/sweep_${now:%Y%m%d-%H%M%S}
+    subdir: ${hydra:job.num}_${hydra:job.override_dirname}
+  job:
+    chdir: false
+  output_subdir: .hydra

@@ -1,0 +1,115 @@
+"""The three backbones of the paper as ordered lists of layers ("units").
+
+A :class:`Trunk` keeps the original module (``body``) so that checkpoints keep their source key
+layout (torchvision's for VGG19 and InceptionV3, :mod:`imitcli.perception.mobilenet`'s for MobileNet),
+and a list of units that partitions its forward pass. The units are what "freeze every layer but the
+last k" counts: a conv+BN+ReLU6 for MobileNet (27), a conv+ReLU (with its max-pool) for VGG19 (16),
+a stem convolution or a Mixed block for InceptionV3 (16).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+from torch import nn
+from torchvision import models
+
+from imitcli.perception.mobilenet import MobileNetV1
+
+BACKBONES: tuple[str, ...] = ("mobilenet", "vgg19", "inceptionv3")
+OUT_CHANNELS: dict[str, int] = {"mobilenet": 1024, "vgg19": 512, "inceptionv3": 2048}
+MIN_INPUT: dict[str, int] = {"mobilenet": 32, "vgg19": 32, "inceptionv3": 75}
+
+
+class Trunk(nn.Module):
+    """A convolutional feature extractor split into units: (N, 3, H, W) -> (N, C, h, w)."""
+
+    def __init__(self, name: str, body: nn.Module, units: Sequence[nn.Module], out_channels: int) -> None:
+        super().__init__()
+        self.name = name
+        self.body = body
+        # A plain list: the units reuse body's modules, so registering them would duplicate keys.
+        self.units: list[nn.Module] = list(units)
+        self.out_channels = out_channels
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """Run every unit."""
+        return self.run_units(x, 0, len(self.units))
+
+    def run_units(self, x: torch.Tensor, start: int, stop: int) -> torch.Tensor:
+        """Run units ``start`` .. ``stop - 1`` on ``x``."""
+        for unit in self.units[start:stop]:
+            x = unit(x)
+        return x
+
+    def split_index(self, trainable_layers: int) -> int:
+        """Index of the first trainable unit when the last ``trainable_layers`` units train."""
+        if not 0 <= trainable_layers <= len(self.units):
+            raise ValueError(f"trainable_layers={trainable_layers} not in [0, {len(self.units)}]")
+        return len(self.units) - trainable_layers
+
+    def unit_parameter_names(self, start: int) -> set[str]:
+        """Names (in ``body``'s state dict) of the parameters of units ``start`` and later."""
+        ids = {id(p) for unit in self.units[start:] for p in unit.parameters()}
+        return {name for name, p in self.body.named_parameters() if id(p) in ids}
+
+
+def _vgg19() -> Trunk:
+    # Only the convolutional part: building all of vgg19() would initialise 120M classifier weights.
+    features = models.vgg.make_layers(models.vgg.cfgs["E"], batch_norm=False)
+    for module in features.modules():
+        if isinstance(module, nn.Conv2d):  # torchvision's VGG initialisation
+            nn.init.kaiming_normal_(module.weight, mode="fan_out", nonlinearity="relu")
+            if module.bias is not None:
+                nn.init.zeros_(module.bias)
+    units: list[nn.Module] = []
+    current: list[nn.Module] = []
+    for module in features:
+        if isinstance(module, nn.Conv2d) and current:
+            units.append(nn.Sequential(*current))
+            current = []
+        current.append(module)
+    units.append(nn.Sequential(*current))
+    return Trunk("vgg19", features, units, OUT_CHANNELS["vgg19"])
+
+
+def _inceptionv3() -> Trunk:
+    net = models.inception_v3(weights=None, aux_logits=False, init_weights=True)
+    # The classifier is not part of the perception module.
+    del net.fc
+    del net.dropout
+    del net.avgpool
+    units: list[nn.Module] = [
+        net.Conv2d_1a_3x3,
+        net.Conv2d_2a_3x3,
+        nn.Sequential(net.Conv2d_2b_3x3, net.maxpool1),
+        net.Conv2d_3b_1x1,
+        nn.Sequential(net.Conv2d_4a_3x3, net.maxpool2),
+    ]
+    for name in ("5b", "5c", "5d", "6a", "6b", "6c", "6d", "6e", "7a", "7b", "7c"):
+        units.append(getattr(net, f"Mixed_{name}"))
+    return Trunk("inceptionv3", net, units, OUT_CHANNELS["inceptionv3"])
+
+
+def _mobilenet() -> Trunk:
+    net = MobileNetV1()
+    return Trunk("mobilenet", net, net.unit_list(), OUT_CHANNELS["mobilenet"])
+
+
+def build_trunk(name: str, seed: int = 0) -> Trunk:
+    """A randomly initialised trunk, reproducible for ``seed``, without touching the global RNG."""
+    builders = {"mobilenet": _mobilenet, "vgg19": _vgg19, "inceptionv3": _inceptionv3}
+    if name not in builders:
+        raise ValueError(f"unknown backbone {name!r}; one of {', '.join(BACKBONES)}")
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        return builders[name]()
+
+
+def parameter_counts(trunk: Trunk) -> dict[str, int]:
+    """Parameters, and parameters plus BatchNorm running statistics (the Keras-style count)."""
+    params = sum(p.numel() for p in trunk.body.parameters())
+    stat_names = ("running_mean", "running_var")
+    stats = sum(b.numel() for n, b in trunk.body.named_buffers() if n.endswith(stat_names))
+    return {"parameters": params, "bn_statistics": stats, "parameters_with_bn_statistics": params + stats}

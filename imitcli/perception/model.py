@@ -1,0 +1,129 @@
+"""The perception module: preprocessing, a frozen CNN trunk and pooling, frame -> hypervector."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator, Sequence
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from imitcli.config import BackboneConfig, PoolingConfig
+from imitcli.perception.backbones import Trunk, build_trunk
+from imitcli.perception.pooling import GlobalPool
+from imitcli.perception.preprocess import preprocess_frames
+from imitcli.perception.weights import load_weights
+
+
+class Perception(nn.Module):
+    """Frame batch -> hypervectors ``(N, D)``: preprocessing, CNN trunk, global pooling.
+
+    Attributes:
+        trunk: the convolutional part, split into units.
+        pool: global average or max pooling.
+        input_size: side of the square network input.
+        mean: per-channel normalisation mean.
+        std: per-channel normalisation std.
+        weights: where the trunk's weights came from (``random``, a file).
+        key: content key of the perception checkpoint (empty when not from a checkpoint).
+    """
+
+    def __init__(
+        self,
+        trunk: Trunk,
+        pooling: str,
+        input_size: int,
+        mean: Sequence[float],
+        std: Sequence[float],
+        weights: str = "random",
+    ) -> None:
+        super().__init__()
+        self.trunk = trunk
+        self.pool = GlobalPool(pooling)
+        self.input_size = int(input_size)
+        self.mean = [float(v) for v in mean]
+        self.std = [float(v) for v in std]
+        self.weights = weights
+        self.key = ""
+        self.report: dict[str, Any] = {}
+
+    @property
+    def hypervector_size(self) -> int:
+        """D, the number of channels of the last feature map."""
+        return self.trunk.out_channels
+
+    @property
+    def backbone(self) -> str:
+        """Backbone name."""
+        return self.trunk.name
+
+    def preprocess(self, frames: np.ndarray | torch.Tensor) -> torch.Tensor:
+        """uint8 frames ``(N, H, W, 3)`` or ``(H, W, 3)`` -> network input ``(N, 3, S, S)``."""
+        return preprocess_frames(frames, self.input_size, self.mean, self.std)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """Preprocessed input -> hypervectors."""
+        return self.pool(self.trunk(x))
+
+    @torch.no_grad()
+    def features(self, frames: np.ndarray | torch.Tensor, batch_size: int = 64) -> np.ndarray:
+        """uint8 frames -> float32 hypervectors ``(N, D)``, in eval mode, without gradients."""
+        self.eval()
+        x = torch.as_tensor(frames)
+        if x.ndim == 3:
+            x = x.unsqueeze(0)
+        out = [self(self.preprocess(x[i : i + batch_size])) for i in range(0, x.shape[0], batch_size)]
+        if not out:
+            return np.zeros((0, self.hypervector_size), dtype=np.float32)
+        return torch.cat(out).numpy().astype(np.float32, copy=False)
+
+    def input_batches(self, frames: np.ndarray, batch_size: int) -> Iterator[torch.Tensor]:
+        """Preprocessed batches of ``frames`` (for BatchNorm re-estimation and caching)."""
+        for i in range(0, len(frames), batch_size):
+            yield self.preprocess(frames[i : i + batch_size])
+
+    def freeze(self) -> Perception:
+        """Eval mode and no gradients: the perception never changes during imitation."""
+        self.eval()
+        self.requires_grad_(False)
+        return self
+
+    def manifest(self) -> dict[str, Any]:
+        """What a policy made on these hypervectors depends on."""
+        return {
+            "backbone": self.backbone,
+            "pooling": self.pool.kind,
+            "input_size": self.input_size,
+            "mean": list(self.mean),
+            "std": list(self.std),
+            "hypervector_size": self.hypervector_size,
+            "weights": self.weights,
+            "perception_key": self.key,
+        }
+
+
+def build_perception(backbone: BackboneConfig, pooling: PoolingConfig, seed: int = 0) -> Perception:
+    """The perception module of a config, with its weights loaded (random ones seeded by ``seed``).
+
+    BatchNorm statistics are those of the weights; :func:`imitcli.perception.load_or_pretrain`
+    re-estimates them on scene frames and applies transfer learning.
+    """
+    trunk = build_trunk(backbone.name, seed)
+    source = load_weights(trunk, backbone.weights, backbone.download)
+    return Perception(trunk, pooling.kind, backbone.input_size, backbone.mean, backbone.std, source)
+
+
+def perception_from_manifest(manifest: dict[str, Any]) -> Perception:
+    """An empty (random) perception with the architecture and input contract of ``manifest``."""
+    trunk = build_trunk(str(manifest["backbone"]), 0)
+    perception = Perception(
+        trunk,
+        str(manifest["pooling"]),
+        int(manifest["input_size"]),
+        manifest["mean"],
+        manifest["std"],
+        str(manifest.get("weights", "random")),
+    )
+    perception.key = str(manifest.get("perception_key", ""))
+    return perception

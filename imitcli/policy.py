@@ -1,0 +1,361 @@
+"""The learning module: two heads on the hypervector, and the Agent (perception + heads).
+
+Only the heads learn online (Algorithm 1 retrains them on the aggregated dataset D); the
+perception module is frozen. A saved policy is one file holding the perception weights, the head
+weights and a manifest of the input contract (backbone, pooling, input size, normalisation,
+hypervector size, perception key); loading refuses a file whose manifest does not match.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from imitcli.config import HeadConfig
+from imitcli.errors import UserError
+from imitcli.perception.model import Perception, perception_from_manifest
+
+POLICY_FORMAT = "imitcli-policy/1"
+# The manifest keys a policy's inputs depend on; a mismatch on any of them is refused.
+CONTRACT_KEYS = ("backbone", "pooling", "input_size", "mean", "std", "hypervector_size", "perception_key")
+
+
+def hidden_sizes(head: HeadConfig, hypervector_size: int) -> list[int]:
+    """The hidden sizes of ``head`` for this hypervector (given for 1024, scaled when asked)."""
+    if not head.scale_hidden:
+        return list(head.hidden)
+    return [max(1, round(h * hypervector_size / 1024)) for h in head.hidden]
+
+
+def _mlp(sizes: Sequence[int]) -> nn.Sequential:
+    layers: list[nn.Module] = []
+    for i in range(len(sizes) - 1):
+        layers.append(nn.Linear(sizes[i], sizes[i + 1]))
+        if i < len(sizes) - 2:
+            layers.append(nn.ReLU())
+    return nn.Sequential(*layers)
+
+
+class Heads(nn.Module):
+    """Steering head (tanh, [-1, 1]) and throttle/safety head (sigmoid, [0, 1]) on one hypervector.
+
+    Inputs are centred per feature and divided by one global scale, both fitted on the first
+    training and kept for warm starts, so head weights stay comparable across features (Figs. 12-13).
+    """
+
+    x_mean: torch.Tensor
+    x_scale: torch.Tensor
+    fitted: torch.Tensor
+
+    def __init__(self, hypervector_size: int, layout: HeadConfig | None = None, seed: int = 0) -> None:
+        super().__init__()
+        self.config = layout or HeadConfig()
+        self.hypervector_size = int(hypervector_size)
+        self.hidden = hidden_sizes(self.config, self.hypervector_size)
+        sizes = [self.hypervector_size, *self.hidden, 1]
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(seed)
+            self.steer = _mlp(sizes)
+            self.throttle = _mlp(sizes)
+        self.register_buffer("x_mean", torch.zeros(self.hypervector_size))
+        self.register_buffer("x_scale", torch.ones(()))
+        self.register_buffer("fitted", torch.zeros((), dtype=torch.bool))
+
+    @property
+    def trainable_parameters(self) -> int:
+        """Number of trained weights of both heads (about 2050 for the linear pair on 1024)."""
+        return sum(p.numel() for p in self.parameters())
+
+    def normalise(self, x: torch.Tensor) -> torch.Tensor:
+        """Centre and scale hypervectors as the heads expect."""
+        return (x - self.x_mean) / self.x_scale
+
+    def logits(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Pre-activations ``(a, b)``: steer = tanh(a), throttle = sigmoid(b)."""
+        z = self.normalise(x)
+        return self.steer(z).squeeze(-1), self.throttle(z).squeeze(-1)
+
+    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Hypervectors ``(N, D)`` -> steer ``(N,)`` in [-1, 1], throttle ``(N,)`` in [0, 1]."""
+        a, b = self.logits(x)
+        return torch.tanh(a), torch.sigmoid(b)
+
+    def input_weights(self, which: str = "steer") -> np.ndarray:
+        """Per-feature weight of one head, in hypervector units, shape ``(D,)``.
+
+        For the linear layout these are the weights themselves; with hidden layers it is the product
+        of the layer matrices (the network with its ReLUs taken as identities).
+        """
+        head = self.steer if which == "steer" else self.throttle
+        mats = [m.weight.detach() for m in _linears(head)]
+        w = mats[-1]
+        for m in reversed(mats[:-1]):
+            w = w @ m
+        return (w[0] / self.x_scale).numpy().astype(np.float32)
+
+
+@dataclass
+class HeadTrainStats:
+    """What :func:`train_heads` did."""
+
+    rows: int
+    seconds: float
+    iterations: int
+    loss_steer: float
+    loss_throttle: float
+    mae_steer: float
+    mae_throttle: float
+
+
+def _linears(head: nn.Sequential) -> list[nn.Linear]:
+    return [m for m in head if isinstance(m, nn.Linear)]
+
+
+def _penalty(head: nn.Sequential) -> torch.Tensor:
+    return sum((m.weight.pow(2).sum() for m in _linears(head)), torch.zeros(()))
+
+
+def _pre_activations(heads: Heads, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Pre-activations of both heads on raw hypervectors ``x``."""
+    if len(heads.steer) == 1 and len(heads.throttle) == 1:
+        # Linear pair: fold the input scaling into the weights and read D once for both heads;
+        # the fit is memory-bound, so not materialising normalised rows halves its time.
+        steer, throttle = _linears(heads.steer)[0], _linears(heads.throttle)[0]
+        w = torch.cat([steer.weight, throttle.weight]) / heads.x_scale
+        b = torch.cat([steer.bias, throttle.bias]) - w @ heads.x_mean
+        out = F.linear(x, w, b)
+        return out[:, 0], out[:, 1]
+    z = heads.normalise(x)
+    return heads.steer(z).squeeze(-1), heads.throttle(z).squeeze(-1)
+
+
+def _objective(
+    heads: Heads, x: torch.Tensor, s01: torch.Tensor, u: torch.Tensor, l2: float
+) -> tuple[torch.Tensor, torch.Tensor]:
+    a, b = _pre_activations(heads, x)
+    loss_s = F.binary_cross_entropy_with_logits(2.0 * a, s01) + l2 * _penalty(heads.steer)
+    loss_t = F.binary_cross_entropy_with_logits(b, u) + l2 * _penalty(heads.throttle)
+    return loss_s, loss_t
+
+
+def _fit(heads: Heads, x: torch.Tensor, s01: torch.Tensor, u: torch.Tensor, l2: float, max_iter: int) -> int:
+    """Minimise the sum of both (independent) head losses; returns the number of evaluations."""
+    opt = torch.optim.LBFGS(
+        heads.parameters(),
+        lr=1.0,
+        max_iter=max_iter,
+        history_size=20,
+        tolerance_grad=1e-6,
+        tolerance_change=1e-7,
+        line_search_fn="strong_wolfe",
+    )
+    calls = [0]
+
+    def closure() -> torch.Tensor:
+        opt.zero_grad()
+        loss_s, loss_t = _objective(heads, x, s01, u, l2)
+        loss = loss_s + loss_t
+        loss.backward()
+        calls[0] += 1
+        return loss
+
+    opt.step(closure)
+    return calls[0]
+
+
+def train_heads(
+    heads: Heads,
+    X: np.ndarray,
+    steer: np.ndarray,
+    throttle: np.ndarray,
+    *,
+    seed: int = 0,
+    max_iter: int | None = None,
+    l2: float | None = None,
+    warm_start: bool = True,
+) -> HeadTrainStats:
+    """Fit both heads on the dataset D = (hypervectors, expert steer, expert throttle).
+
+    Loss: cross-entropy with soft labels on each head's pre-activation. Throttle = sigmoid(b) is
+    scored against the expert throttle in [0, 1]; steer = tanh(a) = 2 sigmoid(2a) - 1, so steering
+    is scored as sigmoid(2a) against (steer + 1) / 2. For the paper's linear heads this is an
+    L2-regularised logistic regression with soft labels: convex with one optimum, so the answer
+    does not depend on the start or on the order of rows, and it does not stall where MSE through a
+    saturated tanh/sigmoid has vanishing gradients. Optimiser: full-batch L-BFGS with a strong-Wolfe
+    line search. D fits in memory (10k rows x 1024 = 40 MB), full batches are deterministic for a
+    seed (no shuffling), and quasi-Newton steps converge in tens of iterations where SGD needs
+    hundreds of epochs. Warm start (the previous policy's weights) just shortens the path.
+
+    Args:
+        heads: trained in place.
+        X: hypervectors ``(N, D)`` float32.
+        steer: expert steering ``(N,)`` in [-1, 1].
+        throttle: expert throttle ``(N,)`` in [0, 1].
+        seed: seeds the re-initialisation when ``warm_start`` is false or the heads are new.
+        max_iter: L-BFGS iterations per head (default: the head config's).
+        l2: L2 penalty on the weights (default: the head config's).
+        warm_start: continue from the current weights (and input scaling) instead of re-initialising.
+
+    Returns:
+        Rows, wall time, loss evaluations and the final losses and mean absolute errors.
+    """
+    t0 = time.perf_counter()
+    x = torch.as_tensor(np.asarray(X, dtype=np.float32))
+    s = torch.as_tensor(np.asarray(steer, dtype=np.float32)).clamp(-1.0, 1.0)
+    u = torch.as_tensor(np.asarray(throttle, dtype=np.float32)).clamp(0.0, 1.0)
+    if x.ndim != 2 or x.shape[1] != heads.hypervector_size or len(s) != len(x) or len(u) != len(x):
+        shapes = f"X {tuple(x.shape)}, steer {tuple(s.shape)}, throttle {tuple(u.shape)}"
+        raise ValueError(f"{shapes} do not fit D={heads.hypervector_size}")
+    if len(x) == 0:
+        raise ValueError("train_heads needs at least one row")
+    iters = heads.config.max_iter if max_iter is None else max_iter
+    penalty = heads.config.l2 if l2 is None else l2
+    if not warm_start or not bool(heads.fitted):
+        fresh = Heads(heads.hypervector_size, heads.config, seed)
+        heads.steer.load_state_dict(fresh.steer.state_dict())
+        heads.throttle.load_state_dict(fresh.throttle.state_dict())
+        mean = x.mean(dim=0)
+        # RMS of the centred rows without materialising them: E|x|^2 - |mean|^2.
+        var = (x.pow(2).sum(dim=1).mean() - mean.pow(2).sum()) / heads.hypervector_size
+        heads.x_mean.copy_(mean)
+        heads.x_scale.copy_(var.clamp_min(0.0).sqrt().clamp_min(1e-6))
+        heads.fitted.fill_(True)
+    s01 = (s + 1.0) / 2.0
+    with torch.enable_grad():
+        calls = _fit(heads, x, s01, u, penalty, iters)
+    with torch.no_grad():
+        a, b = _pre_activations(heads, x)
+        loss_s = F.binary_cross_entropy_with_logits(2.0 * a, s01) + penalty * _penalty(heads.steer)
+        loss_t = F.binary_cross_entropy_with_logits(b, u) + penalty * _penalty(heads.throttle)
+        ps, pt = torch.tanh(a), torch.sigmoid(b)
+    return HeadTrainStats(
+        rows=len(x),
+        seconds=time.perf_counter() - t0,
+        iterations=calls,
+        loss_steer=float(loss_s),
+        loss_throttle=float(loss_t),
+        mae_steer=float((ps - s).abs().mean()),
+        mae_throttle=float((pt - u).abs().mean()),
+    )
+
+
+def check_manifest(found: dict[str, Any], expected: dict[str, Any], source: str) -> None:
+    """Refuse a policy/perception whose input contract differs from what this config expects.
+
+    Raises:
+        UserError: one line naming the first differing key, both values and the fix.
+    """
+    for key in CONTRACT_KEYS:
+        if key not in expected or key not in found:
+            continue
+        a, b = found[key], expected[key]
+        if key == "perception_key" and (not a or not b):
+            continue
+        if a != b:
+            raise UserError(
+                f"{source} was made for {key}={a!r} but this config has {key}={b!r}; "
+                "use the matching config or train a new policy"
+            )
+
+
+class Agent:
+    """Preprocessing + perception + heads: one ``act(frame) -> (steer, throttle)`` everywhere."""
+
+    def __init__(self, perception: Perception, heads: Heads, manifest: dict[str, Any] | None = None) -> None:
+        if heads.hypervector_size != perception.hypervector_size:
+            d_heads, d_perception = heads.hypervector_size, perception.hypervector_size
+            raise ValueError(f"heads expect D={d_heads}, perception gives D={d_perception}")
+        self.perception = perception.freeze()
+        self.heads = heads.eval()
+        self.manifest = {**perception.manifest(), "head": asdict(heads.config), **(manifest or {})}
+
+    @torch.no_grad()
+    def features(self, frames: np.ndarray) -> np.ndarray:
+        """uint8 frames ``(N, H, W, 3)`` -> hypervectors ``(N, D)`` float32."""
+        self._check_frames(frames)
+        return self.perception.features(frames)
+
+    @torch.no_grad()
+    def act_hypervectors(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Hypervectors ``(N, D)`` -> (steer ``(N,)``, throttle ``(N,)``) float32."""
+        s, t = self.heads(torch.as_tensor(np.asarray(X, dtype=np.float32)))
+        return s.numpy(), t.numpy()
+
+    def act_batch(self, frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """uint8 frames ``(N, H, W, 3)`` -> (steer ``(N,)``, throttle ``(N,)``)."""
+        return self.act_hypervectors(self.features(frames))
+
+    def act(self, frame: np.ndarray) -> tuple[float, float]:
+        """One uint8 RGB frame ``(H, W, 3)`` -> (steer in [-1, 1], throttle in [0, 1])."""
+        s, t = self.act_batch(np.asarray(frame)[None])
+        return float(s[0]), float(t[0])
+
+    def _check_frames(self, frames: np.ndarray) -> None:
+        shape = self.manifest.get("frame_shape")
+        got = list(np.asarray(frames).shape[-3:-1])
+        if shape and got != list(shape):
+            raise UserError(f"frames are {got[0]}x{got[1]}; this policy was trained on {shape[0]}x{shape[1]}")
+
+    def save(self, path: str | Path) -> Path:
+        """Write one self-contained file (perception + heads + manifest), loadable with weights_only."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        payload = {
+            "format": POLICY_FORMAT,
+            "manifest": json.dumps(self.manifest, sort_keys=True),
+            "perception": self.perception.state_dict(),
+            "heads": self.heads.state_dict(),
+        }
+        tmp = path.with_name(path.name + ".tmp")
+        torch.save(payload, tmp)
+        tmp.replace(path)
+        return path
+
+    @classmethod
+    def load(cls, path: str | Path, expected: dict[str, Any] | None = None) -> Agent:
+        """Read a policy file; refuse one whose manifest differs from ``expected`` (one-line UserError)."""
+        path = Path(path)
+        if not path.is_file():
+            raise UserError(f"policy file {path} not found")
+        try:
+            payload = torch.load(path, map_location="cpu", weights_only=True)
+        except Exception as exc:  # not a policy, truncated, or pickled objects we do not execute
+            raise UserError(f"cannot read policy {path}: {type(exc).__name__}") from None
+        if not isinstance(payload, dict) or payload.get("format") != POLICY_FORMAT:
+            raise UserError(f"{path} is not an imitcli policy file ({POLICY_FORMAT})")
+        manifest = json.loads(payload["manifest"])
+        if expected is not None:
+            check_manifest(manifest, expected, f"policy {path}")
+        perception = perception_from_manifest(manifest)
+        heads = Heads(int(manifest["hypervector_size"]), HeadConfig(**manifest["head"]))
+        try:
+            perception.load_state_dict(payload["perception"])
+            heads.load_state_dict(payload["heads"])
+        except RuntimeError as exc:
+            raise UserError(f"policy {path} does not fit its manifest: {str(exc).splitlines()[0]}") from None
+        return cls(perception, heads, manifest)
+
+
+def weight_image(weights: np.ndarray) -> np.ndarray:
+    """Lay D head weights out as an image (32x32 for D = 1024; the squarest factorisation otherwise)."""
+    w = np.asarray(weights, dtype=np.float32).ravel()
+    rows = int(np.sqrt(len(w)))
+    while len(w) % rows:
+        rows -= 1
+    return w.reshape(rows, len(w) // rows)
+
+
+def head_weight_image(heads: Heads, which: str = "steer") -> np.ndarray:
+    """The paper's Figs. 12-13: the steering (or throttle) head's per-feature weights as an image."""
+    if which not in ("steer", "throttle"):
+        raise ValueError(f"which={which!r}: steer or throttle")
+    return weight_image(heads.input_weights(which))

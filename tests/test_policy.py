@@ -1,0 +1,146 @@
+"""Learning module: the two heads, their training, the Agent and its self-contained policy file."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from imitcli.config import BackboneConfig, HeadConfig, PoolingConfig, compose
+from imitcli.errors import UserError
+from imitcli.perception import build_perception
+from imitcli.policy import Agent, Heads, head_weight_image, hidden_sizes, train_heads
+
+torch.set_num_threads(1)
+
+
+def _dataset(n: int = 2000, d: int = 1024, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    X = rng.random((n, d), dtype=np.float32) * 2.0
+    w = rng.normal(size=d) / np.sqrt(d)
+    steer = np.tanh(3.0 * (X - 1.0) @ w).astype(np.float32)
+    throttle = (1.0 / (1.0 + np.exp(-2.0 * (X - 1.0) @ w[::-1]))).astype(np.float32)
+    return X, steer, throttle
+
+
+@pytest.mark.parametrize(
+    ("layout", "d", "count"),
+    [
+        ("linear", 1024, 2 * 1025),
+        ("1024-8", 1024, 2 * (1024 * 8 + 8 + 9)),
+        ("1024-512", 512, 2 * (512 * 256 + 256 + 257)),
+        ("1024-1024", 2048, 2 * (2048 * 2048 + 2048 + 2049)),
+    ],
+)
+def test_head_layouts_and_trainable_counts(layout: str, d: int, count: int) -> None:
+    cfg = compose("describe", [f"head={layout}"]).head
+    heads = Heads(d, cfg)
+    assert heads.trainable_parameters == count
+    s, t = heads(torch.rand(5, d))
+    assert s.shape == t.shape == (5,)
+    assert bool((s.abs() <= 1).all()) and bool(((t >= 0) & (t <= 1)).all())
+
+
+def test_hidden_sizes_follow_the_hypervector() -> None:
+    cfg = HeadConfig(layout="1024-8", hidden=[8])
+    assert hidden_sizes(cfg, 1024) == [8]
+    assert hidden_sizes(cfg, 512) == [4]
+    assert hidden_sizes(cfg, 2048) == [16]
+    assert hidden_sizes(HeadConfig(hidden=[8], scale_hidden=False), 2048) == [8]
+
+
+def test_training_fits_and_is_deterministic_for_a_seed() -> None:
+    X, steer, throttle = _dataset()
+    a, b = Heads(1024, seed=1), Heads(1024, seed=1)
+    stats = train_heads(a, X, steer, throttle, seed=5)
+    train_heads(b, X, steer, throttle, seed=5)
+    assert torch.equal(a.steer[0].weight, b.steer[0].weight)
+    assert stats.rows == 2000
+    assert stats.mae_steer < 0.05
+    assert stats.mae_throttle < 0.05
+
+
+def test_warm_start_continues_from_the_previous_policy() -> None:
+    X, steer, throttle = _dataset()
+    heads = Heads(1024)
+    cold = train_heads(heads, X, steer, throttle)
+    warm = train_heads(heads, X, steer, throttle)
+    assert warm.iterations < cold.iterations / 4
+    assert warm.loss_steer == pytest.approx(cold.loss_steer, rel=1e-4)
+    reset = train_heads(heads, X, steer, throttle, warm_start=False)
+    assert reset.iterations > warm.iterations
+
+
+def test_hidden_layout_trains() -> None:
+    X, steer, throttle = _dataset(n=500, d=64)
+    heads = Heads(64, HeadConfig(layout="1024-8", hidden=[8], scale_hidden=False))
+    stats = train_heads(heads, X, steer, throttle, seed=0, max_iter=200)
+    assert stats.mae_steer < 0.1
+
+
+def test_bad_shapes_are_refused() -> None:
+    X, steer, throttle = _dataset(n=10)
+    with pytest.raises(ValueError, match="do not fit D=512"):
+        train_heads(Heads(512), X, steer, throttle)
+
+
+def test_head_weights_as_a_32x32_image() -> None:
+    X, steer, throttle = _dataset()
+    heads = Heads(1024)
+    train_heads(heads, X, steer, throttle)
+    image = head_weight_image(heads, "steer")
+    assert image.shape == (32, 32)
+    w = heads.steer[0].weight.detach().numpy()[0] / float(heads.x_scale)
+    np.testing.assert_allclose(image.ravel(), w, rtol=1e-6)
+    assert head_weight_image(Heads(512), "throttle").shape == (16, 32)
+
+
+def _agent(input_size: int = 32, name: str = "mobilenet") -> Agent:
+    perception = build_perception(BackboneConfig(name=name, input_size=input_size), PoolingConfig())
+    heads = Heads(perception.hypervector_size, seed=2)
+    return Agent(perception, heads, {"frame_shape": [40, 40]})
+
+
+def test_save_load_gives_identical_actions(tmp_path) -> None:
+    agent = _agent()
+    frames = np.random.default_rng(0).integers(0, 256, (6, 40, 40, 3), dtype=np.uint8)
+    X = agent.features(frames)
+    train_heads(agent.heads, X, np.linspace(-1, 1, 6), np.linspace(0, 1, 6))
+    path = agent.save(tmp_path / "policies" / "pi_1.pt")
+    loaded = Agent.load(path, expected=agent.perception.manifest())
+    s0, t0 = agent.act_batch(frames)
+    s1, t1 = loaded.act_batch(frames)
+    assert np.array_equal(s0, s1) and np.array_equal(t0, t1)
+    assert loaded.act(frames[0]) == agent.act(frames[0])
+    assert loaded.manifest["hypervector_size"] == 1024
+    # The file loads without unpickling arbitrary objects.
+    assert torch.load(path, weights_only=True)["format"] == "imitcli-policy/1"
+
+
+@pytest.mark.parametrize(
+    ("other", "needle"),
+    [({"input_size": 64}, "input_size=32"), ({"backbone": "vgg19"}, "backbone='mobilenet'")],
+)
+def test_manifest_mismatch_is_refused(tmp_path, other: dict, needle: str) -> None:
+    agent = _agent()
+    path = agent.save(tmp_path / "pi.pt")
+    expected = {**agent.perception.manifest(), **other}
+    with pytest.raises(UserError) as info:
+        Agent.load(path, expected=expected)
+    assert needle in str(info.value)
+    assert "\n" not in str(info.value)
+
+
+def test_frames_of_another_size_are_refused() -> None:
+    agent = _agent()
+    with pytest.raises(UserError, match="trained on 40x40"):
+        agent.act(np.zeros((64, 64, 3), np.uint8))
+
+
+def test_a_file_that_is_not_a_policy_is_refused(tmp_path) -> None:
+    path = tmp_path / "x.pt"
+    torch.save({"weights": torch.zeros(3)}, path)
+    with pytest.raises(UserError, match="not an imitcli policy"):
+        Agent.load(path)
+    with pytest.raises(UserError, match="not found"):
+        Agent.load(tmp_path / "missing.pt")
