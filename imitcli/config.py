@@ -71,18 +71,31 @@ class CameraConfig:
 
 @dataclass
 class ExpertConfig:
-    """The autopilot expert (ground truth controller)."""
+    """The autopilot expert (ground-truth pure pursuit on the right lane, passing and braking)."""
 
     kind: str = spec("autopilot", choices=("autopilot",), doc="which expert labels the frames")
     lookahead_m: float = spec(0.45, low=0.05, high=5.0, doc="pure-pursuit lookahead distance")
     cruise_throttle: float = spec(0.6, low=0.0, high=1.0, doc="throttle on a clear road")
-    steer_gain: float = spec(1.0, low=0.0, high=10.0, doc="scale from curvature command to steer")
-    pass_lateral: float = spec(
-        0.75, low=0.0, high=1.5, doc="lateral shift to pass, in lane widths"
+    steer_gain: float = spec(1.0, low=0.0, high=10.0, doc="scale on the pure-pursuit steer command")
+    pass_clearance_m: float = spec(
+        0.06, low=0.0, high=0.5, doc="lateral gap kept to an obstacle while passing it on its left"
     )
-    pass_ahead_m: float = spec(1.6, low=0.1, high=10.0, doc="start moving out this far before an obstacle")
-    pass_behind_m: float = spec(0.5, low=0.0, high=10.0, doc="return to the own lane this far after it")
-    brake_distance_m: float = spec(0.45, low=0.05, high=5.0, doc="stop this far before a wall or a blockage")
+    pass_ahead_m: float = spec(1.2, low=0.1, high=10.0, doc="start moving out this far before an obstacle")
+    pass_behind_m: float = spec(0.55, low=0.0, high=10.0, doc="start returning this far after its far face")
+    ramp_m: float = spec(0.7, low=0.05, high=5.0, doc="length of the move-out and the return")
+    brake_distance_m: float = spec(
+        0.25, low=0.02, high=5.0, doc="stop this far before a wall or an obstacle it cannot pass"
+    )
+    slow_zone_m: float = spec(0.5, low=0.01, high=5.0, doc="throttle ramps down over this distance")
+    min_throttle: float = spec(0.08, low=0.0, high=1.0, doc="below this the expert stops outright")
+
+    def check(self, prefix: str = "") -> None:
+        """The move-out ramp must fit inside the approach distance."""
+        if self.ramp_m > self.pass_ahead_m:
+            raise ConfigError(
+                f"config error: {prefix}ramp_m={self.ramp_m} exceeds "
+                f"{prefix}pass_ahead_m={self.pass_ahead_m}; make the ramp shorter or start earlier"
+            )
 
 
 @dataclass

@@ -3,7 +3,10 @@ kind: autopilot
 lookahead_m: 0.45
 cruise_throttle: 0.6
 steer_gain: 1.0
-pass_lateral: 0.75
-pass_ahead_m: 1.6
-pass_behind_m: 0.5
-brake_distance_m: 0.45
+pass_clearance_m: 0.06
+pass_ahead_m: 1.2
+pass_behind_m: 0.55
+ramp_m: 0.7
+brake_distance_m: 0.25
+slow_zone_m: 0.5
+min_throttle: 0.08

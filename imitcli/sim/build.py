@@ -1,0 +1,213 @@
+"""Building the pybullet bodies of a scene: ground, road, markings, walls, obstacles and objects.
+
+Flat surfaces are visual-only meshes (the robot is moved kinematically, so nothing rests on them);
+walls, obstacles and roadside objects are static boxes or cylinders with collision shapes, which
+is what the collision term x1 of the AEF is checked against.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pybullet as p
+
+from imitcli.sim.scene import SURFACES, Scene
+from imitcli.sim.textures import write_texture
+from imitcli.sim.track import Track
+
+MESH_STEP = 0.05  # spacing of road mesh vertices along s; the camera cannot tell 5 cm chords from arcs
+UV_TILE = 0.5  # metres of road per texture repeat
+Z_VERGE, Z_ROAD, Z_MARK = 0.0, 0.002, 0.004  # stacked a few mm apart so the depth test never flickers
+
+
+@dataclass
+class Built:
+    """The pybullet ids of a built scene, grouped by surface and by role."""
+
+    surfaces: dict[str, list[int]] = field(default_factory=lambda: {name: [] for name in SURFACES})
+    collidable: list[int] = field(default_factory=list)
+    textures: dict[str, int] = field(default_factory=dict)
+
+
+def build_scene(cid: int, scene: Scene, folder: Path) -> Built:
+    """Create every body of ``scene`` in the pybullet client ``cid``; textures are written to ``folder``."""
+    built = Built()
+    track = scene.track
+    _ground(cid, built, track, scene)
+    _visual(cid, built, "road", _strip(track, -track.lane_width, track.lane_width, Z_ROAD))
+    if scene.markings.edges:
+        mw = scene.markings.width
+        for edge in (-track.lane_width, track.lane_width):
+            _visual(cid, built, "markings", _strip(track, edge - mw / 2, edge + mw / 2, Z_MARK))
+    if scene.markings.centre:
+        _visual(
+            cid,
+            built,
+            "markings",
+            _dashes(track, scene.markings.width, scene.markings.dash, scene.markings.gap),
+        )
+    for wall in scene.walls:
+        x, y, h = track.point_at(wall.s)
+        half_span = track.lane_width + wall.extend
+        _box(cid, built, "walls", (x, y, h), (wall.thickness / 2, half_span, wall.height / 2))
+    if scene.arena is not None:
+        _arena(cid, built, track, scene)
+    for ob in scene.obstacles:
+        x, y, h = track.point_at(ob.s, ob.lateral(track.lane_width))
+        _box(cid, built, "obstacles", (x, y, h), (ob.length / 2, ob.width / 2, ob.height / 2))
+    for obj in scene.objects:
+        x, y, h = track.point_at(obj.s, obj.lateral(track.lane_width))
+        if obj.shape == "box":
+            _box(cid, built, "objects", (x, y, h), (obj.size[0] / 2, obj.size[1] / 2, obj.size[2] / 2))
+        else:
+            _cylinder(cid, built, (x, y), obj.size[0] / 2, obj.size[2])
+    for kind in {"plain", *scene.textures.values(), *_condition_textures(scene)}:
+        built.textures[kind] = p.loadTexture(str(write_texture(folder, kind)), physicsClientId=cid)
+    return built
+
+
+def _condition_textures(scene: Scene) -> set[str]:
+    return {kind for cond in scene.conditions.values() for kind in cond.textures.values()}
+
+
+Mesh = tuple[list[list[float]], list[int], list[list[float]]]
+
+
+def _strip(track: Track, lat_low: float, lat_high: float, z: float) -> Mesh:
+    """A triangle strip between two lateral offsets along the whole track."""
+    idx = _mesh_samples(track)
+    low, high = track.offset(lat_low)[idx], track.offset(lat_high)[idx]
+    s = track.s[idx]
+    vertices: list[list[float]] = []
+    uvs: list[list[float]] = []
+    indices: list[int] = []
+    for i in range(len(idx)):
+        vertices += [[low[i, 0], low[i, 1], z], [high[i, 0], high[i, 1], z]]
+        u = float(s[i]) / UV_TILE
+        uvs += [[u, lat_low / UV_TILE], [u, lat_high / UV_TILE]]
+        if i > 0:
+            a = 2 * (i - 1)
+            indices += [a, a + 1, a + 3, a, a + 3, a + 2]
+    return vertices, _upward(indices, vertices), uvs
+
+
+def _mesh_samples(track: Track, s0: float = 0.0, s1: float | None = None) -> np.ndarray:
+    """Indices of centreline samples about MESH_STEP apart in [s0, s1], both ends included."""
+    s1 = track.length if s1 is None else s1
+    i0 = int(np.searchsorted(track.s, s0))
+    i1 = int(np.searchsorted(track.s, s1, side="right")) - 1
+    step = max(1, round(MESH_STEP / (track.s[1] - track.s[0])))
+    idx = list(range(i0, i1 + 1, step))
+    if idx[-1] != i1:
+        idx.append(i1)
+    return np.array(idx)
+
+
+def _dashes(track: Track, width: float, dash: float, gap: float) -> Mesh:
+    """One mesh holding every dash of the centre line."""
+    vertices: list[list[float]] = []
+    indices: list[int] = []
+    uvs: list[list[float]] = []
+    s = 0.0
+    while s + dash <= track.length + 1e-9:
+        idx = _mesh_samples(track, s, s + dash)
+        if len(idx) >= 2:
+            low, high = track.offset(-width / 2)[idx], track.offset(width / 2)[idx]
+            base = len(vertices)
+            for i in range(len(idx)):
+                vertices += [[low[i, 0], low[i, 1], Z_MARK], [high[i, 0], high[i, 1], Z_MARK]]
+                uvs += [[i / len(idx), 0.0], [i / len(idx), 1.0]]
+                if i > 0:
+                    a = base + 2 * (i - 1)
+                    indices += [a, a + 1, a + 3, a, a + 3, a + 2]
+        s += dash + gap
+    return vertices, _upward(indices, vertices), uvs
+
+
+def _upward(indices: list[int], vertices: list[list[float]]) -> list[int]:
+    """Reorder each triangle counter-clockwise seen from above, so its normal points up."""
+    out: list[int] = []
+    for t in range(0, len(indices), 3):
+        a, b, c = indices[t : t + 3]
+        (ax, ay, _), (bx, by, _), (cx, cy, _) = vertices[a], vertices[b], vertices[c]
+        cross = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
+        out += [a, b, c] if cross >= 0 else [a, c, b]
+    return out
+
+
+def _ground(cid: int, built: Built, track: Track, scene: Scene) -> None:
+    """The verge: one large textured quad under everything."""
+    margin = (scene.arena.margin if scene.arena else 0.5) + 3.0
+    x0, y0, x1, y1 = track.bounds(margin)
+    vertices = [[x0, y0, Z_VERGE], [x1, y0, Z_VERGE], [x1, y1, Z_VERGE], [x0, y1, Z_VERGE]]
+    uvs = [
+        [x0 / UV_TILE, y0 / UV_TILE],
+        [x1 / UV_TILE, y0 / UV_TILE],
+        [x1 / UV_TILE, y1 / UV_TILE],
+        [x0 / UV_TILE, y1 / UV_TILE],
+    ]
+    _visual(cid, built, "verge", (vertices, [0, 1, 2, 0, 2, 3], uvs))
+
+
+def _visual(cid: int, built: Built, surface: str, mesh: Mesh) -> None:
+    vertices, indices, uvs = mesh
+    if not indices:
+        return
+    normals = [[0.0, 0.0, 1.0]] * len(vertices)
+    vis = p.createVisualShape(
+        p.GEOM_MESH, vertices=vertices, indices=indices, uvs=uvs, normals=normals, physicsClientId=cid
+    )
+    body = p.createMultiBody(0, -1, vis, [0, 0, 0], physicsClientId=cid)
+    built.surfaces[surface].append(body)
+
+
+def _box(
+    cid: int, built: Built, surface: str, pose: tuple[float, float, float], half: tuple[float, float, float]
+) -> None:
+    """A static box standing on the ground at (x, y) with yaw ``pose[2]``."""
+    x, y, yaw = pose
+    col = p.createCollisionShape(p.GEOM_BOX, halfExtents=half, physicsClientId=cid)
+    vis = p.createVisualShape(p.GEOM_BOX, halfExtents=half, physicsClientId=cid)
+    orn = p.getQuaternionFromEuler([0.0, 0.0, yaw])
+    body = p.createMultiBody(0, col, vis, [x, y, half[2]], orn, physicsClientId=cid)
+    built.surfaces[surface].append(body)
+    built.collidable.append(body)
+
+
+def _cylinder(cid: int, built: Built, xy: tuple[float, float], radius: float, height: float) -> None:
+    col = p.createCollisionShape(p.GEOM_CYLINDER, radius=radius, height=height, physicsClientId=cid)
+    vis = p.createVisualShape(p.GEOM_CYLINDER, radius=radius, length=height, physicsClientId=cid)
+    body = p.createMultiBody(0, col, vis, [xy[0], xy[1], height / 2], physicsClientId=cid)
+    built.surfaces["objects"].append(body)
+    built.collidable.append(body)
+
+
+def _arena(cid: int, built: Built, track: Track, scene: Scene) -> None:
+    """Four walls on a rectangle ``arena.margin`` outside the road's bounding box."""
+    arena = scene.arena
+    assert arena is not None
+    x0, y0, x1, y1 = track.bounds(arena.margin)
+    t, hz = arena.thickness / 2, arena.height / 2
+    cx, cy = (x0 + x1) / 2, (y0 + y1) / 2
+    hx, hy = (x1 - x0) / 2 + 2 * t, (y1 - y0) / 2 + 2 * t
+    for pose, half in (
+        ((cx, y0 - t, 0.0), (hx, t, hz)),
+        ((cx, y1 + t, 0.0), (hx, t, hz)),
+        ((x0 - t, cy, 0.0), (t, hy, hz)),
+        ((x1 + t, cy, 0.0), (t, hy, hz)),
+    ):
+        _box(cid, built, "arena", pose, half)
+
+
+def wall_segments(scene: Scene) -> list[tuple[tuple[float, float], tuple[float, float]]]:
+    """The walls across the road as 2-D line segments (for distance measurements)."""
+    out = []
+    for wall in scene.walls:
+        x, y, h = scene.track.point_at(wall.s)
+        half = scene.track.lane_width + wall.extend
+        nx, ny = -math.sin(h), math.cos(h)
+        out.append(((x - half * nx, y - half * ny), (x + half * nx, y + half * ny)))
+    return out

@@ -1,0 +1,214 @@
+"""The simulated world: a headless pybullet scene with the robot, its camera and the per-frame AEF.
+
+The robot is driven kinematically: each control step (1 / ``camera.rate_hz`` s) integrates the
+differential drive in 1/240 s substeps from the wheel speeds that :func:`imitcli.mixing.mix`
+gives, then sets the base pose. That is exact and deterministic; pybullet is used for rendering
+and for collision queries (closest points between the robot and walls, obstacles and objects).
+"""
+
+from __future__ import annotations
+
+import math
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import pybullet as p
+
+from imitcli.config import CameraConfig
+from imitcli.errors import SceneError
+from imitcli.sim.aef import FrameErrors, LaneAreas
+from imitcli.sim.ahead import obstacles_near, wall_gap
+from imitcli.sim.appearance import apply_condition
+from imitcli.sim.build import build_scene
+from imitcli.sim.camera import Camera
+from imitcli.sim.robot import LENGTH, Pose, integrate, wheel_speeds, write_urdf
+from imitcli.sim.scene import Condition, Scene
+from imitcli.sim.scene_file import load_scene
+from imitcli.sim.track import Track, wrap_angle
+
+TARGET_RANGE_M = 3.0  # obstacle and wall distances are clipped here ("nothing ahead")
+
+
+class SimWorld:
+    """One scene in its own pybullet client, with the robot, camera, AEF and ground-truth targets."""
+
+    TARGET_NAMES = (
+        "lateral_offset",  # m from the right-lane centre, positive left, clipped to [-1, 1]
+        "heading_error",  # rad, robot yaw minus track heading, clipped to [-pi/2, pi/2]
+        "curvature_ahead",  # 1/m, mean centreline curvature over the next 0.5 m, clipped to [-3, 3]
+        "obstacle_distance",  # m of free road to the nearest obstacle ahead, clipped to [0, 3]
+        "obstacle_side",  # -1 that obstacle is in the right lane, +1 in the left, 0 none within 3 m
+        "wall_distance",  # m of free road to the next wall ahead, clipped to [0, 3]
+    )
+
+    def __init__(
+        self,
+        scene: Scene | str | Path,
+        camera_cfg: CameraConfig | None = None,
+        condition: str = "noon",
+        seed: int = 0,
+    ) -> None:
+        self.scene = scene if isinstance(scene, Scene) else load_scene(scene)
+        self.cfg = camera_cfg or CameraConfig()
+        self.seed = seed
+        self.rng = np.random.default_rng(seed)
+        self.dt = 1.0 / self.cfg.rate_hz
+        self.cid = p.connect(p.DIRECT)
+        self._tmp = tempfile.TemporaryDirectory(prefix="imitcli_sim_")
+        folder = Path(self._tmp.name)
+        self.built = build_scene(self.cid, self.scene, folder)
+        self.robot = p.loadURDF(str(write_urdf(folder, self.cfg.mount_height_m)), physicsClientId=self.cid)
+        self.camera = Camera(self.cid, self.cfg)
+        self.lanes = LaneAreas(self.scene.track)
+        self.condition_name = ""
+        self._condition = Condition()
+        self.set_condition(condition)
+        self._pose = Pose(0.0, 0.0, 0.0)
+        self.t = 0.0
+        self.frame_index = 0
+        self.speed = 0.0
+        self.reset()
+
+    # ---------------------------------------------------------------------------- state
+    @property
+    def track(self) -> Track:
+        """The track geometry (projection, lanes, curvature)."""
+        return self.scene.track
+
+    @property
+    def pose(self) -> Pose:
+        """Ground-truth pose of the robot."""
+        return self._pose
+
+    @property
+    def condition(self) -> Condition:
+        """The active condition."""
+        return self._condition
+
+    def start_pose(self, start: int = 0) -> Pose:
+        """World pose of the scene's start pose number ``start``."""
+        if not 0 <= start < len(self.scene.starts):
+            raise SceneError(
+                f"{self.scene.path}: starts: start pose {start} does not exist; "
+                f"the scene has {len(self.scene.starts)} (scene.start=0..{len(self.scene.starts) - 1})"
+            )
+        st = self.scene.starts[start]
+        x, y, h = self.track.point_at(st.s, -0.5 * self.track.lane_width + st.offset)
+        return Pose(x, y, wrap_angle(h + math.radians(st.heading_deg)))
+
+    def set_condition(self, name: str) -> None:
+        """Switch lighting, sky and surface colours/textures to the named condition."""
+        self._condition = self.scene.condition(name)
+        self.condition_name = name
+        apply_condition(self.cid, self.built, self.scene, self._condition)
+
+    def _place(self, pose: Pose) -> None:
+        orn = p.getQuaternionFromEuler([0.0, 0.0, pose.yaw])
+        p.resetBasePositionAndOrientation(self.robot, [pose.x, pose.y, 0.0], orn, physicsClientId=self.cid)
+        self._pose = pose
+
+    # ------------------------------------------------------------------------- stepping
+    def reset(self, pose: Pose | None = None, start: int = 0) -> np.ndarray:
+        """Put the robot at ``pose`` (or the scene's start pose ``start``) and return its frame."""
+        self._place(pose if pose is not None else self.start_pose(start))
+        self.t = 0.0
+        self.frame_index = 0
+        self.speed = 0.0
+        return self.render()
+
+    def step(self, steer: float, throttle: float, render: bool = True) -> np.ndarray | None:
+        """Apply (steer, throttle) for one control step; return the new frame (None if not rendered)."""
+        v_left, v_right = wheel_speeds(float(steer), float(throttle))
+        self._place(integrate(self._pose, v_left, v_right, self.dt))
+        self.speed = 0.5 * (v_left + v_right)
+        self.t += self.dt
+        self.frame_index += 1
+        return self.render() if render else None
+
+    def render(self) -> np.ndarray:
+        """The camera frame of the current state, RGB uint8 (height, width, 3)."""
+        return self.camera.render(self._pose, self._condition)
+
+    # ------------------------------------------------------------------------ measures
+    def collision(self) -> bool:
+        """Whether the robot touches a wall, an obstacle or a roadside object."""
+        for body in self.built.collidable:
+            if p.getClosestPoints(self.robot, body, 0.0, physicsClientId=self.cid):
+                return True
+        return False
+
+    def errors(self) -> FrameErrors:
+        """The AEF components (Eq. 1) of the current state."""
+        x2, x3 = self.lanes.fractions(self._pose)
+        return FrameErrors(collision=1.0 if self.collision() else 0.0, other_lane=x2, offroad=x3)
+
+    def scene_targets(self) -> np.ndarray:
+        """Ground-truth scene quantities (see TARGET_NAMES) for pretraining perception, float32."""
+        tp = self.track.project(self._pose.x, self._pose.y)
+        lateral = tp.lateral + 0.5 * self.track.lane_width
+        heading = wrap_angle(self._pose.yaw - tp.heading)
+        curv = (
+            self.track.mean_curvature(tp.s, tp.s + 0.5)
+            if self.track.closed or tp.s < self.track.length
+            else 0.0
+        )
+        dist, side = TARGET_RANGE_M, 0.0
+        for near in obstacles_near(self.scene, tp.s):
+            gap = max(near.gap, 0.0)
+            if near.behind < 0.0 and gap < dist:
+                dist, side = gap, (-1.0 if near.obstacle.lane == "right" else 1.0)
+        wall = min(wall_gap(self.scene, tp.s), TARGET_RANGE_M)
+        values = [
+            np.clip(lateral, -1.0, 1.0),
+            np.clip(heading, -math.pi / 2, math.pi / 2),
+            np.clip(curv, -3.0, 3.0),
+            np.clip(dist, 0.0, TARGET_RANGE_M),
+            side,
+            np.clip(wall, 0.0, TARGET_RANGE_M),
+        ]
+        return np.asarray(values, dtype=np.float32)
+
+    def random_pose(
+        self,
+        rng: np.random.Generator | None = None,
+        lateral_sigma: float = 0.08,
+        heading_sigma: float = 0.25,
+        tries: int = 100,
+    ) -> Pose:
+        """A collision-free pose along the track near the right-lane centre, perturbed by Gaussians.
+
+        The lateral offset is kept on the road; on an open track the pose stays clear of the
+        ends. The robot is left where it was (the pose is only returned).
+        """
+        rng = rng if rng is not None else self.rng
+        old = self._pose
+        w = self.track.lane_width
+        lo, hi = (0.0, self.track.length) if self.track.closed else (LENGTH, self.track.length - 2 * LENGTH)
+        try:
+            for _ in range(tries):
+                s = float(rng.uniform(lo, hi))
+                lateral = float(np.clip(-0.5 * w + rng.normal(0.0, lateral_sigma), -w, w))
+                x, y, h = self.track.point_at(s, lateral)
+                pose = Pose(x, y, wrap_angle(h + float(rng.normal(0.0, heading_sigma))))
+                self._place(pose)
+                if not self.collision():
+                    return pose
+        finally:
+            self._place(old)
+        raise SceneError(
+            f"{self.scene.path}: no collision-free pose found in {tries} tries; is the road blocked?"
+        )
+
+    def close(self) -> None:
+        """Disconnect the pybullet client and delete the temporary URDF and textures."""
+        if self.cid >= 0:
+            p.disconnect(physicsClientId=self.cid)
+            self.cid = -1
+            self._tmp.cleanup()
+
+    def __enter__(self) -> SimWorld:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
