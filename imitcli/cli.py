@@ -41,6 +41,14 @@ def drive(overrides: list[str] = OVERRIDES) -> None:
     _guard(lambda: hydra_app.run("drive", overrides or []))
 
 
+@app.command(context_settings=HYDRA)
+def train(overrides: list[str] = OVERRIDES) -> None:
+    """Run DAgger (Algorithm 1) and log AEF per iteration; `train resume=RUN_DIR` continues a run."""
+    from imitcli import hydra_app
+
+    _guard(lambda: hydra_app.train(overrides or []))
+
+
 def main() -> None:
     """Entry point for `python -m imitcli`."""
     app()

@@ -120,6 +120,27 @@ class DriveApp:
     drive: DriveConfig = spec(factory=DriveConfig)
 
 
+# ------------------------------------------------------------------------------------------ DAgger
+@dataclass
+class DaggerConfig:
+    """Algorithm 1: iterations, frames, beta schedule, mixing mode and evaluation."""
+
+    iterations: int = spec(15, low=1, high=1000, doc="N, the number of DAgger iterations")
+    frames: int = spec(300, low=1, doc="f, frames sampled per iteration with pi_mix")
+    beta0: float = spec(0.7, low=0.0, high=1.0, open_low=True, open_high=True, doc="beta = beta0^(i-1)")
+    schedule: str = spec("exponential", choices=("exponential", "linear", "constant"), doc="beta schedule")
+    mixing: str = spec("blend", choices=("blend", "sample", "gated"), doc="how pi_mix mixes the actions")
+    gate_lateral_m: float = spec(0.15, low=0.0, open_low=True, doc="gated: lateral offset envelope")
+    gate_heading_deg: float = spec(35.0, low=0.0, high=180.0, open_low=True, doc="gated: heading envelope")
+    eval_episodes: int = spec(3, low=1, doc="E, evaluation episodes per iteration (fixed start poses)")
+    eval_frames: int = spec(200, low=1, doc="frames of each evaluation episode")
+    throttle: str = spec("agent", choices=("agent", "constant"), doc="executed throttle source")
+    constant_throttle: float = spec(0.6, low=0.0, high=1.0, doc="the throttle when throttle=constant")
+    keep_frames: bool = spec(False, doc="store the RGB frames in the dataset too")
+    start_lateral_m: float = spec(0.08, low=0.0, high=1.0, doc="sigma of the start poses' lateral offset")
+    start_heading_deg: float = spec(10.0, low=0.0, high=90.0, doc="sigma of the start poses' heading")
+
+
 # ---------------------------------------------------- perception and learning module (issue 3)
 MOBILENET_MEAN_STD = [0.5, 0.5, 0.5]
 
@@ -240,7 +261,31 @@ class DescribeApp:
 # ------------------------------------------------------------- end of perception and learning module
 
 
-SCHEMAS: dict[str, type] = {"drive": DriveApp, "pretrain": PretrainApp, "describe": DescribeApp}
+# ------------------------------------------------------------------------------------------- train
+@dataclass
+class TrainApp:
+    """Top-level config of `imitcli train` (and of every job of `imitcli sweep`)."""
+
+    seed: int = spec(0, low=0, doc="seed of every random choice of the run")
+    run_name: str = spec("train", doc="name prefix of the run directory")
+    resume: str | None = spec(None, doc="a run directory to continue from its last completed iteration")
+    threads: int = spec(0, low=0, doc="torch threads per run; 0 = torch's default")
+    scene: SceneConfig = spec(factory=SceneConfig)
+    camera: CameraConfig = spec(factory=CameraConfig)
+    expert: ExpertConfig = spec(factory=ExpertConfig)
+    backbone: BackboneConfig = spec(factory=BackboneConfig)
+    pooling: PoolingConfig = spec(factory=PoolingConfig)
+    head: HeadConfig = spec(factory=HeadConfig)
+    perception: PerceptionConfig = spec(factory=PerceptionConfig)
+    dagger: DaggerConfig = spec(factory=DaggerConfig)
+
+
+SCHEMAS: dict[str, type] = {
+    "drive": DriveApp,
+    "pretrain": PretrainApp,
+    "describe": DescribeApp,
+    "train": TrainApp,
+}
 
 
 # -------------------------------------------------------------------------------------- validation

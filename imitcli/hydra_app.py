@@ -15,6 +15,7 @@ from typing import Any
 
 import hydra
 from hydra.core.hydra_config import HydraConfig
+from hydra.types import RunMode
 from omegaconf import DictConfig
 
 from imitcli.config import SCHEMAS, compose, validate
@@ -29,12 +30,15 @@ def output_dir() -> Path:
     return Path(HydraConfig.get().runtime.output_dir)
 
 
-def _guarded(command: str, body: Callable[[Any, Path], None], cfg: DictConfig) -> None:
+def _guarded(command: str, body: Callable[..., Any], cfg: DictConfig) -> None:
     try:
         body(validate(cfg, SCHEMAS[command]), output_dir())
     except UserError as exc:
         # Hydra would print a stack trace for an exception; a user mistake gets one line.
         print(f"error: {exc}", file=sys.stderr)
+        if HydraConfig.get().mode == RunMode.MULTIRUN:
+            # SystemExit would end the whole sweep; the run is marked failed and `sweep` reports it.
+            return
         raise SystemExit(exc.exit_code) from None
 
 
@@ -46,7 +50,15 @@ def drive_app(cfg: DictConfig) -> None:
     _guarded("drive", run_drive, cfg)
 
 
-APPS: dict[str, Callable[[], Any]] = {"drive": drive_app}
+@hydra.main(config_path=CONF, config_name="train", version_base="1.3")
+def train_app(cfg: DictConfig) -> None:
+    """`imitcli train` and every job of `imitcli sweep`: one DAgger run."""
+    from imitcli.training import train_run
+
+    _guarded("train", train_run, cfg)
+
+
+APPS: dict[str, Callable[[], Any]] = {"drive": drive_app, "train": train_app}
 
 
 _VALUED_FLAGS = {"--cfg", "-c", "--package", "-p", "--config-dir", "-cd", "--info", "-i"}
@@ -84,3 +96,17 @@ def run_app(command: str, args: list[str], multirun: bool = False) -> None:
         APPS[command]()
     finally:
         sys.argv = argv
+
+
+def train(args: list[str]) -> None:
+    """`imitcli train [overrides]`, or `imitcli train resume=DIR` to continue a run where it stopped."""
+    _, overrides = split_flags(args)
+    resume = [o.split("=", 1)[1] for o in overrides if o.startswith("resume=")]
+    if not resume:
+        run("train", args)
+        return
+    from imitcli.training import resume_config, train_run
+
+    run_dir = Path(resume[0])
+    cfg = validate(resume_config(run_dir), SCHEMAS["train"])
+    train_run(cfg, run_dir)

@@ -1,0 +1,15 @@
+# Algorithm 1 of the paper: beta = beta0^(i-1), the expert labels every visited frame.
+iterations: 15
+frames: 300
+beta0: 0.7
+schedule: exponential   # exponential | linear | constant
+mixing: blend           # blend | sample | gated
+gate_lateral_m: 0.15
+gate_heading_deg: 35.0
+eval_episodes: 3
+eval_frames: 200
+throttle: agent         # agent (the safety head) | constant (the paper's simulation)
+constant_throttle: 0.6
+keep_frames: false
+start_lateral_m: 0.08
+start_heading_deg: 10.0

@@ -1,0 +1,192 @@
+"""Algorithm 1 of the paper: the DAgger variant with beta = beta0 ** (i - 1).
+
+Read it beside the paper::
+
+    D <- {}
+    pi_1 <- any policy                         (untrained heads, saved as pi_0)
+    for i = 1 .. N:
+        beta   = beta0 ** (i - 1)
+        pi_mix = beta * pi_expert + (1 - beta) * pi_i
+        sample f frames by driving with pi_mix  (the expert labels every visited frame)
+        D      = D  union  D_i
+        train pi_{i+1} on D                     (warm start; saved as pi_<i>)
+    return pi_N
+
+After each retraining the pure agent (beta = 0) drives E evaluation episodes from fixed start poses
+that training never uses; their AEF (Eq. 1 and Eq. 2) is the iteration's score, and the expert's
+own AEF from the same start poses is the floor. Every random choice of iteration i comes from a
+generator seeded by (seed, i), so a resumed run repeats an uninterrupted one exactly.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from imitcli.mixed_policy import Envelope, Mixer, beta_schedule
+from imitcli.rollout import ExpertLike, Learner, Rollout, rollout
+from imitcli.sim import Pose, SimWorld
+
+# Stream names of the per-iteration generators: distinct streams for distinct uses.
+_START, _MIX, _TRAIN, _EVAL = 1, 2, 3, 4
+
+
+def rng_for(seed: int, *stream: int) -> np.random.Generator:
+    """A generator for one use in one iteration, independent of everything run before it."""
+    return np.random.default_rng([seed, *stream])
+
+
+class Trainable(Learner, Protocol):
+    """The agent as DAgger sees it: it acts, and its heads retrain on D."""
+
+    def fit(self, X: np.ndarray, steer: np.ndarray, throttle: np.ndarray, seed: int) -> None: ...
+
+
+class StartPoses(Protocol):
+    """Draws start poses along the track (``SimWorld.random_pose``)."""
+
+    def random_pose(self, rng: np.random.Generator) -> Pose: ...
+
+
+@dataclass
+class DaggerSettings:
+    """The numbers of Algorithm 1 and its evaluation (from ``conf/dagger``)."""
+
+    iterations: int  # N
+    frames: int  # f
+    beta0: float
+    schedule: str = "exponential"
+    mixing: str = "blend"
+    envelope: Envelope | None = None
+    eval_episodes: int = 3  # E
+    eval_frames: int = 200
+    constant_throttle: float | None = None
+    keep_frames: bool = False
+
+
+@dataclass
+class Dataset:
+    """D: the aggregated hypervectors and expert labels, one block per iteration."""
+
+    blocks: list[Rollout] = field(default_factory=list)
+
+    def add(self, D_i: Rollout) -> None:
+        """D = D union D_i."""
+        self.blocks.append(D_i)
+
+    def __len__(self) -> int:
+        return sum(b.n for b in self.blocks)
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(X, steer, throttle) of all of D, ready for training."""
+        X = np.concatenate([b.hypervectors for b in self.blocks])
+        labels = np.concatenate([b.expert for b in self.blocks])
+        return X, labels[:, 0].astype(np.float32), labels[:, 1].astype(np.float32)
+
+
+@dataclass
+class Evaluation:
+    """The pure agent's (or the expert's) episodes from the fixed evaluation start poses."""
+
+    episodes: list[Rollout]
+
+    def aef(self) -> float:
+        """Mean Eq. 1 AEF over the episodes."""
+        return float(np.mean([e.aef() for e in self.episodes]))
+
+    def components(self) -> np.ndarray:
+        """Mean x1, x2, x3 over the episodes."""
+        return np.mean([e.aef_components() for e in self.episodes], axis=0)
+
+    def aef_steer(self) -> float:
+        """Mean Eq. 2 steering gap over the episodes."""
+        return float(np.mean([e.aef_steer() for e in self.episodes]))
+
+
+@dataclass
+class IterationResult:
+    """What iteration i produced, handed to the caller to log and save."""
+
+    i: int
+    beta: float
+    D_i: Rollout
+    frames_total: int
+    train_seconds: float
+    evaluation: Evaluation
+
+
+def evaluation_poses(poses: StartPoses, seed: int, episodes: int) -> list[Pose]:
+    """The fixed evaluation start poses: their own stream, never used by training."""
+    rng = rng_for(seed, _EVAL)
+    return [poses.random_pose(rng) for _ in range(episodes)]
+
+
+def evaluate(
+    world: SimWorld,
+    expert: ExpertLike,
+    learner: Learner | None,
+    starts: list[Pose],
+    settings: DaggerSettings,
+) -> Evaluation:
+    """Drive one episode per start pose with the pure agent (beta = 0), or the expert if no agent."""
+    beta = 1.0 if learner is None else 0.0
+    episodes = [
+        rollout(
+            world,
+            expert,
+            learner,
+            Mixer("blend", beta, rng_for(0, _EVAL)),
+            settings.eval_frames,
+            start,
+            constant_throttle=settings.constant_throttle,
+        )
+        for start in starts
+    ]
+    return Evaluation(episodes)
+
+
+def dagger(
+    settings: DaggerSettings,
+    seed: int,
+    world: SimWorld,
+    poses: StartPoses,
+    expert: ExpertLike,
+    agent: Trainable,
+    D: Dataset,
+    first: int = 1,
+    on_iteration: Callable[[IterationResult], None] | None = None,
+) -> Dataset:
+    """Run iterations ``first`` .. N of Algorithm 1 and return the aggregated dataset D.
+
+    ``D`` and ``agent`` hold the state after iteration ``first - 1`` (empty and untrained for a new
+    run; loaded from the run directory on resume). ``on_iteration`` saves each result before the
+    next iteration starts.
+    """
+    beta_of = beta_schedule(settings.schedule, settings.beta0)
+    eval_starts = evaluation_poses(poses, seed, settings.eval_episodes)
+    for i in range(first, settings.iterations + 1):
+        beta = beta_of(i)
+        pi_mix = Mixer(settings.mixing, beta, rng_for(seed, i, _MIX), settings.envelope)
+        start = poses.random_pose(rng_for(seed, i, _START))
+        D_i = rollout(
+            world,
+            expert,
+            agent,
+            pi_mix,
+            settings.frames,
+            start,
+            constant_throttle=settings.constant_throttle,
+            keep_frames=settings.keep_frames,
+        )
+        D.add(D_i)
+        t0 = time.perf_counter()
+        agent.fit(*D.arrays(), seed=int(rng_for(seed, i, _TRAIN).integers(2**31)))
+        train_seconds = time.perf_counter() - t0
+        evaluation = evaluate(world, expert, agent, eval_starts, settings)
+        if on_iteration is not None:
+            on_iteration(IterationResult(i, beta, D_i, len(D), train_seconds, evaluation))
+    return D

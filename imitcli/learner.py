@@ -1,0 +1,139 @@
+"""The parts of a simulated DAgger run, built from its config: world, expert, agent, plots.
+
+:class:`OnlineAgent` adapts the :class:`imitcli.policy.Agent` (frozen perception + heads) to what
+Algorithm 1 needs: a hypervector per frame, an action per hypervector, and retraining of the
+heads on D. The CNN runs once per visited frame; retraining never re-runs it.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from imitcli.mixed_policy import Action
+from imitcli.perception import parameter_counts
+from imitcli.plots import plot_aef, plot_head_images
+from imitcli.policy import Agent, Heads, head_weight_image, train_heads
+from imitcli.sim import Autopilot, Pose, SimWorld, load_scene
+from imitcli.sim.topdown import plot_trajectories
+
+
+class OnlineAgent:
+    """The learner of Algorithm 1: a frozen perception and two heads retrained on D."""
+
+    def __init__(self, agent: Agent, max_iter: int | None = None) -> None:
+        self.agent = agent
+        self.max_iter = max_iter
+        self.initial_heads = {k: v.clone() for k, v in agent.heads.state_dict().items()}
+
+    def hypervector(self, frame: np.ndarray) -> np.ndarray:
+        """One frame -> its hypervector (D,)."""
+        return self.agent.features(frame[None])[0]
+
+    def act_hypervector(self, h: np.ndarray) -> Action:
+        """A hypervector -> (steer, throttle) of the current heads."""
+        s, t = self.agent.act_hypervectors(h[None])
+        return float(s[0]), float(t[0])
+
+    def fit(self, X: np.ndarray, steer: np.ndarray, throttle: np.ndarray, seed: int) -> None:
+        """Retrain both heads on all of D, warm-starting from the current weights."""
+        train_heads(self.agent.heads, X, steer, throttle, seed=seed, max_iter=self.max_iter)
+
+    def save(self, path: Path) -> None:
+        """Write the current policy (self-contained: perception + heads + manifest)."""
+        self.agent.save(path)
+
+    def load_heads(self, path: Path) -> None:
+        """Continue from the heads of a saved policy (resume)."""
+        saved = Agent.load(path, expected=self.agent.manifest)
+        self.agent.heads.load_state_dict(saved.heads.state_dict())
+
+
+@dataclass
+class StartPoseSampler:
+    """Start poses along the track with the config's perturbation (``dagger.start_*``)."""
+
+    world: SimWorld
+    lateral_sigma: float
+    heading_sigma: float
+
+    def random_pose(self, rng: np.random.Generator) -> Pose:
+        """A collision-free perturbed pose near the right-lane centre."""
+        return self.world.random_pose(rng, self.lateral_sigma, self.heading_sigma)
+
+
+@dataclass
+class Parts:
+    """Everything a simulated run needs, and what it reports about itself."""
+
+    world: SimWorld
+    expert: Autopilot
+    agent: OnlineAgent
+    poses: StartPoseSampler
+    describe: dict[str, Any] = field(default_factory=dict)
+
+    def plot(self, run: Any, rows: list[dict[str, Any]], expert_eval: Any, starts: list[Any], settings: Any) -> None:
+        """aef.png, trajectories.png and head_weights.png of the run."""
+        from imitcli.dagger import evaluate
+
+        plots = run.plots_dir()
+        if rows:
+            plot_aef(rows, plots / "aef.png", f"{self.world.scene.name}: evaluation AEF per iteration")
+        # Trajectories of a few policies from the first evaluation start pose.
+        current = {k: v.clone() for k, v in self.agent.agent.heads.state_dict().items()}
+        chosen = sorted({1, max(1, len(rows) // 2), len(rows)}) if rows else []
+        lines: list[tuple[str, np.ndarray]] = [("expert", expert_eval.episodes[0].poses[:, :2])]
+        for i in chosen:
+            self.agent.load_heads(run.policy_path(i))
+            ep = evaluate(self.world, self.expert, self.agent, starts[:1], settings).episodes[0]
+            lines.append((f"pi_{i} (AEF {ep.aef():.3f})", ep.poses[:, :2]))
+        self.agent.agent.heads.load_state_dict(current)
+        plot_trajectories(self.world.scene, lines, plots / "trajectories.png", "Evaluation trajectories")
+        before = Heads(self.agent.agent.heads.hypervector_size, self.agent.agent.heads.config)
+        before.load_state_dict(self.agent.initial_heads)
+        heads = self.agent.agent.heads
+        images = [
+            ("steering head, pi_0", head_weight_image(before, "steer")),
+            (f"steering head, pi_{len(rows)}", head_weight_image(heads, "steer")),
+            ("throttle head, pi_0", head_weight_image(before, "throttle")),
+            (f"throttle head, pi_{len(rows)}", head_weight_image(heads, "throttle")),
+        ]
+        plot_head_images(images, plots / "head_weights.png")
+
+
+def _hypervector_fps(agent: Agent, frame: np.ndarray, n: int = 20) -> float:
+    agent.features(frame[None])
+    t0 = time.perf_counter()
+    for _ in range(n):
+        agent.features(frame[None])
+    return n / (time.perf_counter() - t0)
+
+
+def build_parts(cfg: Any, out: Path) -> Parts:
+    """World, expert, agent (perception found or pretrained by content key) of a train config."""
+    from imitcli.perception import load_or_pretrain
+
+    if cfg.threads:
+        torch.set_num_threads(cfg.threads)
+    scene = load_scene(cfg.scene.name)
+    world = SimWorld(scene, cfg.camera, condition=cfg.scene.condition, seed=cfg.seed)
+    perception = load_or_pretrain(cfg)
+    heads = Heads(perception.hypervector_size, cfg.head, seed=cfg.seed)
+    frame = world.reset(start=cfg.scene.start)
+    agent = Agent(perception, heads, {"frame_shape": list(frame.shape[:2]), "scene": scene.name})
+    counts = parameter_counts(perception.trunk)
+    describe = {
+        "trainable_parameters": heads.trainable_parameters,
+        "conv_parameters": counts["parameters"],
+        "hypervector_size": perception.hypervector_size,
+        "hypervector_fps": round(_hypervector_fps(agent, frame), 1),
+        "perception_key": perception.key,
+    }
+    poses = StartPoseSampler(world, cfg.dagger.start_lateral_m, math.radians(cfg.dagger.start_heading_deg))
+    return Parts(world, Autopilot(cfg.expert), OnlineAgent(agent), poses, describe)

@@ -1,0 +1,144 @@
+"""Closed-loop episodes in the simulator: one frame -> hypervector -> actions -> mix -> step.
+
+A rollout records, for every visited frame, the hypervector, the expert's label, the agent's
+action, the executed command and the AEF components (Eq. 1) of the state the frame shows.
+Training rollouts, evaluation episodes and the expert's floor all go through :func:`rollout`.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import numpy as np
+
+from imitcli.mixed_policy import Action, Mixer
+from imitcli.sim import Pose, SimWorld
+
+
+class ExpertLike(Protocol):
+    """The Expert interface: any state -> (steer, throttle)."""
+
+    def act(self, world: Any) -> Action: ...
+
+
+class Learner(Protocol):
+    """The agent as a rollout sees it: a frozen feature map and the heads on top."""
+
+    def hypervector(self, frame: np.ndarray) -> np.ndarray: ...
+    def act_hypervector(self, h: np.ndarray) -> Action: ...
+
+
+@dataclass
+class Rollout:
+    """Everything one episode recorded, one row per frame."""
+
+    hypervectors: np.ndarray  # (f, D) float32; empty (f, 0) when no agent was asked
+    expert: np.ndarray  # (f, 2) the expert's (steer, throttle) label of each visited state
+    agent: np.ndarray  # (f, 2) the agent's action (zeros when no agent)
+    executed: np.ndarray  # (f, 2) the command that was sent
+    errors: np.ndarray  # (f, 3) x1 collision, x2 other lane, x3 off road
+    poses: np.ndarray  # (f, 3) x, y, yaw
+    expert_in_control: np.ndarray  # (f,) bool
+    seconds: float
+    takeovers: int = 0
+    frames: np.ndarray | None = None  # (f, H, W, 3) uint8 when kept
+
+    @property
+    def n(self) -> int:
+        """Number of frames."""
+        return int(self.expert.shape[0])
+
+    def aef(self) -> float:
+        """Eq. 1: mean over frames of x1 + x2 + x3."""
+        return float(self.errors.sum(axis=1).mean()) if self.n else 0.0
+
+    def aef_components(self) -> np.ndarray:
+        """Mean of x1, x2, x3 separately."""
+        return self.errors.mean(axis=0) if self.n else np.zeros(3)
+
+    def aef_steer(self) -> float:
+        """Eq. 2: mean |steer_agent - steer_expert| over the visited states."""
+        return float(np.abs(self.agent[:, 0] - self.expert[:, 0]).mean()) if self.n else 0.0
+
+    def fps(self) -> float:
+        """Frames per second of wall time."""
+        return self.n / self.seconds if self.seconds > 0 else 0.0
+
+
+def rollout(
+    world: SimWorld,
+    expert: ExpertLike,
+    learner: Learner | None,
+    mixer: Mixer,
+    frames: int,
+    start_pose: Pose | None,
+    constant_throttle: float | None = None,
+    keep_frames: bool = False,
+) -> Rollout:
+    """Drive ``frames`` control steps from ``start_pose`` with the mixed policy.
+
+    Args:
+        world: the simulator, reset here to ``start_pose``.
+        expert: labels every visited state.
+        learner: the agent; ``None`` for an expert-only episode (no CNN runs).
+        mixer: pi_mix of this iteration (beta and the mixing mode).
+        frames: f, the number of frames.
+        start_pose: where the episode starts.
+        constant_throttle: if set, the executed throttle is this constant (the paper's simulation
+            held speed constant); otherwise it comes from the mix of the safety heads.
+        keep_frames: keep the RGB frames in the result.
+    """
+    t0 = time.perf_counter()
+    frame = world.reset(pose=start_pose)
+    dim = 0
+    hyper: list[np.ndarray] = []
+    rows = np.zeros((frames, 12), dtype=np.float64)
+    control = np.zeros(frames, dtype=bool)
+    kept: list[np.ndarray] = []
+    for j in range(frames):
+        expert_action = expert.act(world)
+        if learner is not None:
+            h = learner.hypervector(frame)
+            hyper.append(h)
+            dim = h.shape[0]
+            agent_action = learner.act_hypervector(h)
+        else:
+            agent_action = (0.0, 0.0)
+        targets = world.scene_targets()
+        executed, in_control = mixer(expert_action, agent_action, float(targets[0]), float(targets[1]))
+        if constant_throttle is not None:
+            executed = (executed[0], constant_throttle)
+        pose, errors = world.pose, world.errors()
+        rows[j] = (
+            *expert_action,
+            *agent_action,
+            *executed,
+            errors.collision,
+            errors.other_lane,
+            errors.offroad,
+            pose.x,
+            pose.y,
+            pose.yaw,
+        )
+        control[j] = in_control
+        if keep_frames:
+            kept.append(frame)
+        last = j == frames - 1
+        next_frame = world.step(executed[0], executed[1], render=not last)
+        if next_frame is not None:
+            frame = next_frame
+    seconds = time.perf_counter() - t0
+    return Rollout(
+        hypervectors=np.stack(hyper).astype(np.float32) if hyper else np.zeros((frames, dim), np.float32),
+        expert=rows[:, 0:2].copy(),
+        agent=rows[:, 2:4].copy(),
+        executed=rows[:, 4:6].copy(),
+        errors=rows[:, 6:9].copy(),
+        poses=rows[:, 9:12].copy(),
+        expert_in_control=control,
+        seconds=seconds,
+        takeovers=mixer.takeovers,
+        frames=np.stack(kept) if kept else None,
+    )

@@ -1,0 +1,168 @@
+"""`imitcli train`: one DAgger run in its run directory, with progress, plots and resume.
+
+The algorithm itself is in :mod:`imitcli.dagger`; this module builds its parts from the config,
+saves every iteration atomically (dataset block, policy, metrics row, then status as the commit
+point), and picks up after the last completed iteration when the run directory already holds one.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from omegaconf import OmegaConf
+
+from imitcli.dagger import (
+    DaggerSettings,
+    Dataset,
+    Evaluation,
+    IterationResult,
+    dagger,
+    evaluate,
+    evaluation_poses,
+)
+from imitcli.errors import UserError
+from imitcli.mixed_policy import Envelope
+from imitcli.rollout import Rollout
+from imitcli.runs import DONE, FAILED, INTERRUPTED, RUNNING, RunDir, write_npz
+
+_BLOCK_KEYS = ("hypervectors", "expert", "agent", "executed", "errors", "poses", "expert_in_control")
+
+
+def dagger_settings(cfg: Any) -> DaggerSettings:
+    """The algorithm's numbers from the validated ``dagger`` config section."""
+    d = cfg.dagger
+    return DaggerSettings(
+        iterations=d.iterations,
+        frames=d.frames,
+        beta0=d.beta0,
+        schedule=d.schedule,
+        mixing=d.mixing,
+        envelope=Envelope(d.gate_lateral_m, math.radians(d.gate_heading_deg)),
+        eval_episodes=d.eval_episodes,
+        eval_frames=d.eval_frames,
+        constant_throttle=d.constant_throttle if d.throttle == "constant" else None,
+        keep_frames=d.keep_frames,
+    )
+
+
+def save_block(path: Path, D_i: Rollout) -> None:
+    """Write one iteration's block of D (hypervectors, labels, per-frame metadata)."""
+    arrays = {k: getattr(D_i, k) for k in _BLOCK_KEYS}
+    if D_i.frames is not None:
+        arrays["frames"] = D_i.frames
+    write_npz(path, **arrays)
+
+
+def load_block(path: Path) -> Rollout:
+    """Read a block written by :func:`save_block`."""
+    with np.load(path) as data:
+        fields = {k: data[k] for k in _BLOCK_KEYS}
+        frames = data["frames"] if "frames" in data.files else None
+    return Rollout(**fields, seconds=0.0, frames=frames)
+
+
+def metrics_row(result: IterationResult, expert: Evaluation) -> dict[str, Any]:
+    """One row of ``metrics.csv`` for iteration i."""
+    ev = result.evaluation
+    x1, x2, x3 = ev.components()
+    return {
+        "iteration": result.i,
+        "beta": result.beta,
+        "frames_total": result.frames_total,
+        "aef": ev.aef(),
+        "aef_collision": x1,
+        "aef_other_lane": x2,
+        "aef_offroad": x3,
+        "aef_steer": ev.aef_steer(),
+        "expert_aef": expert.aef(),
+        "train_aef": result.D_i.aef(),
+        "train_aef_steer": result.D_i.aef_steer(),
+        "takeovers": result.D_i.takeovers,
+        "train_seconds": result.train_seconds,
+        "rollout_fps": result.D_i.fps(),
+    }
+
+
+@dataclass
+class Progress:
+    """A rich line per iteration: beta, frames, AEF so far."""
+
+    total: int
+
+    def show(self, row: dict[str, Any]) -> None:
+        from rich.console import Console
+
+        Console(stderr=True).print(
+            f"[bold]iteration {row['iteration']}/{self.total}[/]  beta={float(row['beta']):.3f}  "
+            f"|D|={row['frames_total']}  AEF={float(row['aef']):.4f} "
+            f"(expert {float(row['expert_aef']):.4f})  Eq.2={float(row['aef_steer']):.3f}  "
+            f"train {float(row['train_seconds']):.2f}s  rollout {float(row['rollout_fps']):.0f} fps"
+        )
+
+
+def train_run(cfg: Any, out: Path) -> None:
+    """Run (or resume, or skip when done) the DAgger run of ``cfg`` in ``out``."""
+    from imitcli.learner import build_parts
+
+    run = RunDir(out)
+    if run.status().get("state") == DONE:
+        print(f"{out}: already done, skipped (delete status.json to run it again)")
+        return
+    first = run.last_completed() + 1
+    started = time.time()
+    run.set_status(RUNNING, last_completed=first - 1, pid=os.getpid())
+    try:
+        parts = build_parts(cfg, out)
+        _train(cfg, run, parts, first)
+    except KeyboardInterrupt:
+        run.set_status(INTERRUPTED, error="interrupted by the user (Ctrl-C); resume with train resume=DIR")
+        print(f"\ninterrupted; resume with: imitcli train resume={out}", file=sys.stderr)
+        raise SystemExit(130) from None
+    except UserError as exc:
+        run.set_status(FAILED, error=str(exc))
+        raise
+    except Exception as exc:
+        run.set_status(FAILED, error=f"{type(exc).__name__}: {exc}")
+        raise
+    run.set_status(DONE, wall_seconds=round(time.time() - started + run.status().get("wall_seconds", 0), 2))
+
+
+def _train(cfg: Any, run: RunDir, parts: Any, first: int) -> None:
+    settings = dagger_settings(cfg)
+    world, agent = parts.world, parts.agent
+    D = Dataset([load_block(run.dataset_path(i)) for i in range(1, first)])
+    if first > 1:
+        agent.load_heads(run.policy_path(first - 1))
+    else:
+        agent.save(run.policy_path(0))
+    rows: list[dict[str, Any]] = list(run.read_metrics()[: first - 1])
+    starts = evaluation_poses(parts.poses, cfg.seed, settings.eval_episodes)
+    expert_eval = evaluate(world, parts.expert, None, starts, settings)
+    progress = Progress(settings.iterations)
+    run.set_status(RUNNING, **parts.describe)
+
+    def on_iteration(result: IterationResult) -> None:
+        save_block(run.dataset_path(result.i), result.D_i)
+        agent.save(run.policy_path(result.i))
+        rows.append(metrics_row(result, expert_eval))
+        run.write_metrics(rows)
+        run.set_status(RUNNING, last_completed=result.i)
+        progress.show(rows[-1])
+
+    dagger(settings, cfg.seed, world, parts.poses, parts.expert, agent, D, first, on_iteration)
+    parts.plot(run, rows, expert_eval, starts, settings)
+
+
+def resume_config(run_dir: Path) -> Any:
+    """The saved config of a run directory, for `imitcli train resume=DIR`."""
+    path = RunDir(run_dir).config_path
+    if not path.exists():
+        raise UserError(f"resume={run_dir}: no run there ({path} is missing); pass a run directory")
+    return OmegaConf.load(path)

@@ -1,0 +1,98 @@
+"""Algorithm 1 on the real simulator: what the iterations execute, D's growth, evaluation floors."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from imitcli.config import BackboneConfig, CameraConfig, HeadConfig, PoolingConfig
+from imitcli.dagger import DaggerSettings, Dataset, IterationResult, dagger, rng_for
+from imitcli.learner import OnlineAgent, StartPoseSampler
+from imitcli.mixed_policy import Envelope, Mixer
+from imitcli.perception import build_perception
+from imitcli.policy import Agent, Heads
+from imitcli.rollout import rollout
+from imitcli.sim import Autopilot, SimWorld, load_scene
+
+F = 12  # frames per iteration
+
+
+@pytest.fixture(scope="module")
+def world():
+    camera = CameraConfig(width=32, height=32)
+    with SimWorld(load_scene("lane_keep"), camera, seed=0) as w:
+        yield w
+
+
+@pytest.fixture
+def agent() -> OnlineAgent:
+    perception = build_perception(BackboneConfig(input_size=32), PoolingConfig("avg"), seed=0)
+    heads = Heads(perception.hypervector_size, HeadConfig(max_iter=5), seed=0)
+    return OnlineAgent(Agent(perception, heads), max_iter=5)
+
+
+def _run(world, agent, mixing: str, iterations: int) -> tuple[Dataset, list[IterationResult]]:
+    settings = DaggerSettings(
+        iterations=iterations,
+        frames=F,
+        beta0=0.7,
+        mixing=mixing,
+        envelope=Envelope(0.15, 0.6),
+        eval_episodes=1,
+        eval_frames=5,
+    )
+    results: list[IterationResult] = []
+    poses = StartPoseSampler(world, 0.05, 0.1)
+    D = dagger(settings, 3, world, poses, Autopilot(), agent, Dataset(), 1, results.append)
+    return D, results
+
+
+def test_iteration_one_executes_exactly_the_expert_and_D_grows_by_f(world, agent) -> None:
+    D, results = _run(world, agent, "blend", iterations=3)
+    first = results[0].D_i
+    assert results[0].beta == 1.0
+    np.testing.assert_array_equal(first.executed, first.expert)
+    assert first.expert_in_control.all()
+    assert [r.frames_total for r in results] == [F, 2 * F, 3 * F]
+    assert len(D) == 3 * F
+    assert [round(r.beta, 6) for r in results] == [1.0, 0.7, 0.49]
+    X, steer, throttle = D.arrays()
+    assert X.shape == (3 * F, 1024) and steer.shape == throttle.shape == (3 * F,)
+
+
+def test_blend_executes_the_weighted_sum_in_closed_loop(world, agent) -> None:
+    _, results = _run(world, agent, "blend", iterations=2)
+    second = results[1].D_i
+    beta = results[1].beta
+    np.testing.assert_allclose(second.executed, beta * second.expert + (1 - beta) * second.agent, atol=1e-12)
+
+
+def test_sample_executes_either_the_expert_or_the_agent(world, agent) -> None:
+    _, results = _run(world, agent, "sample", iterations=2)
+    D_2 = results[1].D_i
+    chosen = np.where(D_2.expert_in_control[:, None], D_2.expert, D_2.agent)
+    np.testing.assert_array_equal(D_2.executed, chosen)
+    # the same coin flips as a Mixer with the iteration's own generator
+    mixer = Mixer("sample", results[1].beta, rng_for(3, 2, 2))
+    flips = [mixer((1.0, 1.0), (0.0, 0.0))[1] for _ in range(F)]
+    np.testing.assert_array_equal(D_2.expert_in_control, flips)
+
+
+def test_gated_hands_control_to_the_expert_outside_the_envelope(world, agent) -> None:
+    # An agent pushed off the road by a scripted hard-left steer: the expert must take over.
+    pose = world.random_pose(np.random.default_rng(0), 0.0, 0.0)
+    mixer = Mixer("gated", 0.5, np.random.default_rng(0), Envelope(0.1, 0.4))
+
+    class LeftPuller:
+        def hypervector(self, frame: np.ndarray) -> np.ndarray:
+            return np.zeros(1, np.float32)
+
+        def act_hypervector(self, h: np.ndarray) -> tuple[float, float]:
+            return (-1.0, 0.6)
+
+    ep = rollout(world, Autopilot(), LeftPuller(), mixer, 60, pose)
+    assert ep.takeovers >= 1
+    by_expert = ep.expert_in_control
+    np.testing.assert_array_equal(ep.executed[by_expert], ep.expert[by_expert])
+    np.testing.assert_array_equal(ep.executed[~by_expert], ep.agent[~by_expert])
+    assert ep.errors[:, 2].max() < 0.5  # the expert kept it mostly on the road
