@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import sys
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import typer
@@ -47,6 +48,28 @@ def train(overrides: list[str] = OVERRIDES) -> None:
     from imitcli import hydra_app
 
     _guard(lambda: hydra_app.train(overrides or []))
+
+
+@app.command(context_settings=HYDRA)
+def sweep(
+    overrides: list[str] = OVERRIDES,
+    resume: Path | None = typer.Option(None, help="re-run a sweep folder in place: done runs skipped"),
+) -> None:
+    """Hydra multirun of train over a grid (seed=0,1,2 +experiment=fig9_beta0), each point checked first."""
+    from imitcli import sweep as sweeps
+
+    _guard(lambda: sweeps.run_sweep(overrides or [], resume))
+
+
+@app.command()
+def report(
+    paths: list[Path] = typer.Argument(..., help="a sweep directory, or run directories"),
+    out: Path | None = typer.Option(None, help="where to write (default: <sweep dir>/report)"),
+) -> None:
+    """AEF curves with 95% bands over seeds, a summary table and the unfinished runs of a sweep."""
+    from imitcli import report as reports
+
+    print(_guard(lambda: reports.describe(reports.write_report(paths, out))))
 
 
 def main() -> None:

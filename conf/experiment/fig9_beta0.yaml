@@ -1,0 +1,16 @@
+# @package _global_
+# Figure 9 of the paper: the decay of the expert's share, beta = beta0^(i-1), for beta0 = 0.5, 0.7,
+# 0.95 on MobileNet v1 + average pooling + one dense layer per head, over 3 seeds:
+# `imitcli sweep +experiment=fig9_beta0`.
+defaults:
+  - override /backbone: mobilenet
+  - override /pooling: avg
+  - override /head: linear
+
+run_name: fig9_beta0
+
+hydra:
+  sweeper:
+    params:
+      dagger.beta0: 0.5,0.7,0.95
+      seed: 0,1,2

@@ -1,0 +1,64 @@
+"""The comparison figures of `imitcli report`: AEF per iteration, one line per variant, mean and
+95% band over seeds, with the expert's level drawn.
+
+Colours follow the variants' order in the sweep (the grid order), so the same variant has the same
+colour in the Eq. 1 and Eq. 2 figures, and a variant keeps its colour as long as the grid keeps it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+from matplotlib.ticker import MaxNLocator  # noqa: E402
+
+from imitcli.report import Run, curve  # noqa: E402
+from imitcli.runs import atomic_path  # noqa: E402
+
+YLABEL = {
+    "aef": "AEF, Eq. (1): collision + other lane + off road, per frame",
+    "aef_steer": "AEF, Eq. (2): |steer − expert steer|, per frame",
+}
+FLOOR_LABEL = {"aef": "expert (floor)", "aef_steer": "expert (0 by definition)"}
+
+
+def colours(variants: Sequence[str]) -> dict[str, str]:
+    """A fixed colour per variant, by its position in the grid (matplotlib's tab10 cycle)."""
+    return {v: f"C{i % 10}" for i, v in enumerate(variants)}
+
+
+def plot_metric(runs: Sequence[Run], variants: Sequence[str], metric: str, path: Path, title: str) -> None:
+    """Write one figure of ``metric`` per iteration for every variant of ``runs`` (finished runs only)."""
+    done = [r for r in runs if r.complete]
+    palette = colours(variants)
+    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    for variant in variants:
+        group = [r for r in done if r.variant == variant]
+        if not group:
+            continue
+        c = curve(group, metric)
+        x = c.index.to_numpy(dtype=float)
+        ax.plot(x, c["mean"], "o-", ms=3, lw=1.5, color=palette[variant], label=f"{variant} (n={len(group)})")
+        if len(group) > 1:
+            ax.fill_between(x, c["lo"], c["hi"], color=palette[variant], alpha=0.18, lw=0)
+    if done:
+        if metric == "aef":
+            floor = curve(done, "expert_aef")["mean"]
+            ax.plot(floor.index, floor, "--", color="k", lw=1.2, label=FLOOR_LABEL[metric])
+        else:
+            ax.axhline(0.0, ls="--", color="k", lw=1.2, label=FLOOR_LABEL[metric])
+    ax.set_xlabel("DAgger iteration i")
+    ax.set_ylabel(YLABEL[metric], fontsize=8)
+    ax.set_title(title, fontsize=9)
+    ax.set_ylim(bottom=0.0)
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="upper right")
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=100)
+    plt.close(fig)

@@ -1,0 +1,257 @@
+"""`imitcli sweep`: Hydra's multirun of the training app, with a preflight and a failure summary.
+
+The grid is Hydra's own: the overrides on the command line plus ``hydra.sweeper.params`` (set by the
+``conf/experiment/`` presets) are parsed with Hydra's override parser and expanded with
+:meth:`BasicSweeper.split_arguments`, and each point is composed with the config loader the
+launchers use. So every job is validated before the first one starts, and the run directory of
+each job is known in advance, which is how the outcome of each job is read back at the end.
+
+One job failing at run time does not stop the others: the training app marks its run failed in
+``status.json`` and returns; :func:`run_sweep` lists the failed runs and exits non-zero.
+"""
+
+from __future__ import annotations
+
+import copy
+import os
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from omegaconf import DictConfig, OmegaConf, open_dict
+
+from imitcli.config import SCHEMAS, validate
+from imitcli.errors import ConfigError, UserError
+from imitcli.paths import conf_dir
+from imitcli.runs import DONE, RunDir
+
+COMMAND = "train"
+BASIC_SWEEPER = "hydra._internal.core_plugins.basic_sweeper.BasicSweeper"
+
+
+class SweepFailed(UserError):
+    """Some jobs of a sweep did not finish; the message names how many and where they are."""
+
+    exit_code = 1
+
+
+@dataclass(frozen=True)
+class Job:
+    """One grid point: its job number, its overrides and the run directory Hydra will give it."""
+
+    num: int
+    overrides: tuple[str, ...]
+    run_dir: Path
+
+    @property
+    def label(self) -> str:
+        """The point as the user would type it."""
+        return " ".join(self.overrides) or "(defaults)"
+
+
+@dataclass(frozen=True)
+class SweepPlan:
+    """The expanded grid of a sweep and the exact overrides to hand to Hydra."""
+
+    sweep_dir: Path
+    jobs: tuple[Job, ...]
+    args: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """What a job left behind: the run's state (``done``, ``failed``, ...) and its error, if any."""
+
+    job: Job
+    state: str
+    error: str
+
+    @property
+    def ok(self) -> bool:
+        """Whether the run finished."""
+        return self.state == DONE
+
+
+# ----------------------------------------------------------------------------------------- preflight
+@contextmanager
+def _hydra() -> Iterator[Any]:
+    """Hydra initialised on the shipped configs; yields its ``Hydra`` object (config loader inside)."""
+    from hydra import initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+
+    with initialize_config_dir(config_dir=str(conf_dir()), version_base="1.3", job_name=COMMAND):
+        yield GlobalHydra.instance().hydra
+
+
+def _master(hydra: Any, overrides: list[str]) -> DictConfig:
+    from hydra.errors import HydraException
+    from hydra.types import RunMode
+
+    from imitcli.config import _hydra_message
+
+    try:
+        cfg = hydra.compose_config(COMMAND, overrides, run_mode=RunMode.MULTIRUN)
+    except HydraException as exc:
+        raise ConfigError(f"config error: {_hydra_message(exc)}") from None
+    assert isinstance(cfg, DictConfig)
+    return cfg
+
+
+def _grid(hydra: Any, master: DictConfig) -> list[list[str]]:
+    """The job overrides in launch order, expanded exactly as BasicSweeper.sweep does."""
+    from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+    from hydra.errors import HydraException
+
+    sweeper = master.hydra.sweeper
+    if sweeper.get("_target_") != BASIC_SWEEPER:
+        raise ConfigError(
+            f"config error: hydra/sweeper: only Hydra's basic sweeper is supported, not {sweeper._target_}"
+        )
+    params = sweeper.get("params") or {}
+    arguments = [f"{k}={v}" for k, v in params.items()]
+    arguments += list(OmegaConf.to_container(master.hydra.overrides.task, resolve=False))  # type: ignore[arg-type]
+    try:
+        parsed = OverridesParser.create(config_loader=hydra.config_loader).parse_overrides(arguments)
+        batches = BasicSweeper.split_arguments(parsed, sweeper.get("max_batch_size"))
+    except HydraException as exc:
+        raise ConfigError(f"config error: {str(exc).splitlines()[0]}") from None
+    return [list(job) for batch in batches for job in batch]
+
+
+def _job(hydra: Any, master: DictConfig, num: int, overrides: list[str], total: int) -> Job:
+    """Compose and validate one point the way a launcher does, and resolve its run directory."""
+    from hydra.core.hydra_config import HydraConfig
+    from hydra.errors import HydraException
+
+    from imitcli.config import _hydra_message
+
+    where = f"sweep point {num + 1} of {total} [{' '.join(overrides)}]"
+    try:
+        cfg = hydra.config_loader.load_sweep_config(master, overrides)
+    except HydraException as exc:
+        raise ConfigError(f"config error: {_hydra_message(exc)}; in {where}; nothing was launched") from None
+    with open_dict(cfg):
+        cfg.hydra.job.num = num
+        cfg.hydra.job.id = f"{cfg.hydra.job.name}_{num}"
+    # ${hydra:job.num} and ${hydra:job.override_dirname} resolve against the Hydra config singleton.
+    HydraConfig.instance().set_config(cfg)
+    run_dir = Path(str(cfg.hydra.sweep.dir)) / str(cfg.hydra.sweep.subdir)
+    task = copy.deepcopy(cfg)
+    with open_dict(task):
+        del task["hydra"]
+    try:
+        validate(task, SCHEMAS[COMMAND])
+    except ConfigError as exc:
+        raise ConfigError(f"{exc}; in {where}; nothing was launched") from None
+    return Job(num=num, overrides=tuple(overrides), run_dir=run_dir)
+
+
+def _quote(value: str) -> str:
+    return "'" + value.replace("\\", "\\\\").replace("'", "\\'") + "'"
+
+
+def plan(args: list[str]) -> SweepPlan:
+    """Expand and validate the whole grid of ``imitcli sweep args`` without starting anything.
+
+    The sweep directory is resolved once (``runs/sweep_<time>`` by default) and pinned in the
+    returned ``args``, so the jobs land where the plan says even when a second ticks over.
+
+    Raises:
+        ConfigError: one line naming the first invalid point; no directory has been created.
+    """
+    from hydra.core.hydra_config import HydraConfig
+
+    from imitcli.hydra_app import split_flags
+
+    flags, overrides = split_flags(args)
+    if flags:
+        raise ConfigError(f"config error: sweep takes overrides only, not {' '.join(flags)}")
+    saved = HydraConfig.instance().cfg
+    try:
+        with _hydra() as hydra:
+            master = _master(hydra, overrides)
+            sweep_dir = str(master.hydra.sweep.dir)
+            pinned = [o for o in overrides if not o.startswith("hydra.sweep.dir=")]
+            pinned.append(f"hydra.sweep.dir={_quote(sweep_dir)}")
+            master = _master(hydra, pinned)
+            points = _grid(hydra, master)
+            jobs = tuple(_job(hydra, master, i, p, len(points)) for i, p in enumerate(points))
+    finally:
+        HydraConfig.instance().cfg = saved  # type: ignore[assignment]
+    return SweepPlan(sweep_dir=Path(sweep_dir), jobs=jobs, args=tuple(pinned))
+
+
+# -------------------------------------------------------------------------------------------- run
+def outcome(job: Job) -> Outcome:
+    """Read back what ``job`` left in its run directory."""
+    if not job.run_dir.is_dir():
+        return Outcome(job, "missing", "the job never started (its run directory does not exist)")
+    status = RunDir(job.run_dir).status()
+    if not status:
+        return Outcome(job, "missing", "the job started but wrote no status.json")
+    return Outcome(job, str(status.get("state", "?")), str(status.get("error", "")))
+
+
+def launch(sweep: SweepPlan) -> list[Outcome]:
+    """Run the planned sweep through the training app's Hydra multirun and read every job's outcome."""
+    from imitcli import hydra_app
+
+    try:
+        hydra_app.run_app(COMMAND, list(sweep.args), multirun=True)
+    except SystemExit as exc:
+        # Hydra reports a job that raised (a bug, not a user mistake) and exits; the others have run.
+        if exc.code not in (0, None):
+            print(f"sweep: Hydra exited with status {exc.code}; reading the outcome of every job")
+    return [outcome(job) for job in sweep.jobs]
+
+
+def summary(outcomes: list[Outcome]) -> list[str]:
+    """Lines naming every job that did not finish, with its run directory and error."""
+    lines = []
+    for out in outcomes:
+        if not out.ok:
+            error = f": {out.error}" if out.error else ""
+            lines.append(f"  job {out.job.num} [{out.state}] {out.job.run_dir}{error}")
+    return lines
+
+
+def run_sweep(args: list[str], resume: Path | None = None) -> list[Outcome]:
+    """`imitcli sweep [overrides]`: preflight every grid point, launch them all, summarise.
+
+    With ``resume``, the sweep in that folder is started again with its own overrides (then
+    ``args``): finished runs are skipped, interrupted or failed ones continue.
+
+    Raises:
+        ConfigError: a grid point is invalid (nothing was launched).
+        SweepFailed: at least one job did not finish; the others did.
+    """
+    sweep = plan([*resume_args(resume), *args] if resume else args)
+    print(f"sweep: {len(sweep.jobs)} jobs validated -> {sweep.sweep_dir}", flush=True)
+    outcomes = launch(sweep)
+    done = sum(o.ok for o in outcomes)
+    print(f"sweep: {done} of {len(outcomes)} runs done in {sweep.sweep_dir}")
+    bad = summary(outcomes)
+    if bad:
+        print("\n".join(["sweep: runs that did not finish:", *bad]))
+        raise SweepFailed(
+            f"{len(bad)} of {len(outcomes)} runs did not finish (listed above); fix the cause and re-run "
+            f"the same command with hydra.sweep.dir={sweep.sweep_dir} to resume them"
+        )
+    return outcomes
+
+
+def resume_args(sweep_dir: Path) -> list[str]:
+    """The overrides a sweep was started with, read from its ``multirun.yaml``, to re-run it in place.
+
+    Raises:
+        UserError: ``sweep_dir`` is not a sweep directory.
+    """
+    path = sweep_dir / "multirun.yaml"
+    if not path.is_file():
+        raise UserError(f"{sweep_dir} is not a sweep directory (no multirun.yaml); pass the folder sweep made")
+    saved = OmegaConf.load(path).hydra.overrides
+    hydra_args = [o for o in saved.hydra if o != "hydra.mode=MULTIRUN" and not o.startswith("hydra.sweep.dir=")]
+    return [*saved.task, *hydra_args, f"hydra.sweep.dir={_quote(os.fspath(sweep_dir))}"]
