@@ -55,9 +55,16 @@ class LaneAreas:
         return _unit(other), _unit(1.0 - on_road)
 
 
+AREA_EPS = 1e-9  # fractions this close to 0 or 1 are floating-point noise of the polygon clipping
+
+
 def _unit(v: float) -> float:
-    """Clamp rounding noise to [0, 1]."""
-    return float(min(1.0, max(0.0, v)))
+    """Clamp to [0, 1], snapping rounding noise at either end."""
+    if v < AREA_EPS:
+        return 0.0
+    if v > 1.0 - AREA_EPS:
+        return 1.0
+    return float(v)
 
 
 def steer_aef(agent_steer: Sequence[float], expert_steer: Sequence[float]) -> float:
@@ -78,9 +85,7 @@ class EpisodeAEF:
     offroad_sum: float = 0.0
     steer_diffs: list[float] = field(default_factory=list)
 
-    def add(
-        self, errors: FrameErrors, agent_steer: float | None = None, expert_steer: float | None = None
-    ) -> None:
+    def add(self, errors: FrameErrors, agent_steer: float | None = None, expert_steer: float | None = None) -> None:
         """Add one frame; pass both steers to also accumulate Eq. 2."""
         self.frames += 1
         self.collision_sum += errors.collision

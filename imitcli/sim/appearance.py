@@ -27,6 +27,4 @@ def apply_condition(cid: int, built: Built, scene: Scene, cond: Condition) -> No
             if surface == "objects" and surface not in cond.colours:
                 # Roadside objects carry their own colour in the scene file.
                 colour = scene.objects[i].colour
-            p.changeVisualShape(
-                body, -1, rgbaColor=[*colour, 1.0], textureUniqueId=texture, physicsClientId=cid
-            )
+            p.changeVisualShape(body, -1, rgbaColor=[*colour, 1.0], textureUniqueId=texture, physicsClientId=cid)

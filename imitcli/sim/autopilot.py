@@ -99,9 +99,7 @@ class Autopilot:
         """Pure pursuit towards the reference path ``lookahead_m`` ahead of the robot."""
         look = self.cfg.lookahead_m
         s_target = s + look
-        tx, ty, _ = scene.track.point_at(
-            s_target, self.reference_lateral(scene, scene.track.wrap_s(s_target))
-        )
+        tx, ty, _ = scene.track.point_at(s_target, self.reference_lateral(scene, scene.track.wrap_s(s_target)))
         dx, dy = tx - pose.x, ty - pose.y
         c, si = math.cos(pose.yaw), math.sin(pose.yaw)
         ahead, left = c * dx + si * dy, -si * dx + c * dy

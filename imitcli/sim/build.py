@@ -36,19 +36,14 @@ def build_scene(cid: int, scene: Scene, folder: Path) -> Built:
     """Create every body of ``scene`` in the pybullet client ``cid``; textures are written to ``folder``."""
     built = Built()
     track = scene.track
-    _ground(cid, built, track, scene)
-    _visual(cid, built, "road", _strip(track, -track.lane_width, track.lane_width, Z_ROAD))
-    if scene.markings.edges:
-        mw = scene.markings.width
+    _visual(cid, built, "verge", _ground(track, scene), folder)
+    _visual(cid, built, "road", _strip(track, -track.lane_width, track.lane_width, Z_ROAD), folder)
+    mk = scene.markings
+    if mk.edges:
         for edge in (-track.lane_width, track.lane_width):
-            _visual(cid, built, "markings", _strip(track, edge - mw / 2, edge + mw / 2, Z_MARK))
-    if scene.markings.centre:
-        _visual(
-            cid,
-            built,
-            "markings",
-            _dashes(track, scene.markings.width, scene.markings.dash, scene.markings.gap),
-        )
+            _visual(cid, built, "markings", _strip(track, edge - mk.width / 2, edge + mk.width / 2, Z_MARK), folder)
+    if mk.centre:
+        _visual(cid, built, "markings", _dashes(track, mk.width, mk.dash, mk.gap), folder)
     for wall in scene.walls:
         x, y, h = track.point_at(wall.s)
         half_span = track.lane_width + wall.extend
@@ -138,7 +133,7 @@ def _upward(indices: list[int], vertices: list[list[float]]) -> list[int]:
     return out
 
 
-def _ground(cid: int, built: Built, track: Track, scene: Scene) -> None:
+def _ground(track: Track, scene: Scene) -> Mesh:
     """The verge: one large textured quad under everything."""
     margin = (scene.arena.margin if scene.arena else 0.5) + 3.0
     x0, y0, x1, y1 = track.bounds(margin)
@@ -149,17 +144,27 @@ def _ground(cid: int, built: Built, track: Track, scene: Scene) -> None:
         [x1 / UV_TILE, y1 / UV_TILE],
         [x0 / UV_TILE, y1 / UV_TILE],
     ]
-    _visual(cid, built, "verge", (vertices, [0, 1, 2, 0, 2, 3], uvs))
+    return vertices, [0, 1, 2, 0, 2, 3], uvs
 
 
-def _visual(cid: int, built: Built, surface: str, mesh: Mesh) -> None:
+def _visual(cid: int, built: Built, surface: str, mesh: Mesh, folder: Path) -> None:
+    """A visual-only flat mesh, written as an OBJ file.
+
+    pybullet can take vertices directly, but the EGL renderer plugin cannot draw such shapes;
+    an OBJ file with texture coordinates works with both renderers.
+    """
     vertices, indices, uvs = mesh
     if not indices:
         return
-    normals = [[0.0, 0.0, 1.0]] * len(vertices)
-    vis = p.createVisualShape(
-        p.GEOM_MESH, vertices=vertices, indices=indices, uvs=uvs, normals=normals, physicsClientId=cid
-    )
+    path = folder / f"{surface}_{len(built.surfaces[surface])}.obj"
+    lines = [f"v {x:.5f} {y:.5f} {z:.5f}" for x, y, z in vertices]
+    lines += [f"vt {u:.5f} {v:.5f}" for u, v in uvs]
+    lines.append("vn 0 0 1")
+    for t in range(0, len(indices), 3):
+        a, b, c = (i + 1 for i in indices[t : t + 3])
+        lines.append(f"f {a}/{a}/1 {b}/{b}/1 {c}/{c}/1")
+    path.write_text("\n".join(lines) + "\n")
+    vis = p.createVisualShape(p.GEOM_MESH, fileName=str(path), physicsClientId=cid)
     body = p.createMultiBody(0, -1, vis, [0, 0, 0], physicsClientId=cid)
     built.surfaces[surface].append(body)
 

@@ -64,9 +64,7 @@ class ImitEnv(gym.Env):
             "frame": self.world.frame_index,
         }
 
-    def reset(
-        self, *, seed: int | None = None, options: dict[str, Any] | None = None
-    ) -> tuple[np.ndarray, dict]:
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict]:
         """Start an episode at the scene's start pose (``options['start']``) or, with
         ``random_start``, at a random perturbed pose drawn from the env's seeded generator."""
         super().reset(seed=seed)

@@ -141,7 +141,7 @@ class Scene:
         if name not in self.conditions:
             known = ", ".join(self.conditions)
             raise SceneError(
-                f"{self.path}: conditions: unknown condition '{name}'; "
-                f"pick one of: {known} (scene.condition=...)"
+                f"{self.path}: conditions: scene.condition={name!r} is not a condition of this scene; "
+                f"pick one of: {known}"
             )
         return self.conditions[name]

@@ -158,13 +158,9 @@ def _parse(r: _Reader, data: Any, path: Path) -> Scene:
         arena=_arena(r, top.get("arena")),
         walls=[_wall(r, w, f"walls[{i}]", track) for i, w in enumerate(r.items(top.get("walls"), "walls"))],
         obstacles=[
-            _obstacle(r, o, f"obstacles[{i}]", track)
-            for i, o in enumerate(r.items(top.get("obstacles"), "obstacles"))
+            _obstacle(r, o, f"obstacles[{i}]", track) for i, o in enumerate(r.items(top.get("obstacles"), "obstacles"))
         ],
-        objects=[
-            _object(r, o, f"objects[{i}]", track)
-            for i, o in enumerate(r.items(top.get("objects"), "objects"))
-        ],
+        objects=[_object(r, o, f"objects[{i}]", track) for i, o in enumerate(r.items(top.get("objects"), "objects"))],
         starts=[_start(r, s, f"starts[{i}]", track) for i, s in enumerate(r.items(top["starts"], "starts"))],
         conditions=_conditions(r, top["conditions"]),
         description=str(top.get("description", "")),
@@ -187,9 +183,7 @@ _DEFAULT_COLOURS: dict[str, RGB] = {
 
 def _track(r: _Reader, value: Any) -> Track:
     key = "track"
-    m = r.mapping(
-        value, key, {"closed", "lanes", "lane_width", "start", "segments"}, ("lane_width", "segments")
-    )
+    m = r.mapping(value, key, {"closed", "lanes", "lane_width", "start", "segments"}, ("lane_width", "segments"))
     lanes = m.get("lanes", 2)
     if lanes != 2:
         r.fail("track.lanes", f"only 2 lanes are supported, got {lanes!r}")
@@ -206,9 +200,7 @@ def _track(r: _Reader, value: Any) -> Track:
     if not segments:
         r.fail("track.segments", "at least one segment is needed")
     track = Track(segments, lane_width, (x0, y0), h0, closed=closed)
-    if closed and (
-        track.end_gap > CLOSE_TOLERANCE_M or math.degrees(track.end_heading_gap) > CLOSE_TOLERANCE_DEG
-    ):
+    if closed and (track.end_gap > CLOSE_TOLERANCE_M or math.degrees(track.end_heading_gap) > CLOSE_TOLERANCE_DEG):
         r.fail(
             "track.closed",
             f"the track is marked closed but ends {track.end_gap:.3f} m from its start with the heading "
@@ -288,9 +280,7 @@ def _obstacle(r: _Reader, value: Any, key: str, track: Track) -> Obstacle:
         offset=r.number(m, "offset", key, 0.0),
     )
     x, y, _ = track.point_at(ob.s, ob.lateral(track.lane_width))
-    if abs(ob.lateral(track.lane_width)) + 0.5 * ob.width > track.lane_width or not track.road.contains(
-        Point(x, y)
-    ):
+    if abs(ob.lateral(track.lane_width)) + 0.5 * ob.width > track.lane_width or not track.road.contains(Point(x, y)):
         r.fail(f"{key}.offset", "the obstacle lies (partly) off the road; move it into its lane")
     return ob
 
@@ -316,9 +306,7 @@ def _start(r: _Reader, value: Any, key: str, track: Track) -> StartPose:
     offset = r.number(m, "offset", key, 0.0)
     if abs(offset - 0.5 * track.lane_width) > track.lane_width:
         r.fail(f"{key}.offset", f"{offset} m from the right-lane centre is off the road")
-    return StartPose(
-        s=_s_on_track(r, m, key, track), offset=offset, heading_deg=r.number(m, "heading_deg", key, 0.0)
-    )
+    return StartPose(s=_s_on_track(r, m, key, track), offset=offset, heading_deg=r.number(m, "heading_deg", key, 0.0))
 
 
 _CONDITION_KEYS = {
@@ -343,9 +331,7 @@ def _condition(r: _Reader, value: Any, key: str) -> Condition:
         r.fail(f"{key}.light_direction", "must not be the zero vector")
     return Condition(
         light_direction=direction,
-        light_colour=r.triple(
-            m.get("light_colour", list(base.light_colour)), f"{key}.light_colour", unit=True
-        ),
+        light_colour=r.triple(m.get("light_colour", list(base.light_colour)), f"{key}.light_colour", unit=True),
         ambient=r.number(m, "ambient", key, base.ambient, low=0.0),
         diffuse=r.number(m, "diffuse", key, base.diffuse, low=0.0),
         specular=r.number(m, "specular", key, base.specular, low=0.0),

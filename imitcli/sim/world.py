@@ -57,9 +57,10 @@ class SimWorld:
         self.cid = p.connect(p.DIRECT)
         self._tmp = tempfile.TemporaryDirectory(prefix="imitcli_sim_")
         folder = Path(self._tmp.name)
+        # The camera first: the EGL plugin only draws bodies created after it was loaded.
+        self.camera = Camera(self.cid, self.cfg)
         self.built = build_scene(self.cid, self.scene, folder)
         self.robot = p.loadURDF(str(write_urdf(folder, self.cfg.mount_height_m)), physicsClientId=self.cid)
-        self.camera = Camera(self.cid, self.cfg)
         self.lanes = LaneAreas(self.scene.track)
         self.condition_name = ""
         self._condition = Condition()
@@ -148,11 +149,7 @@ class SimWorld:
         tp = self.track.project(self._pose.x, self._pose.y)
         lateral = tp.lateral + 0.5 * self.track.lane_width
         heading = wrap_angle(self._pose.yaw - tp.heading)
-        curv = (
-            self.track.mean_curvature(tp.s, tp.s + 0.5)
-            if self.track.closed or tp.s < self.track.length
-            else 0.0
-        )
+        curv = self.track.mean_curvature(tp.s, tp.s + 0.5) if self.track.closed or tp.s < self.track.length else 0.0
         dist, side = TARGET_RANGE_M, 0.0
         for near in obstacles_near(self.scene, tp.s):
             gap = max(near.gap, 0.0)
@@ -196,9 +193,7 @@ class SimWorld:
                     return pose
         finally:
             self._place(old)
-        raise SceneError(
-            f"{self.scene.path}: no collision-free pose found in {tries} tries; is the road blocked?"
-        )
+        raise SceneError(f"{self.scene.path}: no collision-free pose found in {tries} tries; is the road blocked?")
 
     def close(self) -> None:
         """Disconnect the pybullet client and delete the temporary URDF and textures."""

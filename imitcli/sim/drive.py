@@ -1,0 +1,151 @@
+"""`imitcli drive`: one episode in a scene, with the autopilot or another actor, written to a run folder.
+
+Outputs in the run directory: ``drive.avi`` / ``drive.mp4`` (camera frames), ``frames.csv`` (one
+row per frame: pose, executed and expert action, x1 x2 x3), ``trajectory.png`` (top-down plot),
+and ``summary.json`` (the AEF and its components). The expert's action is computed and logged for
+every frame, whoever drives, so the same file serves Eq. 1 and Eq. 2.
+"""
+
+from __future__ import annotations
+
+import csv
+import importlib.util
+import json
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from imitcli.config import DriveApp
+from imitcli.errors import UserError
+from imitcli.sim.aef import EpisodeAEF
+from imitcli.sim.autopilot import Autopilot
+from imitcli.sim.scene_file import load_scene
+from imitcli.sim.topdown import plot_trajectories
+from imitcli.sim.world import SimWorld
+
+Actor = Callable[[np.ndarray, SimWorld], tuple[float, float]]
+CSV_COLUMNS = (
+    "frame", "t", "x", "y", "yaw", "steer", "throttle", "expert_steer", "expert_throttle", "x1", "x2", "x3",
+)  # fmt: skip
+_FOURCC = {"avi": "MJPG", "mp4": "mp4v"}
+
+
+def policy_actor(path: str) -> Actor:
+    """An actor that drives a saved policy file (``imitcli.policy.Agent``)."""
+    if importlib.util.find_spec("imitcli.policy") is None:
+        raise UserError(
+            "drive.policy: driving a saved policy needs the policy module (imitcli.policy); "
+            "drive the autopilot with drive.policy=null"
+        )
+    from imitcli.policy import Agent
+
+    agent = Agent.load(path)
+
+    def act(frame: np.ndarray, world: SimWorld) -> tuple[float, float]:
+        return agent.act(frame)
+
+    return act
+
+
+@contextmanager
+def video_writer(path: Path, fps: float, size: tuple[int, int], enabled: bool) -> Iterator[Any]:
+    """An OpenCV writer for RGB frames (None when disabled); raises UserError if it cannot open."""
+    if not enabled:
+        yield None
+        return
+    fourcc = cv2.VideoWriter.fourcc(*_FOURCC[path.suffix.lstrip(".")])
+    writer = cv2.VideoWriter(str(path), fourcc, fps, size)
+    if not writer.isOpened():
+        raise UserError(f"drive.video_format: OpenCV cannot write {path}; try drive.video_format=avi")
+    try:
+        yield writer
+    finally:
+        writer.release()
+
+
+def drive_episode(
+    world: SimWorld,
+    expert: Autopilot,
+    frames: int,
+    out: Path,
+    actor: Actor | None = None,
+    video_format: str = "avi",
+    video: bool = True,
+) -> EpisodeAEF:
+    """Drive ``frames`` control steps from the world's current state and write video and CSV to ``out``.
+
+    The actor (default: the expert) sees the frame of the current state and picks the command;
+    each CSV row holds the state reached after the step with its AEF components.
+    """
+    acc = EpisodeAEF()
+    frame = world.render()
+    size = (world.cfg.width, world.cfg.height)
+    with (
+        video_writer(out / f"drive.{video_format}", world.cfg.rate_hz, size, video) as writer,
+        (out / "frames.csv").open("w", newline="") as fh,
+    ):
+        rows = csv.writer(fh)
+        rows.writerow(CSV_COLUMNS)
+        for i in range(frames):
+            expert_steer, expert_throttle = expert.act(world)
+            steer, throttle = (expert_steer, expert_throttle) if actor is None else actor(frame, world)
+            steer, expert_steer = steer + 0.0, expert_steer + 0.0  # no "-0.00000" in the CSV
+            if writer is not None:
+                writer.write(cv2.cvtColor(frame, cv2.COLOR_RGB2BGR))
+            frame_next = world.step(steer, throttle, render=video or actor is not None)
+            err = world.errors()
+            acc.add(err, steer, expert_steer)
+            pose = world.pose
+            rows.writerow(
+                [i, f"{world.t:.3f}", f"{pose.x:.5f}", f"{pose.y:.5f}", f"{pose.yaw:.5f}", f"{steer:.5f}",
+                 f"{throttle:.5f}", f"{expert_steer:.5f}", f"{expert_throttle:.5f}", f"{err.collision:g}",
+                 f"{err.other_lane:.5f}", f"{err.offroad:.5f}"]
+            )  # fmt: skip
+            if frame_next is not None:
+                frame = frame_next
+    return acc
+
+
+def run_drive(cfg: DriveApp, out: Path, actor: Actor | None = None) -> EpisodeAEF:
+    """`imitcli drive`: drive the configured scene and write the video, CSV, plot and summary to ``out``."""
+    scene = load_scene(cfg.scene.name)
+    scene.condition(cfg.scene.condition)  # an unknown condition fails before anything is built
+    if actor is None and cfg.drive.policy:
+        actor = policy_actor(cfg.drive.policy)
+    out.mkdir(parents=True, exist_ok=True)
+    world = SimWorld(scene, cfg.camera, condition=cfg.scene.condition, seed=cfg.seed)
+    try:
+        start = world.start_pose(cfg.scene.start)
+        world.reset(pose=start)
+        acc = drive_episode(
+            world, Autopilot(cfg.expert), cfg.drive.frames, out, actor, cfg.drive.video_format, cfg.drive.video
+        )
+    finally:
+        world.close()
+    xy = np.loadtxt(out / "frames.csv", delimiter=",", skiprows=1, usecols=(2, 3), ndmin=2)
+    xy = np.vstack([[start.x, start.y], xy])
+    who = "autopilot" if actor is None else "policy"
+    plot_trajectories(scene, [(who, xy)], out / "trajectory.png", f"{scene.name} / {cfg.scene.condition}: {who}")
+    summary = {"scene": scene.name, "condition": cfg.scene.condition, "frames": acc.frames, **acc.as_dict()}
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    print_summary(summary, out)
+    return acc
+
+
+def print_summary(summary: dict[str, Any], out: Path) -> None:
+    """Print the AEF and its components as a small table."""
+    from rich.console import Console
+    from rich.table import Table
+
+    table = Table(title=f"AEF over {summary['frames']} frames: {summary['scene']} / {summary['condition']}")
+    for col in ("AEF (Eq. 1)", "x1 collision", "x2 other lane", "x3 off road", "steer AEF (Eq. 2)"):
+        table.add_column(col, justify="right")
+    keys = ("aef", "aef_collision", "aef_other_lane", "aef_offroad", "aef_steer")
+    table.add_row(*(f"{summary[k]:.4f}" for k in keys))
+    console = Console(width=110)
+    console.print(table)
+    console.print(f"outputs in {out}")

@@ -1,0 +1,144 @@
+"""The pybullet world: determinism, collisions, conditions, targets, random poses and the gym env."""
+
+from __future__ import annotations
+
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+from imitcli.config import CameraConfig
+from imitcli.sim import Autopilot, ImitEnv, Pose, SimWorld, load_scene
+from imitcli.sim.drive import drive_episode
+from imitcli.sim.robot import TOP_SPEED
+
+SMALL = CameraConfig(width=48, height=48)
+
+
+def frames_of(seed: int, condition: str, n: int = 12) -> list[bytes]:
+    world = SimWorld("overtake", SMALL, condition=condition, seed=seed)
+    world.reset(pose=world.random_pose())
+    expert = Autopilot()
+    out = [world.render().tobytes()]
+    for _ in range(n):
+        frame = world.step(*expert.act(world))
+        assert frame is not None
+        out.append(frame.tobytes())
+    world.close()
+    return out
+
+
+def test_same_seed_gives_byte_identical_frames() -> None:
+    assert frames_of(7, "low_sun_left") == frames_of(7, "low_sun_left")
+    assert frames_of(7, "noon")[0] != frames_of(8, "noon")[0]  # another seed, another start pose
+
+
+def test_same_seed_gives_byte_identical_csv(tmp_path: Path) -> None:
+    texts = []
+    for run in ("a", "b"):
+        out = tmp_path / run
+        out.mkdir()
+        world = SimWorld("obstacle", SMALL, seed=1)
+        world.reset(pose=world.random_pose())
+        drive_episode(world, Autopilot(), 80, out, video=False)
+        world.close()
+        texts.append((out / "frames.csv").read_bytes())
+    assert texts[0] == texts[1]
+    assert texts[0].count(b"\n") == 81
+
+
+def test_frames_have_the_configured_size_and_conditions_differ() -> None:
+    world = SimWorld("lane_keep", CameraConfig(width=40, height=30))
+    means, frames = {}, set()
+    for name in world.scene.condition_names:
+        world.set_condition(name)
+        frame = world.render()
+        assert frame.shape == (30, 40, 3) and frame.dtype == np.uint8
+        means[name] = float(frame.mean())
+        frames.add(frame.tobytes())
+    world.close()
+    assert len(world.scene.condition_names) >= 10
+    assert len(frames) == len(means)  # every condition gives a different image
+    assert means["night_lamps"] < 0.6 * means["noon"]
+
+
+def test_kinematics_follow_the_mixing_function() -> None:
+    world = SimWorld("lane_keep", SMALL)
+    world.reset(pose=Pose(0.0, -0.225, 0.0))
+    for _ in range(10):  # 1 s straight at full throttle
+        world.step(0.0, 1.0, render=False)
+    assert world.pose.x == pytest.approx(TOP_SPEED * 1.0, abs=1e-9)
+    world.reset(pose=Pose(0.0, -0.225, 0.0))
+    world.step(0.5, 0.5, render=False)  # positive steer turns right: yaw decreases
+    assert world.pose.yaw < 0.0
+    world.close()
+
+
+def test_collision_with_an_obstacle_and_a_wall() -> None:
+    world = SimWorld("obstacle", SMALL)
+    ob = world.scene.obstacles[0]
+    x, y, h = world.track.point_at(ob.s, ob.lateral(world.track.lane_width))
+    world.reset(pose=Pose(x, y, h))
+    assert world.errors().collision == 1.0
+    world.reset(start=0)
+    assert world.errors().collision == 0.0
+    world.close()
+    wall = SimWorld("brake_wall", SMALL)
+    x, y, h = wall.track.point_at(wall.scene.walls[0].s - 0.1, -0.225)
+    wall.reset(pose=Pose(x, y, h))
+    assert wall.errors().collision == 1.0
+    wall.close()
+
+
+def test_scene_targets_have_documented_meaning() -> None:
+    world = SimWorld("obstacle", SMALL)
+    ob = world.scene.obstacles[0]
+    x, y, h = world.track.point_at(ob.s - 1.0, -0.225 + 0.05)
+    world.reset(pose=Pose(x, y, h + 0.1))
+    t = dict(zip(SimWorld.TARGET_NAMES, world.scene_targets(), strict=True))
+    assert t["lateral_offset"] == pytest.approx(0.05, abs=1e-3)
+    assert t["heading_error"] == pytest.approx(0.1, abs=1e-2)
+    assert t["obstacle_distance"] == pytest.approx(1.0 - ob.length / 2 - 0.11, abs=1e-2)
+    assert t["obstacle_side"] == -1.0
+    assert t["wall_distance"] == 3.0 and t["curvature_ahead"] == 0.0
+    world.close()
+
+
+def test_random_pose_is_seeded_and_collision_free() -> None:
+    world = SimWorld("overtake", SMALL)
+    a = [world.random_pose(np.random.default_rng(5)) for _ in range(2)]
+    assert a[0] == a[1]
+    rng = np.random.default_rng(0)
+    for _ in range(30):
+        world.reset(pose=world.random_pose(rng, lateral_sigma=0.15))
+        assert world.errors().collision == 0.0
+    world.close()
+
+
+def test_egl_renderer_renders_or_falls_back() -> None:
+    world = SimWorld("lane_keep", CameraConfig(width=32, height=32, renderer="egl"))
+    frame = world.render()
+    assert frame.shape == (32, 32, 3)
+    assert len(np.unique(frame.reshape(-1, 3), axis=0)) > 5  # a scene, not a blank sky
+    world.close()
+
+
+def test_gym_env_passes_check_env() -> None:
+    env = ImitEnv(load_scene("overtake"), CameraConfig(width=32, height=32), max_frames=30, render_mode="rgb_array")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        check_env(env, skip_render_check=False)
+    obs, info = env.reset(seed=0)
+    assert obs.shape == (32, 32, 3)
+    assert set(info) >= {"collision", "other_lane", "offroad", "expert_action", "pose"}
+    total = 0
+    while True:
+        obs, reward, terminated, truncated, info = env.step(info["expert_action"])
+        total += 1
+        assert reward == -info["aef"]
+        if terminated or truncated:
+            break
+    assert total == 30 and not terminated
+    env.close()
