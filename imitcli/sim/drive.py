@@ -43,7 +43,10 @@ def policy_actor(path: str) -> Actor:
         )
     from imitcli.policy import Agent
 
-    agent = Agent.load(path)
+    try:
+        agent = Agent.load(path)
+    except UserError as exc:
+        raise UserError(f"drive.policy: {exc}") from None
 
     def act(frame: np.ndarray, world: SimWorld) -> tuple[float, float]:
         return agent.act(frame)
