@@ -30,7 +30,6 @@ class OnlineAgent:
     def __init__(self, agent: Agent, max_iter: int | None = None) -> None:
         self.agent = agent
         self.max_iter = max_iter
-        self.initial_heads = {k: v.clone() for k, v in agent.heads.state_dict().items()}
 
     def hypervector(self, frame: np.ndarray) -> np.ndarray:
         """One frame -> its hypervector (D,)."""
@@ -95,8 +94,7 @@ class Parts:
             lines.append((f"pi_{i} (AEF {ep.aef():.3f})", ep.poses[:, :2]))
         self.agent.agent.heads.load_state_dict(current)
         plot_trajectories(self.world.scene, lines, plots / "trajectories.png", "Evaluation trajectories")
-        before = Heads(self.agent.agent.heads.hypervector_size, self.agent.agent.heads.config)
-        before.load_state_dict(self.agent.initial_heads)
+        before = Agent.load(run.policy_path(0)).heads
         heads = self.agent.agent.heads
         images = [
             ("steering head, pi_0", head_weight_image(before, "steer")),

@@ -99,11 +99,12 @@ class Progress:
     def show(self, row: dict[str, Any]) -> None:
         from rich.console import Console
 
-        Console(stderr=True).print(
+        Console(stderr=True, width=200).print(
             f"[bold]iteration {row['iteration']}/{self.total}[/]  beta={float(row['beta']):.3f}  "
-            f"|D|={row['frames_total']}  AEF={float(row['aef']):.4f} "
-            f"(expert {float(row['expert_aef']):.4f})  Eq.2={float(row['aef_steer']):.3f}  "
-            f"train {float(row['train_seconds']):.2f}s  rollout {float(row['rollout_fps']):.0f} fps"
+            f"|D|={row['frames_total']}  AEF={float(row['aef']):.4f} (expert {float(row['expert_aef']):.4f})  "
+            f"Eq.2={float(row['aef_steer']):.3f}  retrain {float(row['train_seconds']):.2f} s  "
+            f"rollout {float(row['rollout_fps']):.0f} fps",
+            highlight=False,
         )
 
 
