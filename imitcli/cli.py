@@ -51,6 +51,22 @@ def train(overrides: list[str] = OVERRIDES) -> None:
 
 
 @app.command(context_settings=HYDRA)
+def pretrain(overrides: list[str] = OVERRIDES) -> None:
+    """Transfer-learn the perception on scene-state targets (cached by content key); print held-out R^2."""
+    from imitcli import hydra_app
+
+    _guard(lambda: hydra_app.run("pretrain", overrides or []))
+
+
+@app.command(context_settings=HYDRA)
+def describe(overrides: list[str] = OVERRIDES) -> None:
+    """Print the composed model as JSON: backbone, parameter counts, hypervector, head, checkpoint."""
+    from imitcli import hydra_app
+
+    print(_guard(lambda: hydra_app.describe(overrides or [])))
+
+
+@app.command(context_settings=HYDRA)
 def sweep(
     overrides: list[str] = OVERRIDES,
     resume: Path | None = typer.Option(None, help="re-run a sweep folder in place: done runs skipped"),

@@ -58,7 +58,23 @@ def train_app(cfg: DictConfig) -> None:
     _guarded("train", train_run, cfg)
 
 
-APPS: dict[str, Callable[[], Any]] = {"drive": drive_app, "train": train_app}
+@hydra.main(config_path=CONF, config_name="pretrain", version_base="1.3")
+def pretrain_app(cfg: DictConfig) -> None:
+    """`imitcli pretrain`: transfer learning of the perception module (cached by content key)."""
+    from imitcli.perception.command import run_pretrain
+
+    _guarded("pretrain", run_pretrain, cfg)
+
+
+def describe(args: list[str]) -> str:
+    """`imitcli describe`: compose and validate (no Hydra app, no run directory) and describe as JSON."""
+    from imitcli.perception.command import run_describe
+
+    _, overrides = split_flags(args)
+    return run_describe(compose("describe", overrides))
+
+
+APPS: dict[str, Callable[[], Any]] = {"drive": drive_app, "train": train_app, "pretrain": pretrain_app}
 
 
 _VALUED_FLAGS = {"--cfg", "-c", "--package", "-p", "--config-dir", "-cd", "--info", "-i"}

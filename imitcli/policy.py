@@ -22,11 +22,12 @@ from torch import nn
 
 from imitcli.config import HeadConfig
 from imitcli.errors import UserError
+from imitcli.perception.checkpoint import check_manifest
 from imitcli.perception.model import Perception, perception_from_manifest
 
+__all__ = ["Agent", "HeadTrainStats", "Heads", "check_manifest", "head_weight_image", "train_heads"]
+
 POLICY_FORMAT = "imitcli-policy/1"
-# The manifest keys a policy's inputs depend on; a mismatch on any of them is refused.
-CONTRACT_KEYS = ("backbone", "pooling", "input_size", "mean", "std", "hypervector_size", "perception_key")
 
 
 def hidden_sizes(head: HeadConfig, hypervector_size: int) -> list[int]:
@@ -246,25 +247,6 @@ def train_heads(
         mae_steer=float((ps - s).abs().mean()),
         mae_throttle=float((pt - u).abs().mean()),
     )
-
-
-def check_manifest(found: dict[str, Any], expected: dict[str, Any], source: str) -> None:
-    """Refuse a policy/perception whose input contract differs from what this config expects.
-
-    Raises:
-        UserError: one line naming the first differing key, both values and the fix.
-    """
-    for key in CONTRACT_KEYS:
-        if key not in expected or key not in found:
-            continue
-        a, b = found[key], expected[key]
-        if key == "perception_key" and (not a or not b):
-            continue
-        if a != b:
-            raise UserError(
-                f"{source} was made for {key}={a!r} but this config has {key}={b!r}; "
-                "use the matching config or train a new policy"
-            )
 
 
 class Agent:

@@ -126,9 +126,7 @@ def load_weights(trunk: Trunk, weights: str, download: bool = True) -> str:
     else:
         path = Path(weights).expanduser()
         if not path.is_file():
-            raise UserError(
-                f"backbone.weights={weights}: no such file (use random, imagenet or a checkpoint path)"
-            )
+            raise UserError(f"backbone.weights={weights}: no such file (use random, imagenet or a file path)")
         state = _read(path)
         source = str(path)
     trunk.body.load_state_dict(_body_state(trunk, state, source), strict=True)

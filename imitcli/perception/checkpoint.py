@@ -1,0 +1,143 @@
+"""Perception checkpoints: a manifest, a content key, and the cache that finds them again.
+
+A checkpoint is one file ``<cache_dir>/<backbone>-<key>.pt`` (loadable with ``weights_only``) with
+the trunk's weights and a manifest, and a readable ``.json`` beside it with the pretrain report.
+The key hashes everything the weights depend on: backbone config (with the bytes of a weights file),
+pooling, the perception config (scenes, conditions, images, layers, optimiser, seed), camera,
+expert, the scene files' contents and the code version; any change makes a new checkpoint.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+from pathlib import Path
+from typing import Any
+
+import torch
+
+import imitcli
+from imitcli.config import BackboneConfig, CameraConfig, ExpertConfig, PerceptionConfig, PoolingConfig
+from imitcli.errors import UserError
+from imitcli.perception.model import Perception, perception_from_manifest
+
+CHECKPOINT_FORMAT = "imitcli-perception/1"
+# Bump when a change to the pretraining code changes what the same config produces.
+PRETRAIN_VERSION = 1
+# The manifest keys a consumer of hypervectors depends on; a mismatch on any of them is refused.
+CONTRACT_KEYS = ("backbone", "pooling", "input_size", "mean", "std", "hypervector_size", "perception_key")
+
+
+def check_manifest(found: dict[str, Any], expected: dict[str, Any], source: str) -> None:
+    """Refuse a policy/perception whose input contract differs from what this config expects.
+
+    Raises:
+        UserError: one line naming the first differing key, both values and the fix.
+    """
+    for key in CONTRACT_KEYS:
+        if key not in expected or key not in found:
+            continue
+        a, b = found[key], expected[key]
+        if key == "perception_key" and (not a or not b):
+            continue
+        if a != b:
+            raise UserError(
+                f"{source} was made for {key}={a!r} but this config has {key}={b!r}; "
+                "use the matching config or train a new policy"
+            )
+
+
+def config_manifest(backbone: BackboneConfig, pooling: PoolingConfig, hypervector_size: int) -> dict[str, Any]:
+    """The input contract a config asks for (compare with :func:`check_manifest`)."""
+    return {
+        "backbone": backbone.name,
+        "pooling": pooling.kind,
+        "input_size": backbone.input_size,
+        "mean": [float(v) for v in backbone.mean],
+        "std": [float(v) for v in backbone.std],
+        "hypervector_size": hypervector_size,
+    }
+
+
+def _file_digest(path: Path) -> str:
+    h = hashlib.sha256()
+    with path.open("rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def content_key(
+    backbone: BackboneConfig,
+    pooling: PoolingConfig,
+    cfg: PerceptionConfig,
+    camera: CameraConfig,
+    expert: ExpertConfig | None = None,
+) -> str:
+    """The hex content key of the perception these configs produce."""
+    from imitcli.sim import load_scene
+
+    weights = backbone.weights
+    if weights not in ("random", "imagenet"):
+        path = Path(weights).expanduser()
+        weights = f"file:{_file_digest(path)}" if path.is_file() else f"missing:{weights}"
+    perception = dataclasses.asdict(cfg)
+    for local in ("checkpoint", "cache_dir"):  # where things are, not what they are
+        perception.pop(local)
+    scenes = {name: _file_digest(Path(load_scene(name).path)) for name in cfg.scenes}
+    payload = {
+        "code": [imitcli.__version__, PRETRAIN_VERSION],
+        "backbone": {**dataclasses.asdict(backbone), "weights": weights},
+        "pooling": dataclasses.asdict(pooling),
+        "perception": perception,
+        "camera": dataclasses.asdict(camera),
+        "expert": dataclasses.asdict(expert or ExpertConfig()),
+        "scenes": scenes,
+    }
+    return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()
+
+
+def checkpoint_path(backbone: BackboneConfig, cfg: PerceptionConfig, key: str) -> Path:
+    """Where the checkpoint of ``key`` lives in the cache."""
+    return Path(cfg.cache_dir).expanduser() / f"{backbone.name}-{key[:16]}.pt"
+
+
+def save_perception(perception: Perception, path: Path) -> Path:
+    """Write a perception checkpoint (weights + manifest) and its report as JSON beside it."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    manifest = perception.manifest()
+    payload = {
+        "format": CHECKPOINT_FORMAT,
+        "manifest": json.dumps(manifest, sort_keys=True),
+        "report": json.dumps(perception.report, sort_keys=True),
+        "state_dict": perception.state_dict(),
+    }
+    tmp = path.with_name(path.name + ".tmp")
+    torch.save(payload, tmp)
+    tmp.replace(path)
+    path.with_suffix(".json").write_text(json.dumps({"manifest": manifest, "report": perception.report}, indent=2))
+    return path
+
+
+def load_perception(path: str | Path, expected: dict[str, Any] | None = None) -> Perception:
+    """Read a perception checkpoint, refusing one whose manifest differs from ``expected``."""
+    path = Path(path).expanduser()
+    if not path.is_file():
+        raise UserError(f"perception checkpoint {path} not found (perception.checkpoint=... or null to pretrain)")
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # truncated, or pickled objects we will not execute
+        raise UserError(f"cannot read perception checkpoint {path}: {type(exc).__name__}") from None
+    if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:
+        raise UserError(f"{path} is not an imitcli perception checkpoint ({CHECKPOINT_FORMAT})")
+    manifest = json.loads(payload["manifest"])
+    if expected is not None:
+        check_manifest(manifest, expected, f"perception checkpoint {path}")
+    perception = perception_from_manifest(manifest)
+    try:
+        perception.load_state_dict(payload["state_dict"])
+    except RuntimeError as exc:
+        raise UserError(f"perception checkpoint {path} does not fit its manifest: {str(exc).splitlines()[0]}") from None
+    perception.report = json.loads(payload.get("report", "{}"))
+    return perception.freeze()

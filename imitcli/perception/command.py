@@ -1,0 +1,68 @@
+"""The bodies of `imitcli pretrain` and `imitcli describe` (the CLI and Hydra apps only call these)."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import sys
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from imitcli.perception.cache import find_checkpoint, load_or_pretrain
+from imitcli.perception.describe import describe_model
+
+
+def format_r2(report: dict[str, Any]) -> str:
+    """The held-out R^2 table of a pretrain report, one target a line."""
+    before = report.get("r2_heldout_before", {})
+    lines = [f"held-out conditions: {', '.join(report.get('heldout_conditions', []))}"]
+    lines.append(f"{'target':<20}{'R2 before':>10}{'R2 after':>10}")
+    for name, value in report.get("r2_heldout", {}).items():
+        lines.append(f"{name:<20}{before.get(name, float('nan')):>10.3f}{value:>10.3f}")
+    return "\n".join(lines)
+
+
+def run_pretrain(cfg: Any, out: Path) -> None:
+    """`imitcli pretrain`: find or make the perception checkpoint, print and save its report."""
+    if cfg.threads:
+        torch.set_num_threads(cfg.threads)
+    path, cached = find_checkpoint(cfg)
+    perception = load_or_pretrain(cfg)
+    report = perception.report
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "pretrain_report.json").write_text(
+        json.dumps({"checkpoint": str(path), "cached": cached, **perception.manifest(), "report": report}, indent=2)
+    )
+    if report:
+        print(format_r2(report))
+        seconds = report.get("seconds_total")
+        if seconds is not None and not cached:
+            print(
+                f"pretrain took {seconds:.1f} s; frozen parameters identical: {report['frozen_parameters_identical']}"
+            )
+    print(f"perception checkpoint: {path}")
+
+
+@contextlib.contextmanager
+def _stdout_to_stderr() -> Iterator[None]:
+    """Send file descriptor 1 to stderr: pybullet prints its build time from C on import."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        os.dup2(2, 1)
+        yield
+    finally:
+        sys.stdout.flush()
+        os.dup2(saved, 1)
+        os.close(saved)
+
+
+def run_describe(cfg: Any) -> str:
+    """`imitcli describe`: the composed model as indented JSON (stdout holds only the JSON)."""
+    with _stdout_to_stderr():
+        description = describe_model(cfg)
+    return json.dumps(description, indent=2)

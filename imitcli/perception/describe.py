@@ -1,0 +1,44 @@
+"""`imitcli describe`: the composed model as a JSON-ready dict (no weights are loaded or trained)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from imitcli.perception.backbones import build_trunk, parameter_counts
+from imitcli.perception.cache import find_checkpoint
+from imitcli.policy import Heads
+
+
+def describe_model(cfg: Any) -> dict[str, Any]:
+    """Backbone, conv parameter counts, hypervector, head layout, trainable count, input, checkpoint.
+
+    Args:
+        cfg: a validated config with backbone, pooling, head, perception and camera sections.
+    """
+    trunk = build_trunk(cfg.backbone.name)
+    counts = parameter_counts(trunk)
+    heads = Heads(trunk.out_channels, cfg.head)
+    path, exists = find_checkpoint(cfg)
+    start = trunk.split_index(min(cfg.perception.trainable_layers, len(trunk.units)))
+    return {
+        "backbone": cfg.backbone.name,
+        "weights": cfg.backbone.weights,
+        "conv_parameters": counts["parameters"],
+        "conv_parameters_with_bn_statistics": counts["parameters_with_bn_statistics"],
+        "bn_statistics": counts["bn_statistics"],
+        "layers": len(trunk.units),
+        "pretrain_trainable_layers": cfg.perception.trainable_layers,
+        "pretrain_trainable_parameters": sum(p.numel() for u in trunk.units[start:] for p in u.parameters()),
+        "pooling": cfg.pooling.kind,
+        "hypervector_size": trunk.out_channels,
+        "input_size": [cfg.backbone.input_size, cfg.backbone.input_size],
+        "normalisation": {"mean": list(cfg.backbone.mean), "std": list(cfg.backbone.std)},
+        "head": {
+            "layout": cfg.head.layout,
+            "sizes": [trunk.out_channels, *heads.hidden, 1],
+            "outputs": {"steer": "tanh [-1, 1]", "throttle": "sigmoid [0, 1]"},
+            "trainable_parameters": heads.trainable_parameters,
+        },
+        "perception_checkpoint": str(path) if exists else None,
+        "perception_checkpoint_expected": str(path),
+    }

@@ -1,0 +1,43 @@
+"""Ridge regression read-out and R^2: how much scene state a hypervector holds."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def fit_ridge(X: np.ndarray, Y: np.ndarray, penalty: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Fit ``Y ~ standardise(X) @ W + b`` with an L2 penalty; returns (W, mean, scale) of the fit.
+
+    The bias is the mean of ``Y`` (folded in by :func:`predict_ridge`), the features are
+    standardised with the training rows' mean and std.
+    """
+    X = np.asarray(X, dtype=np.float64)
+    mean = X.mean(axis=0)
+    scale = X.std(axis=0) + 1e-8
+    Z = (X - mean) / scale
+    Yc = np.asarray(Y, dtype=np.float64) - np.asarray(Y, dtype=np.float64).mean(axis=0)
+    gram = Z.T @ Z + penalty * np.eye(Z.shape[1])
+    W = np.linalg.solve(gram, Z.T @ Yc)
+    bias = np.asarray(Y, dtype=np.float64).mean(axis=0)
+    return np.vstack([W, bias[None]]), mean, scale
+
+
+def predict_ridge(fit: tuple[np.ndarray, np.ndarray, np.ndarray], X: np.ndarray) -> np.ndarray:
+    """Predictions of a :func:`fit_ridge` result on rows ``X``."""
+    W, mean, scale = fit
+    return ((np.asarray(X, dtype=np.float64) - mean) / scale) @ W[:-1] + W[-1]
+
+
+def r2_scores(y_true: np.ndarray, y_pred: np.ndarray) -> np.ndarray:
+    """R^2 = 1 - SS_res / SS_tot per column (0 where the target is constant and matched)."""
+    y_true = np.asarray(y_true, dtype=np.float64)
+    ss_res = ((y_true - y_pred) ** 2).sum(axis=0)
+    ss_tot = ((y_true - y_true.mean(axis=0)) ** 2).sum(axis=0)
+    return np.where(ss_tot > 0, 1.0 - ss_res / np.maximum(ss_tot, 1e-12), 0.0)
+
+
+def heldout_r2(
+    X_train: np.ndarray, Y_train: np.ndarray, X_test: np.ndarray, Y_test: np.ndarray, penalty: float
+) -> np.ndarray:
+    """R^2 per target on held-out rows of a ridge read-out fitted on the training rows."""
+    return r2_scores(Y_test, predict_ridge(fit_ridge(X_train, Y_train, penalty), X_test))

@@ -1,0 +1,115 @@
+"""Scene images with ground-truth scene-state targets for transfer learning.
+
+Per condition, the images are spread over the scenes; each sample starts at a perturbed pose along
+the track (lane, off-lane and obstacle states alike) and follows the autopilot for a few steps, so
+the images also hold the recovery states an agent visits. The targets are the simulator's scene
+quantities (``SimWorld.TARGET_NAMES``), never the expert's actions: the imitation stays honest and
+one perception module serves every task.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from imitcli.config import CameraConfig, ExpertConfig, PerceptionConfig
+from imitcli.errors import ConfigError
+
+
+@dataclass
+class SceneImages:
+    """Frames, their scene-state targets and the condition each was rendered under."""
+
+    frames: np.ndarray  # (N, H, W, 3) uint8
+    targets: np.ndarray  # (N, K) float32
+    condition: np.ndarray  # (N,) int, index into ``conditions``
+    conditions: list[str]
+    target_names: tuple[str, ...]
+
+    def subset(self, mask: np.ndarray) -> SceneImages:
+        """The images where ``mask`` holds."""
+        return SceneImages(
+            self.frames[mask], self.targets[mask], self.condition[mask], self.conditions, self.target_names
+        )
+
+
+def resolve_conditions(cfg: PerceptionConfig) -> tuple[list[str], list[str]]:
+    """(training conditions, held-out conditions) of a perception config.
+
+    ``conditions: null`` takes every condition of the first scene; the last ``holdout_conditions``
+    of the list are held out for the R^2 report.
+    """
+    from imitcli.sim import load_scene
+
+    if not cfg.scenes:
+        raise ConfigError("config error: perception.scenes is empty; name at least one scene")
+    names = list(cfg.conditions) if cfg.conditions else load_scene(cfg.scenes[0]).condition_names
+    for scene_name in cfg.scenes:
+        missing = sorted(set(names) - set(load_scene(scene_name).condition_names))
+        if missing:
+            raise ConfigError(f"config error: perception.conditions: scene {scene_name} has no {missing[0]!r}")
+    if cfg.holdout_conditions >= len(names):
+        raise ConfigError(
+            f"config error: perception.holdout_conditions={cfg.holdout_conditions} leaves no training "
+            f"condition out of {len(names)}"
+        )
+    split = len(names) - cfg.holdout_conditions
+    return names[:split], names[split:]
+
+
+def generate_scene_images(
+    cfg: PerceptionConfig,
+    camera: CameraConfig,
+    expert: ExpertConfig,
+    conditions: list[str],
+    per_condition: int,
+    seed: int,
+) -> SceneImages:
+    """Render ``per_condition`` images under each condition, spread evenly over ``cfg.scenes``.
+
+    Args:
+        cfg: scenes, pose perturbation and autopilot steps.
+        camera: the robot camera (the frames are at its resolution).
+        expert: the autopilot that drives after each perturbed pose.
+        conditions: condition names, all present in every scene.
+        per_condition: images per condition.
+        seed: seeds the poses; the same arguments give the same images.
+    """
+    from imitcli.sim import Autopilot, SimWorld
+
+    rng = np.random.default_rng(seed)
+    autopilot = Autopilot(expert)
+    frames: list[np.ndarray] = []
+    targets: list[np.ndarray] = []
+    labels: list[int] = []
+    worlds = [SimWorld(name, camera, condition=conditions[0], seed=seed) for name in cfg.scenes]
+    try:
+        for index, condition in enumerate(conditions):
+            for w in worlds:
+                w.set_condition(condition)
+            for j in range(per_condition):
+                # Round-robin over scenes and a fresh perturbed pose every drive_steps + 1 images.
+                world = worlds[(j // (cfg.drive_steps + 1)) % len(worlds)]
+                if j % (cfg.drive_steps + 1) == 0:
+                    pose = world.random_pose(rng, lateral_sigma=cfg.lateral_sigma, heading_sigma=cfg.heading_sigma)
+                    frame = world.reset(pose=pose)
+                else:
+                    steer, throttle = autopilot.act(world)
+                    # At least some motion, so a braking autopilot does not repeat the same frame.
+                    stepped = world.step(steer, max(throttle, 0.3))
+                    frame = stepped if stepped is not None else world.render()
+                frames.append(frame)
+                targets.append(world.scene_targets())
+                labels.append(index)
+        names = tuple(worlds[0].TARGET_NAMES)
+    finally:
+        for w in worlds:
+            w.close()
+    return SceneImages(
+        np.stack(frames) if frames else np.zeros((0, camera.height, camera.width, 3), np.uint8),
+        np.stack(targets).astype(np.float32) if targets else np.zeros((0, 6), np.float32),
+        np.asarray(labels, dtype=np.int64),
+        list(conditions),
+        names,
+    )

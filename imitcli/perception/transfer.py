@@ -1,0 +1,228 @@
+"""Transfer learning of the perception module (the paper's recipe, on scene-state targets).
+
+1. With random weights, re-estimate BatchNorm statistics on scene frames (see :mod:`.batchnorm`).
+2. Freeze every layer except the last ``trainable_layers``; run the frozen part once over all
+   images and cache its activations, so only the trained layers run per epoch.
+3. Train the last layers with dropout on their inputs, through the pooling, against the
+   standardised scene-state targets with a linear read-out (discarded afterwards), AdamW + MSE.
+4. Re-estimate the trained layers' BatchNorm statistics for their final weights, freeze all.
+5. Report the R^2 of a ridge read-out of the hypervector on held-out conditions, before and after.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from imitcli.config import BackboneConfig, CameraConfig, ExpertConfig, PerceptionConfig, PoolingConfig
+from imitcli.errors import ConfigError
+from imitcli.perception.batchnorm import batchnorm_layers, reestimate_batchnorm
+from imitcli.perception.model import Perception, build_perception
+from imitcli.perception.ridge import heldout_r2
+from imitcli.perception.scenedata import SceneImages, generate_scene_images, resolve_conditions
+
+Log = Callable[[str], None]
+
+
+@dataclass
+class PretrainResult:
+    """The transfer-learned (frozen) perception and what happened."""
+
+    perception: Perception
+    report: dict[str, Any] = field(default_factory=dict)
+
+
+class _TrainedPart(nn.Module):
+    """The trained layers with dropout on their inputs, pooling and a linear read-out of K targets."""
+
+    def __init__(self, perception: Perception, start: int, dropout: float, targets: int) -> None:
+        super().__init__()
+        self.units = nn.ModuleList(perception.trunk.units[start:])
+        self.drop = nn.Dropout(dropout)
+        self.pool = perception.pool
+        self.readout = nn.Linear(perception.hypervector_size, targets)
+
+    def hypervector(self, a: torch.Tensor) -> torch.Tensor:
+        """Cached activations -> hypervector (dropout active only in train mode)."""
+        for unit in self.units:
+            a = unit(self.drop(a))
+        return self.pool(a)
+
+    def forward(self, a: torch.Tensor) -> torch.Tensor:
+        """Cached activations -> predicted standardised targets."""
+        return self.readout(self.hypervector(a))
+
+
+def _batches(n: int, size: int) -> list[slice]:
+    return [slice(i, min(i + size, n)) for i in range(0, n, size)]
+
+
+@torch.no_grad()
+def frozen_activations(perception: Perception, frames: np.ndarray, start: int, batch_size: int) -> torch.Tensor:
+    """Activations at the input of unit ``start`` for every frame (the cache of step 2)."""
+    perception.eval()
+    out = [perception.trunk.run_units(x, 0, start) for x in perception.input_batches(frames, batch_size)]
+    return torch.cat(out)
+
+
+@torch.no_grad()
+def hypervectors_from_cache(part: _TrainedPart, cache: torch.Tensor, batch_size: int) -> np.ndarray:
+    """Hypervectors of cached activations in eval mode."""
+    part.eval()
+    return torch.cat([part.hypervector(cache[b]) for b in _batches(len(cache), batch_size)]).numpy()
+
+
+def _train(part: _TrainedPart, cache: torch.Tensor, Y: torch.Tensor, cfg: PerceptionConfig, log: Log) -> list[float]:
+    params = [p for p in part.parameters() if p.requires_grad]
+    opt = torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
+    generator = torch.Generator().manual_seed(cfg.seed)
+    losses: list[float] = []
+    for epoch in range(cfg.epochs):
+        part.train()
+        order = torch.randperm(len(cache), generator=generator)
+        total = 0.0
+        for b in _batches(len(cache), cfg.batch_size):
+            idx = order[b]
+            loss = nn.functional.mse_loss(part(cache[idx]), Y[idx])
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            total += loss.item() * len(idx)
+        losses.append(total / len(cache))
+        log(f"  epoch {epoch + 1}/{cfg.epochs}: train MSE {losses[-1]:.4f} (standardised targets)")
+    return losses
+
+
+def _parameters(perception: Perception) -> dict[str, torch.Tensor]:
+    return {k: v.detach().clone() for k, v in perception.trunk.body.named_parameters()}
+
+
+def transfer_learn(
+    perception: Perception, images: SceneImages, train_mask: np.ndarray, cfg: PerceptionConfig, log: Log
+) -> dict[str, Any]:
+    """Steps 2-5 on given images: train the last layers in place and report.
+
+    Args:
+        perception: BatchNorm statistics already re-estimated where needed; changed in place.
+        images: frames and scene-state targets.
+        train_mask: rows to train on; the others are the held-out conditions.
+        cfg: trainable layers, dropout, epochs, optimiser, ridge penalty, seed.
+        log: progress printer.
+
+    Returns:
+        The report: R^2 per target before and after, losses, timings, which parameters changed.
+    """
+    units = len(perception.trunk.units)
+    if cfg.trainable_layers > units:
+        raise ConfigError(
+            f"config error: perception.trainable_layers={cfg.trainable_layers}: "
+            f"{perception.backbone} has {units} layers"
+        )
+    start = perception.trunk.split_index(cfg.trainable_layers)
+    trained_names = perception.trunk.unit_parameter_names(start)
+    before = _parameters(perception)
+    t0 = time.perf_counter()
+    cache = frozen_activations(perception, images.frames, start, cfg.batch_size)
+    seconds_cache = time.perf_counter() - t0
+    log(f"cached frozen activations {tuple(cache.shape)} in {seconds_cache:.1f} s")
+    Y_np = images.targets
+    mean, std = Y_np[train_mask].mean(axis=0), Y_np[train_mask].std(axis=0) + 1e-6
+    Y = torch.as_tensor((Y_np - mean) / std, dtype=torch.float32)
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(cfg.seed)
+        part = _TrainedPart(perception, start, cfg.dropout, Y.shape[1])
+    perception.requires_grad_(False)
+    for unit in part.units:
+        unit.requires_grad_(True)
+    train_rows = torch.as_tensor(np.flatnonzero(train_mask))
+    H = hypervectors_from_cache(part, cache, cfg.batch_size)
+    r2_before = _r2(H, Y_np, train_mask, cfg.ridge)
+    t1 = time.perf_counter()
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(cfg.seed)
+        losses = (
+            _train(part, cache[train_rows], Y[train_rows], cfg, log)
+            if cfg.epochs and start < len(perception.trunk.units)
+            else []
+        )
+    if losses and batchnorm_layers(nn.ModuleList(part.units)):
+        # Running statistics that fit the final weights (the frozen part's are untouched).
+        chain = nn.Sequential(*part.units)
+        reestimate_batchnorm(chain, (cache[train_rows][b] for b in _batches(len(train_rows), cfg.batch_size)))
+    seconds_train = time.perf_counter() - t1
+    perception.freeze()
+    H = hypervectors_from_cache(part, cache, cfg.batch_size)
+    r2_after = _r2(H, Y_np, train_mask, cfg.ridge)
+    after = _parameters(perception)
+    changed = sorted(k for k in before if not torch.equal(before[k], after[k]))
+    frozen_identical = all(torch.equal(before[k], after[k]) for k in before if k not in trained_names)
+    return {
+        "trainable_layers": cfg.trainable_layers,
+        "trained_parameters": sum(after[k].numel() for k in trained_names),
+        "frozen_parameters_identical": frozen_identical,
+        "changed_parameters": changed,
+        "train_loss": losses,
+        "targets": list(images.target_names),
+        "r2_heldout_before": dict(zip(images.target_names, r2_before, strict=True)),
+        "r2_heldout": dict(zip(images.target_names, r2_after, strict=True)),
+        "seconds_cache": seconds_cache,
+        "seconds_train": seconds_train,
+        "cache_shape": list(cache.shape),
+    }
+
+
+def _r2(H: np.ndarray, Y: np.ndarray, train_mask: np.ndarray, penalty: float) -> list[float]:
+    if train_mask.all() or not train_mask.any():
+        return [float("nan")] * Y.shape[1]
+    r2 = heldout_r2(H[train_mask], Y[train_mask], H[~train_mask], Y[~train_mask], penalty)
+    return [round(float(v), 4) for v in r2]
+
+
+def pretrain(
+    backbone: BackboneConfig,
+    pooling: PoolingConfig,
+    cfg: PerceptionConfig,
+    camera: CameraConfig,
+    expert: ExpertConfig | None = None,
+    log: Log = print,
+) -> PretrainResult:
+    """The whole recipe: scene images, BatchNorm re-estimation, transfer learning, held-out report."""
+    t0 = time.perf_counter()
+    perception = build_perception(backbone, pooling, seed=cfg.seed)
+    train_conditions, heldout = resolve_conditions(cfg)
+    conditions = train_conditions + heldout
+    per_condition = cfg.images_per_condition
+    images = generate_scene_images(cfg, camera, expert or ExpertConfig(), conditions, per_condition, cfg.seed)
+    seconds_images = time.perf_counter() - t0
+    log(f"rendered {len(images.frames)} scene images ({len(conditions)} conditions) in {seconds_images:.1f} s")
+    train_mask = images.condition < len(train_conditions)
+    bn_frames = 0
+    if cfg.bn_reestimate == "always" or (cfg.bn_reestimate == "auto" and backbone.weights == "random"):
+        rng = np.random.default_rng(cfg.seed)
+        rows = np.flatnonzero(train_mask)
+        rows = np.sort(rng.choice(rows, size=min(cfg.bn_images, len(rows)), replace=False))
+        bn_frames = reestimate_batchnorm(perception, perception.input_batches(images.frames[rows], cfg.batch_size))
+        log(f"re-estimated BatchNorm statistics on {bn_frames} scene frames")
+    report = transfer_learn(perception, images, train_mask, cfg, log)
+    report.update(
+        {
+            "backbone": backbone.name,
+            "weights": perception.weights,
+            "input_size": backbone.input_size,
+            "pooling": pooling.kind,
+            "train_conditions": train_conditions,
+            "heldout_conditions": heldout,
+            "images": len(images.frames),
+            "bn_frames": bn_frames,
+            "seconds_images": seconds_images,
+            "seconds_total": time.perf_counter() - t0,
+        }
+    )
+    perception.report = report
+    return PretrainResult(perception, report)

@@ -1,0 +1,168 @@
+"""Transfer learning, the perception checkpoint cache and the describe/pretrain commands (tiny settings)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from imitcli.config import compose
+from imitcli.errors import UserError
+from imitcli.perception import build_perception, find_checkpoint, load_or_pretrain, load_perception
+from imitcli.perception import transfer as transfer_module
+from imitcli.perception.ridge import heldout_r2, r2_scores
+
+torch.set_num_threads(1)
+
+
+def _tiny(tmp_path, *extra: str):
+    return compose(
+        "pretrain",
+        [
+            "camera=small",
+            "backbone.input_size=32",
+            "perception.scenes=[lane_keep]",
+            "perception.conditions=[noon,dusk,overcast]",
+            "perception.holdout_conditions=1",
+            "perception.images_per_condition=6",
+            "perception.bn_images=8",
+            "perception.epochs=2",
+            "perception.batch_size=4",
+            f"perception.cache_dir={tmp_path / 'cache'}",
+            *extra,
+        ],
+    )
+
+
+def test_pretrain_changes_only_the_last_layers(tmp_path) -> None:
+    cfg = _tiny(tmp_path)
+    fresh = build_perception(cfg.backbone, cfg.pooling, seed=cfg.perception.seed)
+    before = {k: v.clone() for k, v in fresh.trunk.body.named_parameters()}
+    result = transfer_module.pretrain(cfg.backbone, cfg.pooling, cfg.perception, cfg.camera, cfg.expert, log=str)
+    after = dict(result.perception.trunk.body.named_parameters())
+    trained = {k for k in before if k.startswith(("layers.25.", "layers.26."))}
+    assert len(trained) == 6  # conv + BN gamma/beta of the last two layers
+    for name, value in before.items():
+        if name in trained:
+            assert not torch.equal(value, after[name]), name
+        else:
+            assert torch.equal(value, after[name]), name  # bit-identical
+    report = result.report
+    assert report["frozen_parameters_identical"] is True
+    assert sorted(report["changed_parameters"]) == sorted(trained)
+    assert report["images"] == 18
+    assert report["heldout_conditions"] == ["overcast"]
+    assert set(report["r2_heldout"]) == {
+        "lateral_offset",
+        "heading_error",
+        "curvature_ahead",
+        "obstacle_distance",
+        "obstacle_side",
+        "wall_distance",
+    }
+    assert not any(p.requires_grad for p in result.perception.parameters())
+
+
+def test_trainable_layers_is_a_config_value(tmp_path) -> None:
+    cfg = _tiny(tmp_path, "perception.trainable_layers=3", "perception.epochs=1")
+    report = transfer_module.pretrain(cfg.backbone, cfg.pooling, cfg.perception, cfg.camera, log=str).report
+    assert {k.split(".")[1] for k in report["changed_parameters"]} == {"24", "25", "26"}
+
+
+def test_checkpoint_is_found_again_by_content_key(tmp_path, monkeypatch) -> None:
+    cfg = _tiny(tmp_path, "perception.epochs=1")
+    path, exists = find_checkpoint(cfg)
+    assert not exists
+    first = load_or_pretrain(cfg, log=str)
+    assert path.is_file() and path.with_suffix(".json").is_file()
+    assert first.key and path.name.startswith("mobilenet-" + first.key[:16])
+
+    def no_pretrain(*args, **kwargs):
+        raise AssertionError("the cached checkpoint should have been used")
+
+    monkeypatch.setattr("imitcli.perception.cache.pretrain", no_pretrain)
+    again = load_or_pretrain(cfg, log=str)
+    frames = np.random.default_rng(0).integers(0, 256, (3, 32, 32, 3), dtype=np.uint8)
+    assert np.array_equal(first.features(frames), again.features(frames))
+    assert again.report["r2_heldout"] == first.report["r2_heldout"]
+    # Another seed is another perception.
+    assert find_checkpoint(_tiny(tmp_path, "perception.epochs=1", "perception.seed=1"))[0] != path
+
+
+def test_explicit_checkpoint_with_another_input_size_is_refused(tmp_path) -> None:
+    cfg = _tiny(tmp_path, "perception.epochs=0")
+    load_or_pretrain(cfg, log=str)
+    path, _ = find_checkpoint(cfg)
+    other = _tiny(tmp_path, "backbone.input_size=64", f"perception.checkpoint={path}")
+    with pytest.raises(UserError, match="input_size=32") as info:
+        load_or_pretrain(other, log=str)
+    assert "\n" not in str(info.value)
+    assert load_perception(path).input_size == 32
+
+
+def test_ridge_r2_is_exact_on_linear_data() -> None:
+    rng = np.random.default_rng(0)
+    X = rng.normal(size=(200, 5))
+    Y = X @ rng.normal(size=(5, 2)) + 3.0
+    r2 = heldout_r2(X[:150], Y[:150], X[150:], Y[150:], penalty=1e-6)
+    np.testing.assert_allclose(r2, [1.0, 1.0], atol=1e-6)
+    assert r2_scores(Y, np.repeat(Y.mean(axis=0, keepdims=True), len(Y), axis=0)) == pytest.approx([0.0, 0.0])
+
+
+@pytest.mark.parametrize(
+    ("backbone", "params", "with_stats", "size"),
+    [
+        ("mobilenet", 3_206_976, 3_228_864, 1024),
+        ("vgg19", 20_024_384, 20_024_384, 512),
+        ("inceptionv3", 21_785_568, 21_820_000, 2048),
+    ],
+)
+@pytest.mark.parametrize("pooling", ["avg", "max"])
+def test_describe_counts(backbone: str, params: int, with_stats: int, size: int, pooling: str) -> None:
+    from imitcli.perception.describe import describe_model
+
+    d = describe_model(compose("describe", [f"backbone={backbone}", f"pooling={pooling}"]))
+    assert (d["conv_parameters"], d["conv_parameters_with_bn_statistics"]) == (params, with_stats)
+    assert d["hypervector_size"] == size
+    assert d["pooling"] == pooling
+    assert d["head"]["trainable_parameters"] == 2 * (size + 1)
+
+
+def test_describe_command_prints_json(cli) -> None:
+    result = cli("describe", "head=1024-8")
+    assert result.returncode == 0, result.stderr
+    d = json.loads(result.stdout)
+    assert d["conv_parameters"] == 3_206_976
+    assert d["conv_parameters_with_bn_statistics"] == 3_228_864
+    assert d["head"] == {
+        "layout": "1024-8",
+        "sizes": [1024, 8, 1],
+        "outputs": {"steer": "tanh [-1, 1]", "throttle": "sigmoid [0, 1]"},
+        "trainable_parameters": 2 * (1024 * 8 + 8 + 9),
+    }
+
+
+def test_pretrain_command_writes_a_checkpoint_and_reports_r2(cli, tmp_path) -> None:
+    cfg_args = [
+        "camera=small",
+        "backbone.input_size=32",
+        "perception.scenes=[lane_keep]",
+        "perception.conditions=[noon,dusk]",
+        "perception.holdout_conditions=1",
+        "perception.images_per_condition=4",
+        "perception.bn_images=4",
+        "perception.epochs=1",
+        f"perception.cache_dir={tmp_path / 'cache'}",
+        f"hydra.run.dir={tmp_path / 'run'}",
+    ]
+    result = cli("pretrain", *cfg_args)
+    assert result.returncode == 0, result.stderr
+    assert "lateral_offset" in result.stdout
+    saved = json.loads((tmp_path / "run" / "pretrain_report.json").read_text())
+    assert saved["cached"] is False
+    assert saved["report"]["frozen_parameters_identical"] is True
+    assert len(list((tmp_path / "cache").glob("mobilenet-*.pt"))) == 1
+    bad = cli("pretrain", "perception.trainable_layers=-1")
+    assert bad.returncode == 2 and "perception.trainable_layers" in bad.stderr
