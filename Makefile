@@ -3,7 +3,7 @@ PY      ?= python3
 VENV    := .venv
 BIN     := $(VENV)/bin
 STAMP   := $(VENV)/.installed
-APT_PKGS := gcc-avr avr-libc arduino-core-avr simavr libsimavr-dev libelf-dev pkg-config make
+APT_PKGS := gcc-avr avr-libc arduino-core-avr simavr libsimavr-dev libelf-dev pkg-config make gcc libc6-dev
 
 .PHONY: setup apt train test lint typecheck pytest drive firmware bench bench-quick clean
 
