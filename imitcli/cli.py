@@ -88,6 +88,30 @@ def report(
     print(_guard(lambda: reports.describe(reports.write_report(paths, out))))
 
 
+@app.command()
+def bench(
+    quick: bool = typer.Option(False, "--quick", help="tiny sizes: checks every benchmark runs (CI)"),
+    only: list[str] = typer.Option([], help="run only this benchmark (repeatable)"),
+    out: Path | None = typer.Option(None, help="JSON file (default benchmarks/results/<date>.json)"),
+) -> None:
+    """Speed and memory benchmarks of issue 8: a table and benchmarks/results/<date>.json."""
+
+    def call() -> None:
+        try:
+            from benchmarks.run import run_benchmarks
+        except ModuleNotFoundError:
+            raise UserError(
+                "imitcli bench needs the benchmarks/ folder of a source checkout; "
+                "run it from an editable install of the repository (make setup)"
+            ) from None
+        try:
+            run_benchmarks(quick, only, out)
+        except ValueError as exc:
+            raise UserError(str(exc)) from None
+
+    _guard(call)
+
+
 def main() -> None:
     """Entry point for `python -m imitcli`."""
     app()

@@ -1,0 +1,62 @@
+"""Memory: peak RSS of a default-sized training run and of the deploy loop, and dataset bytes per frame.
+
+The training run is ``imitcli train`` in a child process at the default sizes (128 px camera,
+MobileNet at 96 px, 300 frames per iteration) with fewer iterations, on a random-weight
+perception checkpoint so that transfer learning (its own, larger job) is left out. Peak RSS is
+the child's ``ru_maxrss``. Bytes per frame are the run's ``dataset/`` files over its frames.
+
+Usage: python -m benchmarks.memory [--quick]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+from pathlib import Path
+
+from benchmarks.common import Section, Sizes, random_perception_checkpoint, run_measured
+
+MIB = 1024 * 1024
+
+
+def training_run(sizes: Sizes, folder: Path) -> dict[str, float]:
+    """Run the reduced default training in ``folder``; its wall seconds, peak RSS and dataset size."""
+    from imitcli.runs import RunDir
+
+    input_size = 32 if sizes.quick else 96
+    ckpt = random_perception_checkpoint(folder / "perception.pt", "mobilenet", input_size)
+    run_dir = folder / "train"
+    cmd = [sys.executable, "-m", "imitcli", "train", f"perception.checkpoint={ckpt}", f"hydra.run.dir={run_dir}"]
+    seconds, rss, _ = run_measured([*cmd, *sizes.train_overrides])
+    frames = int(RunDir(run_dir).read_metrics()[-1]["frames_total"])
+    dataset = sum(f.stat().st_size for f in (run_dir / "dataset").iterdir() if f.is_file())
+    return {"seconds": seconds, "peak_rss_bytes": rss, "frames": frames, "dataset_bytes": dataset}
+
+
+def run(sizes: Sizes, deploy_rss: int | None = None) -> Section:
+    """Measurement 5 of issue 8 (``deploy_rss`` comes from the deploy benchmark's child process)."""
+    section = Section("memory")
+    with tempfile.TemporaryDirectory(prefix="imitcli_bench_") as tmp:
+        train = training_run(sizes, Path(tmp))
+    what = "quick-sized" if sizes.quick else "default-sized, " + " ".join(o for o in sizes.train_overrides)
+    section.add("peak RSS, training run", train["peak_rss_bytes"] / MIB, "MiB", note=what)
+    if deploy_rss is not None:
+        section.add("peak RSS, deploy loop", deploy_rss / MIB, "MiB", note="agent + BoardLink + emulator")
+    per_frame = train["dataset_bytes"] / max(train["frames"], 1)
+    section.add("dataset bytes per frame", per_frame, "B", note="hypervector + labels + metadata, npz")
+    section.details = {"training": train, "deploy_peak_rss_bytes": deploy_rss}
+    return section
+
+
+def main() -> None:
+    """Measure and print."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true")
+    args = parser.parse_args()
+    for row in run(Sizes.make(args.quick)).rows:
+        print(f"{row.name:32s} {row.value:12.1f} {row.unit} {row.note}")
+
+
+if __name__ == "__main__":
+    main()

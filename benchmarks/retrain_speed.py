@@ -1,0 +1,142 @@
+"""Head retraining time against |D| (target <= 0.1 s at 10k), and against fine-tuning the whole CNN.
+
+The rows of D are real hypervectors and expert labels of autopilot frames, tiled to each size with
+a little noise so no two rows are equal. Heads train cold (fresh weights: the slowest case; DAgger
+warm-starts). The baseline, as in Duckietown's and jetbot's imitation examples, fine-tunes every CNN
+layer plus the heads for one epoch (Adam, batch 32); it is timed on a few batches of the same
+frames and scaled to |D| rows.
+
+Usage: python -m benchmarks.retrain_speed [--quick]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from typing import Any
+
+import numpy as np
+
+from benchmarks.common import Section, Sizes, median
+
+TARGET_SECONDS = 0.1
+TARGET_ROWS = 10_000
+FINETUNE_BATCH = 32
+
+
+def labelled_frames(sizes: Sizes) -> tuple[np.ndarray, np.ndarray]:
+    """Real frames and the autopilot's (steer, throttle) of each."""
+    from imitcli.config import CameraConfig
+    from imitcli.sim import Autopilot, SimWorld
+
+    rng = np.random.default_rng(1)
+    expert = Autopilot()
+    frames, labels = [], []
+    with SimWorld("overtake", CameraConfig(width=sizes.camera, height=sizes.camera), seed=1) as world:
+        while len(frames) < sizes.real_rows:
+            frame = world.reset(pose=world.random_pose(rng, 0.1, 0.3))
+            for _ in range(20):
+                action = expert.act(world)
+                frames.append(frame)
+                labels.append(action)
+                frame = world.step(*action)
+    return np.stack(frames[: sizes.real_rows]), np.asarray(labels[: sizes.real_rows], dtype=np.float32)
+
+
+def tiled(X: np.ndarray, y: np.ndarray, rows: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """``rows`` rows tiled from (X, y), with 1% feature-scale noise on X."""
+    idx = np.arange(rows) % len(X)
+    noise = rng.normal(0.0, 0.01 * float(X.std()) + 1e-6, size=(rows, X.shape[1])).astype(np.float32)
+    return X[idx] + noise, y[idx]
+
+
+def head_seconds(X: np.ndarray, y: np.ndarray, repeats: int) -> dict[str, Any]:
+    """Median wall seconds of a cold ``train_heads`` on (X, y), and its L-BFGS evaluations."""
+    from imitcli.config import HeadConfig
+    from imitcli.policy import Heads, train_heads
+
+    times, calls = [], 0
+    for _ in range(repeats):
+        heads = Heads(X.shape[1], HeadConfig(), seed=0)
+        stats = train_heads(heads, X, y[:, 0], y[:, 1], seed=0)
+        times.append(stats.seconds)
+        calls = stats.iterations
+    return {"seconds": median(times), "evaluations": calls}
+
+
+def finetune_seconds_per_row(perception: Any, frames: np.ndarray, y: np.ndarray) -> float:
+    """Wall seconds per row of one epoch of fine-tuning the whole CNN and linear heads."""
+    import torch
+
+    from imitcli.config import HeadConfig
+    from imitcli.policy import Heads
+
+    model = perception.train().requires_grad_(True)
+    heads = Heads(perception.hypervector_size, HeadConfig(), seed=0)
+    opt = torch.optim.Adam([*model.parameters(), *heads.parameters()], lr=1e-4)
+    target = torch.as_tensor(y)
+
+    def step(i: int) -> None:
+        x = model.preprocess(frames[i : i + FINETUNE_BATCH])
+        s, t = heads(model(x))
+        loss = torch.nn.functional.mse_loss(s, target[i : i + FINETUNE_BATCH, 0]) + torch.nn.functional.mse_loss(
+            t, target[i : i + FINETUNE_BATCH, 1]
+        )
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+
+    with torch.enable_grad():
+        step(0)  # warm-up: allocations and kernel choice
+        t0 = time.perf_counter()
+        for i in range(0, len(frames), FINETUNE_BATCH):
+            step(i)
+        seconds = time.perf_counter() - t0
+    perception.freeze()
+    return seconds / len(frames)
+
+
+def run(sizes: Sizes) -> Section:
+    """Measurement 3 of issue 8."""
+    from imitcli.config import BackboneConfig, PoolingConfig
+    from imitcli.perception import build_perception
+
+    section = Section("retraining")
+    frames, y = labelled_frames(sizes)
+    perception = build_perception(BackboneConfig(input_size=sizes.input_size), PoolingConfig("avg"), seed=0).freeze()
+    X = perception.features(frames)
+    rng = np.random.default_rng(0)
+    heads: dict[int, dict[str, Any]] = {}
+    for rows in sizes.retrain_rows:
+        Xr, yr = tiled(X, y, rows, rng)
+        heads[rows] = head_seconds(Xr, yr, 1 if rows >= 100_000 else 3)
+        target = f"<= {TARGET_SECONDS} s" if rows == TARGET_ROWS else ""
+        met = heads[rows]["seconds"] <= TARGET_SECONDS if rows == TARGET_ROWS else None
+        section.add(f"heads, |D| = {rows:,}", heads[rows]["seconds"], "s", target, met)
+    ft_frames = np.resize(frames, (max(sizes.finetune_frames, FINETUNE_BATCH), *frames.shape[1:]))
+    ft_y = np.resize(y, (len(ft_frames), 2))
+    per_row = finetune_seconds_per_row(perception, ft_frames, ft_y)
+    ref = TARGET_ROWS if TARGET_ROWS in heads else max(heads)
+    epoch = per_row * ref
+    section.add(f"fine-tune CNN, 1 epoch of {ref:,}", epoch, "s", note=f"timed on {len(ft_frames)} frames, scaled")
+    section.add("speed-up heads vs fine-tune", epoch / heads[ref]["seconds"], "x")
+    section.details = {
+        "heads": {str(k): v for k, v in heads.items()},
+        "finetune_seconds_per_row": per_row,
+        "finetune_timed_rows": len(ft_frames),
+        "input_size": sizes.input_size,
+    }
+    return section
+
+
+def main() -> None:
+    """Measure and print."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true")
+    args = parser.parse_args()
+    for row in run(Sizes.make(args.quick)).rows:
+        print(f"{row.name:36s} {row.value:9.3f} {row.unit} {row.target}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,87 @@
+"""DAgger rollout frames/s against CNN-only batch-1 frames/s on the same frames (target ratio >= 0.8).
+
+A rollout frame covers physics, rendering, CNN, heads, expert label, mixing and AEF. The two are
+measured alternately, several times, and the ratio is the median of the per-repeat ratios, so
+the load of a shared machine hits both alike.
+
+Usage: python -m benchmarks.rollout_speed [--quick]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from typing import Any
+
+import numpy as np
+
+from benchmarks.common import Section, Sizes, median
+
+TARGET = 0.8
+
+
+def _parts(sizes: Sizes, worlds: int) -> tuple[list[Any], Any, Any, list[Any]]:
+    """Worlds, expert, online agent and evaluation start poses at the benchmark's sizes."""
+    from imitcli.config import BackboneConfig, CameraConfig, HeadConfig, PoolingConfig
+    from imitcli.dagger import evaluation_poses
+    from imitcli.learner import OnlineAgent, StartPoseSampler
+    from imitcli.perception import build_perception
+    from imitcli.policy import Agent, Heads
+    from imitcli.sim import Autopilot, SimWorld
+
+    camera = CameraConfig(width=sizes.camera, height=sizes.camera)
+    all_worlds = [SimWorld("overtake", camera, seed=0) for _ in range(worlds)]
+    perception = build_perception(BackboneConfig(input_size=sizes.input_size), PoolingConfig("avg"), seed=0)
+    agent = OnlineAgent(Agent(perception, Heads(perception.hypervector_size, HeadConfig(), seed=0)))
+    starts = evaluation_poses(StartPoseSampler(all_worlds[0], 0.08, 0.17), 0, sizes.eval_episodes)
+    return all_worlds, Autopilot(), agent, starts
+
+
+def cnn_only_fps(agent: Any, frames: np.ndarray) -> float:
+    """Batch-1 hypervector frames/s over ``frames`` (the rollout's own frames)."""
+    t0 = time.perf_counter()
+    for frame in frames:
+        agent.hypervector(frame)
+    return len(frames) / (time.perf_counter() - t0)
+
+
+def run(sizes: Sizes) -> Section:
+    """Measurement 2 of issue 8: sequential rollouts, and lock-step evaluation episodes when available."""
+    from imitcli.dagger import rng_for
+    from imitcli.mixed_policy import Mixer
+    from imitcli.rollout import rollout
+
+    section = Section("rollout")
+    worlds, expert, agent, starts = _parts(sizes, sizes.eval_episodes)
+    world = worlds[0]
+    f = sizes.rollout_frames
+    rollout(world, expert, agent, Mixer("blend", 0.0, rng_for(0, 4)), 3, starts[0])  # warm-up
+    seq: list[dict[str, float]] = []
+    for r in range(sizes.rollout_repeats):
+        ep = rollout(
+            world, expert, agent, Mixer("blend", 0.0, rng_for(0, 4)), f, starts[r % len(starts)], keep_frames=True
+        )
+        assert ep.frames is not None
+        cnn = cnn_only_fps(agent, ep.frames)
+        seq.append({"rollout_fps": ep.fps(), "cnn_fps": cnn, "ratio": ep.fps() / cnn})
+    ratio = median([s["ratio"] for s in seq])
+    section.details["sequential"] = seq
+    section.add("CNN only, batch 1", median([s["cnn_fps"] for s in seq]), "frames/s")
+    section.add("rollout, one episode", median([s["rollout_fps"] for s in seq]), "frames/s")
+    section.add("ratio rollout / CNN", ratio, "x", f">= {TARGET}", ratio >= TARGET)
+    for w in worlds:
+        w.close()
+    return section
+
+
+def main() -> None:
+    """Measure and print."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true")
+    args = parser.parse_args()
+    for row in run(Sizes.make(args.quick)).rows:
+        print(f"{row.name:32s} {row.value:9.3f} {row.unit} {row.target}")
+
+
+if __name__ == "__main__":
+    main()
