@@ -1,0 +1,119 @@
+"""`imitcli train` end to end: the run directory, bad input, kill -9 and resume."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from imitcli.runs import METRIC_COLUMNS, TIMING_COLUMNS
+
+from .conftest import REPO, run_cli
+
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture(scope="module")
+def cache(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """One perception cache for the module: the smoke perception is pretrained once."""
+    return tmp_path_factory.mktemp("perception_cache")
+
+
+def smoke_args(cache: Path, out: Path) -> list[str]:
+    return ["+experiment=smoke", f"perception.cache_dir={cache}", f"hydra.run.dir={out}"]
+
+
+def deterministic_rows(run: Path) -> list[dict[str, str]]:
+    with open(run / "metrics.csv", newline="") as fh:
+        return [{k: v for k, v in row.items() if k not in TIMING_COLUMNS} for row in csv.DictReader(fh)]
+
+
+@pytest.fixture(scope="module")
+def full_run(cache: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("runs") / "full"
+    result = run_cli("train", *smoke_args(cache, out))
+    assert result.returncode == 0, result.stderr[-2000:]
+    return out
+
+
+def test_smoke_run_writes_the_whole_run_directory(full_run: Path) -> None:
+    status = json.loads((full_run / "status.json").read_text())
+    assert status["state"] == "done" and status["last_completed"] == 4
+    assert status["trainable_parameters"] == 2050
+    assert status["conv_parameters"] == 3206976
+    rows = deterministic_rows(full_run)
+    assert [int(r["iteration"]) for r in rows] == [1, 2, 3, 4]
+    assert [round(float(r["beta"]), 4) for r in rows] == [1.0, 0.7, 0.49, 0.343]
+    assert [int(r["frames_total"]) for r in rows] == [30, 60, 90, 120]
+    with open(full_run / "metrics.csv") as fh:
+        assert tuple(fh.readline().strip().split(",")) == METRIC_COLUMNS
+    for i in range(5):
+        assert (full_run / "policies" / f"pi_{i}.pt").stat().st_size > 1000
+    for i in range(1, 5):
+        assert (full_run / "dataset" / f"iter_{i:03d}.npz").is_file()
+    for name in ("aef.png", "trajectories.png", "head_weights.png"):
+        assert (full_run / "plots" / name).read_bytes()[:4] == b"\x89PNG"
+    assert (full_run / ".hydra" / "config.yaml").is_file()
+
+
+def test_a_finished_run_is_skipped(full_run: Path, cache: Path) -> None:
+    before = (full_run / "metrics.csv").read_bytes()
+    result = run_cli("train", "resume=" + str(full_run))
+    assert result.returncode == 0
+    assert "already done" in result.stdout
+    assert (full_run / "metrics.csv").read_bytes() == before
+
+
+@pytest.mark.parametrize("beta0", ["0", "1", "1.5", "-0.1"])
+def test_forbidden_beta0_is_refused_before_any_output(tmp_path: Path, beta0: str) -> None:
+    out = tmp_path / "never"
+    result = run_cli("train", f"dagger.beta0={beta0}", f"hydra.run.dir={out}")
+    assert result.returncode == 2
+    assert "dagger.beta0" in result.stderr and "allowed (0, 1)" in result.stderr
+    assert "Traceback" not in result.stderr and result.stderr.strip().count("\n") == 0
+    assert not out.exists()
+
+
+def test_kill_9_in_iteration_3_then_resume_gives_the_uninterrupted_metrics(
+    full_run: Path, cache: Path, tmp_path: Path
+) -> None:
+    out = tmp_path / "killed"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "imitcli", "train", *smoke_args(cache, out)],
+        cwd=REPO,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        env=dict(os.environ),
+    )
+    status = out / "status.json"
+    deadline = time.time() + 300
+    while time.time() < deadline and proc.poll() is None:
+        if status.exists() and json.loads(status.read_text()).get("last_completed") == 2:
+            break
+        time.sleep(0.02)
+    time.sleep(0.3)  # iteration 3 is under way: its rollout takes longer than this
+    assert proc.poll() is None, "the run ended before it could be killed"
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    killed = json.loads(status.read_text())
+    assert killed["state"] == "running" and killed["last_completed"] == 2
+    assert not (out / "policies" / "pi_3.pt").exists()
+    assert not list(out.rglob("*.tmp"))
+
+    result = run_cli("train", f"resume={out}")
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert json.loads(status.read_text())["state"] == "done"
+    assert deterministic_rows(out) == deterministic_rows(full_run)
+
+
+def test_resume_of_a_missing_run_is_one_line(tmp_path: Path) -> None:
+    result = run_cli("train", f"resume={tmp_path / 'nothing'}")
+    assert result.returncode == 2
+    assert "resume=" in result.stderr and "Traceback" not in result.stderr
