@@ -6,6 +6,7 @@
  * and reports HELLO on boot (and on PING) and STATUS at 20 Hz and on every state change.
  */
 #include <Arduino.h>
+#include <avr/sleep.h>
 
 #include "mixing.h"
 #include "protocol.h"
@@ -168,6 +169,22 @@ static void handle(const proto_msg_t *m)
     }
 }
 
+/* Sleep until the next interrupt: a UART byte, the 1 ms timer tick, an encoder edge. The timer
+ * tick bounds the watchdog's resolution to about 1 ms. (On simavr this also lets the simulator
+ * skip idle cycles instead of simulating a busy poll.) */
+static void idle()
+{
+    noInterrupts();
+    if (Serial.available() > 0) {
+        interrupts();
+        return;
+    }
+    sleep_enable();
+    interrupts(); /* the instruction after sei runs first: no wake-up is lost in between */
+    sleep_cpu();
+    sleep_disable();
+}
+
 void setup()
 {
     const uint8_t outputs[] = {PIN_LEFT_PWM, PIN_LEFT_IN1, PIN_LEFT_IN2,
@@ -180,6 +197,7 @@ void setup()
     attachInterrupt(digitalPinToInterrupt(PIN_ENC_LEFT), on_tick_left, RISING);
     attachInterrupt(digitalPinToInterrupt(PIN_ENC_RIGHT), on_tick_right, RISING);
     proto_rx_init(&rx);
+    set_sleep_mode(SLEEP_MODE_IDLE);
     Serial.begin(PROTO_BAUDRATE);
     send_hello();
     send_status();
@@ -202,4 +220,5 @@ void loop()
     }
     if (now - last_status_ms >= STATUS_PERIOD_MS)
         send_status();
+    idle();
 }

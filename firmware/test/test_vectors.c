@@ -92,6 +92,15 @@ static void msg_from_fields(proto_msg_t *m, uint8_t type, uint16_t seq, const lo
     }
 }
 
+static int same_status(const proto_status_t *a, const proto_status_t *b)
+{
+    /* Field by field: the struct has padding that memcmp would compare too. */
+    return a->last_seq == b->last_seq && a->state == b->state && a->pwm_left == b->pwm_left &&
+           a->pwm_right == b->pwm_right && a->ticks_left == b->ticks_left &&
+           a->ticks_right == b->ticks_right && a->crc_errors == b->crc_errors && a->stale == b->stale &&
+           a->refused == b->refused && a->uptime_ms == b->uptime_ms;
+}
+
 static int same_msg(const proto_msg_t *a, const proto_msg_t *b)
 {
     if (a->type != b->type || a->seq != b->seq)
@@ -103,7 +112,7 @@ static int same_msg(const proto_msg_t *a, const proto_msg_t *b)
     case PROTO_HELLO:
         return a->u.hello.version == b->u.hello.version && a->u.hello.board == b->u.hello.board &&
                a->u.hello.build == b->u.hello.build;
-    case PROTO_STATUS: return !memcmp(&a->u.status, &b->u.status, sizeof a->u.status);
+    case PROTO_STATUS: return same_status(&a->u.status, &b->u.status);
     default: return 1;
     }
 }

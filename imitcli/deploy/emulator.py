@@ -45,9 +45,12 @@ class BoardLogic:
     acts, PING re-bases the window and is answered with HELLO.
     """
 
-    def __init__(self, now: float, watchdog_s: float = WATCHDOG_S, build: int = 0) -> None:
+    def __init__(
+        self, now: float, watchdog_s: float = WATCHDOG_S, build: int = 0, version: int = p.PROTOCOL_VERSION
+    ) -> None:
         self.watchdog_s = watchdog_s
         self.build = build
+        self.version = version
         self.start = now
         self.state = p.BoardState.IDLE
         self.have_seq = False
@@ -64,7 +67,7 @@ class BoardLogic:
 
     def hello(self) -> p.Hello:
         """The HELLO this board sends."""
-        return p.Hello(p.PROTOCOL_VERSION, p.BOARD_EMULATOR, self.build)
+        return p.Hello(self.version, p.BOARD_EMULATOR, self.build)
 
     def status(self, now: float) -> p.Status:
         """A STATUS snapshot at time ``now`` (seconds, same clock as the other calls)."""
@@ -150,15 +153,22 @@ class BoardLogic:
 class BoardEmulator:
     """The board on a pty pair, served by a background thread. Use as a context manager.
 
+    ``version`` lets a test play a board speaking another protocol version.
+
     Attributes:
         port: the slave path to open with pyserial (or ``link`` if given: a symlink to it).
         logic: the live ``BoardLogic``; read it under ``lock``.
     """
 
     def __init__(
-        self, link: str | None = None, watchdog_s: float = WATCHDOG_S, clock: Callable[[], float] = time.monotonic
+        self,
+        link: str | None = None,
+        watchdog_s: float = WATCHDOG_S,
+        clock: Callable[[], float] = time.monotonic,
+        version: int = p.PROTOCOL_VERSION,
     ) -> None:
         self._clock = clock
+        self._version = version
         self._link = link
         self._watchdog_s = watchdog_s
         self._master = -1
@@ -166,7 +176,7 @@ class BoardEmulator:
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
         self.lock = threading.Lock()
-        self.logic = BoardLogic(clock(), watchdog_s)
+        self.logic = BoardLogic(clock(), watchdog_s, version=version)
         self.port = ""
         self.tty = ""
         self._board_seq = 0
@@ -186,7 +196,7 @@ class BoardEmulator:
             self.port = self._link
         self._stop.clear()
         with self.lock:
-            self.logic = BoardLogic(self._clock(), self._watchdog_s)
+            self.logic = BoardLogic(self._clock(), self._watchdog_s, version=self._version)
             now = self._clock()
             self._send([self.logic.hello(), self.logic.report(now)])
         self._thread = threading.Thread(target=self._serve, name="imitbot-emulator", daemon=True)
