@@ -196,3 +196,43 @@ def test_status_comes_at_20_hz(link: BoardLink) -> None:
     print(f"STATUS in the last board second: {len(window)}, periods {sorted(set(periods))} ms")
     assert len(window) in (19, 20)
     assert all(50 <= p_ms <= 51 for p_ms in periods)  # millis() steps by 2 now and then
+
+
+def _start_runner(link_path: Path) -> subprocess.Popen[str]:
+    proc = subprocess.Popen(
+        [str(RUNNER), "--realtime", "--link", str(link_path), str(ELF)], stdout=subprocess.PIPE, text=True
+    )
+    assert proc.stdout is not None and proc.stdout.readline()  # the runner is up once it talks
+    deadline = time.monotonic() + 5
+    while not link_path.exists() and time.monotonic() < deadline:
+        time.sleep(0.01)
+    return proc
+
+
+def test_killed_board_is_reported_and_reconnected(firmware_build: str, tmp_path: Path) -> None:
+    port = tmp_path / "imitbot"
+    events: list[str] = []
+    proc = _start_runner(port)
+    link = BoardLink(str(port), boot_wait=0.0, on_event=events.append)
+    try:
+        link.open()
+        seq = link.drive(0.0, 0.5)
+        link.wait_status(lambda s: s.last_seq == seq and s.state == S.RUN, 1.0)
+        proc.kill()  # the board vanishes mid-run
+        proc.wait()
+        deadline = time.monotonic() + 2
+        while link.connected and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert not link.connected and "lost" in events[0]
+        proc = _start_runner(port)  # a fresh board: it boots, sends HELLO, accepts the host's next seq
+        deadline = time.monotonic() + 5
+        while not link.connected and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert link.connected and "is back" in events[1]
+        seq = link.drive(0.0, 0.5)
+        _, status = link.wait_status(lambda s: s.last_seq == seq and s.state == S.RUN, 1.0)
+        assert (status.pwm_left, status.pwm_right) == (128, 128)
+    finally:
+        link.close()
+        proc.kill()
+        proc.wait()
