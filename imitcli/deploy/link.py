@@ -71,7 +71,8 @@ class BoardLink:
         boot_wait: seconds to listen for the boot HELLO before sending PING (a Mega's bootloader
             runs for about a second after the DTR reset and must not be fed bytes).
         reconnect: reopen the port in the background after it vanishes.
-        on_event: called with a one-line message when the port is lost or comes back.
+        on_event: called with a one-line message when the port is lost or comes back (from the
+            reader thread, before ``connected`` changes; keep it short).
     """
 
     def __init__(
@@ -95,8 +96,8 @@ class BoardLink:
         self.corrupt_received = 0
         self._ser: serial.Serial | None = None
         self._seq = 0
-        self._lock = threading.Lock()
-        self._cond = threading.Condition(self._lock)
+        # Re-entrant: on_event runs under it and may read the link's state.
+        self._cond = threading.Condition(threading.RLock())
         self._status: p.Status | None = None
         self._status_at = 0.0
         self._log: deque[tuple[float, p.Status]] = deque(maxlen=2000)
@@ -298,13 +299,15 @@ class BoardLink:
 
     def _lost(self, why: str) -> None:
         with self._cond:
-            ser, self._ser = self._ser, None
-        if ser is None:
-            return
-        self.lost_count += 1
+            ser = self._ser
+            if ser is None:
+                return
+            self.lost_count += 1
+            # Reported before `connected` turns False, so whoever sees it False has the report.
+            self._event(f"serial port {self.port} lost ({why}); stopped sending, waiting for it to return")
+            self._ser = None
         with contextlib.suppress(serial.SerialException, OSError):
             ser.close()
-        self._event(f"serial port {self.port} lost ({why}); stopped sending, waiting for it to return")
 
     def _try_reopen(self) -> bool:
         if not os.path.exists(self.port):
@@ -319,8 +322,8 @@ class BoardLink:
             ser.close()
             return False
         with self._cond:
+            self._event(f"serial port {self.port} is back (protocol {hello.version}, build {hello.build:#x})")
             self._ser, self.hello = ser, hello
-        self._event(f"serial port {self.port} is back (protocol {hello.version}, build {hello.build:#x})")
         return True
 
     def _event(self, message: str) -> None:
