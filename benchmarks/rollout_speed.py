@@ -69,9 +69,50 @@ def run(sizes: Sizes) -> Section:
     section.add("CNN only, batch 1", median([s["cnn_fps"] for s in seq]), "frames/s")
     section.add("rollout, one episode", median([s["rollout_fps"] for s in seq]), "frames/s")
     section.add("ratio rollout / CNN", ratio, "x", f">= {TARGET}", ratio >= TARGET)
+    if len(starts) > 1:
+        _lockstep(section, worlds, expert, agent, starts, sizes)
     for w in worlds:
         w.close()
     return section
+
+
+def _lockstep(section: Section, worlds: list[Any], expert: Any, agent: Any, starts: list[Any], sizes: Sizes) -> None:
+    """E evaluation episodes: one after the other, and in lock-step (eager and traced CNN), vs CNN-only."""
+    from imitcli.dagger import rng_for
+    from imitcli.lockstep import rollouts_lockstep, traced_features
+    from imitcli.mixed_policy import Mixer
+    from imitcli.rollout import rollout
+
+    f, n = sizes.rollout_frames, len(starts)
+    mixers = lambda: [Mixer("blend", 0.0, rng_for(0, 4)) for _ in starts]  # noqa: E731
+    first = rollout(worlds[0], expert, agent, mixers()[0], 2, starts[0], keep_frames=True)
+    assert first.frames is not None
+    traced = traced_features(agent.agent.perception, first.frames[0])
+    runs: list[dict[str, float]] = []
+    for _ in range(sizes.rollout_repeats):
+        t0 = time.perf_counter()
+        eps = [
+            rollout(worlds[0], expert, agent, m, f, s, keep_frames=True) for m, s in zip(mixers(), starts, strict=True)
+        ]
+        seq = n * f / (time.perf_counter() - t0)
+        frames = np.concatenate([e.frames for e in eps if e.frames is not None])
+        t0 = time.perf_counter()
+        rollouts_lockstep(worlds, expert, agent, mixers(), f, starts)
+        eager = n * f / (time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        rollouts_lockstep(worlds, expert, agent, mixers(), f, starts, features=traced)
+        fast = n * f / (time.perf_counter() - t0)
+        cnn = cnn_only_fps(agent, frames)
+        runs.append({"sequential_fps": seq, "lockstep_fps": eager, "lockstep_traced_fps": fast, "cnn_fps": cnn})
+    section.details["evaluation"] = {"episodes": n, "traced_identical": traced is not None, "runs": runs}
+    for key, label in (
+        ("sequential_fps", f"{n} eval episodes, one after another"),
+        ("lockstep_fps", f"{n} eval episodes, lock-step"),
+        ("lockstep_traced_fps", f"{n} eval episodes, lock-step + traced CNN"),
+    ):
+        ratio = median([r[key] / r["cnn_fps"] for r in runs])
+        section.add(label, median([r[key] for r in runs]), "frames/s")
+        section.add("  ratio to CNN only", ratio, "x", f">= {TARGET}", ratio >= TARGET)
 
 
 def main() -> None:

@@ -21,7 +21,7 @@ generator seeded by (seed, i), so a resumed run repeats an uninterrupted one exa
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -131,9 +131,21 @@ def evaluate(
     learner: Learner | None,
     starts: list[Pose],
     settings: DaggerSettings,
+    worlds: Sequence[SimWorld] = (),
 ) -> Evaluation:
-    """Drive one episode per start pose with the pure agent (beta = 0), or the expert if no agent."""
+    """Drive one episode per start pose with the pure agent (beta = 0), or the expert if no agent.
+
+    With ``worlds`` (one distinct world per start pose, same scene, camera and condition) the
+    agent's episodes run in lock-step (:mod:`imitcli.lockstep`): the same episodes, faster.
+    """
     beta = 1.0 if learner is None else 0.0
+    if learner is not None and len(starts) > 1 and len(worlds) >= len(starts):
+        from imitcli.lockstep import rollouts_lockstep
+
+        mixers = [Mixer("blend", beta, rng_for(0, _EVAL)) for _ in starts]
+        return Evaluation(
+            rollouts_lockstep(worlds, expert, learner, mixers, settings.eval_frames, starts, settings.constant_throttle)
+        )
     episodes = [
         rollout(
             world,

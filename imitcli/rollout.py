@@ -67,6 +67,90 @@ class Rollout:
         return self.n / self.seconds if self.seconds > 0 else 0.0
 
 
+class Episode:
+    """One closed-loop episode advanced a frame at a time; :func:`rollout` and lock-step runs share it.
+
+    ``frame`` is the camera frame of the current state. :meth:`advance` takes the agent's
+    hypervector and action for that frame, has the expert label the state, mixes, records the row
+    (labels, actions, AEF components, pose) and steps the world, which renders the next frame.
+    """
+
+    def __init__(
+        self,
+        world: SimWorld,
+        expert: ExpertLike,
+        mixer: Mixer,
+        frames: int,
+        start_pose: Pose | None,
+        constant_throttle: float | None = None,
+        keep_frames: bool = False,
+    ) -> None:
+        self.t0 = time.perf_counter()
+        self.world, self.expert, self.mixer = world, expert, mixer
+        self.frames, self.constant_throttle, self.keep_frames = frames, constant_throttle, keep_frames
+        self.frame = world.reset(pose=start_pose)
+        self.j = 0
+        self.dim = 0
+        self.hyper: list[np.ndarray] = []
+        self.rows = np.zeros((frames, 12), dtype=np.float64)
+        self.control = np.zeros(frames, dtype=bool)
+        self.kept: list[np.ndarray] = []
+
+    @property
+    def done(self) -> bool:
+        """Whether all ``frames`` frames are recorded."""
+        return self.j >= self.frames
+
+    def advance(self, h: np.ndarray | None, agent_action: Action) -> None:
+        """Record frame j with the agent's hypervector ``h`` (None: no agent) and action, then step."""
+        world, j = self.world, self.j
+        expert_action = self.expert.act(world)
+        if h is not None:
+            self.hyper.append(h)
+            self.dim = h.shape[0]
+        targets = world.scene_targets()
+        executed, in_control = self.mixer(expert_action, agent_action, float(targets[0]), float(targets[1]))
+        if self.constant_throttle is not None:
+            executed = (executed[0], self.constant_throttle)
+        pose, errors = world.pose, world.errors()
+        self.rows[j] = (
+            *expert_action,
+            *agent_action,
+            *executed,
+            errors.collision,
+            errors.other_lane,
+            errors.offroad,
+            pose.x,
+            pose.y,
+            pose.yaw,
+        )
+        self.control[j] = in_control
+        if self.keep_frames:
+            self.kept.append(self.frame)
+        last = j == self.frames - 1
+        next_frame = world.step(executed[0], executed[1], render=not last)
+        if next_frame is not None:
+            self.frame = next_frame
+        self.j += 1
+
+    def result(self) -> Rollout:
+        """The recorded episode (its wall time runs from construction to now)."""
+        rows, frames = self.rows, self.frames
+        hyper = self.hyper
+        return Rollout(
+            hypervectors=np.stack(hyper).astype(np.float32) if hyper else np.zeros((frames, self.dim), np.float32),
+            expert=rows[:, 0:2].copy(),
+            agent=rows[:, 2:4].copy(),
+            executed=rows[:, 4:6].copy(),
+            errors=rows[:, 6:9].copy(),
+            poses=rows[:, 9:12].copy(),
+            expert_in_control=self.control,
+            seconds=time.perf_counter() - self.t0,
+            takeovers=self.mixer.takeovers,
+            frames=np.stack(self.kept) if self.kept else None,
+        )
+
+
 def rollout(
     world: SimWorld,
     expert: ExpertLike,
@@ -90,55 +174,11 @@ def rollout(
             held speed constant); otherwise it comes from the mix of the safety heads.
         keep_frames: keep the RGB frames in the result.
     """
-    t0 = time.perf_counter()
-    frame = world.reset(pose=start_pose)
-    dim = 0
-    hyper: list[np.ndarray] = []
-    rows = np.zeros((frames, 12), dtype=np.float64)
-    control = np.zeros(frames, dtype=bool)
-    kept: list[np.ndarray] = []
-    for j in range(frames):
-        expert_action = expert.act(world)
+    episode = Episode(world, expert, mixer, frames, start_pose, constant_throttle, keep_frames)
+    while not episode.done:
         if learner is not None:
-            h = learner.hypervector(frame)
-            hyper.append(h)
-            dim = h.shape[0]
-            agent_action = learner.act_hypervector(h)
+            h = learner.hypervector(episode.frame)
+            episode.advance(h, learner.act_hypervector(h))
         else:
-            agent_action = (0.0, 0.0)
-        targets = world.scene_targets()
-        executed, in_control = mixer(expert_action, agent_action, float(targets[0]), float(targets[1]))
-        if constant_throttle is not None:
-            executed = (executed[0], constant_throttle)
-        pose, errors = world.pose, world.errors()
-        rows[j] = (
-            *expert_action,
-            *agent_action,
-            *executed,
-            errors.collision,
-            errors.other_lane,
-            errors.offroad,
-            pose.x,
-            pose.y,
-            pose.yaw,
-        )
-        control[j] = in_control
-        if keep_frames:
-            kept.append(frame)
-        last = j == frames - 1
-        next_frame = world.step(executed[0], executed[1], render=not last)
-        if next_frame is not None:
-            frame = next_frame
-    seconds = time.perf_counter() - t0
-    return Rollout(
-        hypervectors=np.stack(hyper).astype(np.float32) if hyper else np.zeros((frames, dim), np.float32),
-        expert=rows[:, 0:2].copy(),
-        agent=rows[:, 2:4].copy(),
-        executed=rows[:, 4:6].copy(),
-        errors=rows[:, 6:9].copy(),
-        poses=rows[:, 9:12].copy(),
-        expert_in_control=control,
-        seconds=seconds,
-        takeovers=mixer.takeovers,
-        frames=np.stack(kept) if kept else None,
-    )
+            episode.advance(None, (0.0, 0.0))
+    return episode.result()
