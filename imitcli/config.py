@@ -212,7 +212,7 @@ class PerceptionConfig:
     holdout_conditions: int = spec(2, low=0, doc="conditions left out of training, for the R^2 report")
     images_per_condition: int = spec(500, low=1, doc="scene images per condition (the paper: 500 x 10)")
     trainable_layers: int = spec(2, low=0, doc="last layers (units) trained; every other layer stays frozen")
-    dropout: float = spec(0.5, low=0.0, high=1.0, open_high=True, doc="dropout on the trained layers' inputs")
+    dropout: float = spec(0.5, low=0.0, high=1.0, open_high=True, doc="dropout on the hypervector while the last layers train")
     epochs: int = spec(30, low=0, doc="epochs over the cached activations; 0 = BatchNorm re-estimation only")
     lr: float = spec(1e-3, low=0.0, open_low=True, doc="Adam learning rate of the trained layers")
     weight_decay: float = spec(1e-4, low=0.0, doc="AdamW weight decay of the trained layers")
@@ -224,7 +224,7 @@ class PerceptionConfig:
     lateral_sigma: float = spec(0.08, low=0.0, doc="std of the lateral pose perturbation, metres")
     heading_sigma: float = spec(0.35, low=0.0, doc="std of the heading perturbation, radians")
     drive_steps: int = spec(3, low=0, doc="autopilot steps recorded after each perturbed pose")
-    ridge: float = spec(1.0, low=0.0, doc="ridge penalty of the held-out R^2 report")
+    ridge: float | None = spec(None, low=0.0, doc="ridge penalty of the R^2 report; null: leave-one-condition-out")
     seed: int = spec(0, low=0, doc="seed of weight init, image sampling and training")
     cache_dir: str = spec(
         "runs/perception_cache", doc="where perception checkpoints are stored by content key"

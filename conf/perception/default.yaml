@@ -15,6 +15,6 @@ bn_images: 1000
 lateral_sigma: 0.08
 heading_sigma: 0.35
 drive_steps: 3
-ridge: 1.0
+ridge: null
 seed: 0
 cache_dir: runs/perception_cache

@@ -41,3 +41,18 @@ def heldout_r2(
 ) -> np.ndarray:
     """R^2 per target on held-out rows of a ridge read-out fitted on the training rows."""
     return r2_scores(Y_test, predict_ridge(fit_ridge(X_train, Y_train, penalty), X_test))
+
+
+def select_penalty(X: np.ndarray, Y: np.ndarray, groups: np.ndarray, grid: tuple[float, ...]) -> float:
+    """The penalty of ``grid`` with the best mean R^2 when each group (condition) is held out in turn.
+
+    Only training rows are used, so the held-out conditions of the report stay unseen.
+    """
+    labels = np.unique(groups)
+    if len(labels) < 2:
+        return float(grid[len(grid) // 2])
+    scores = []
+    for penalty in grid:
+        folds = [heldout_r2(X[groups != g], Y[groups != g], X[groups == g], Y[groups == g], penalty) for g in labels]
+        scores.append(float(np.mean(folds)))
+    return float(grid[int(np.argmax(scores))])

@@ -3,7 +3,7 @@
 1. With random weights, re-estimate BatchNorm statistics on scene frames (see :mod:`.batchnorm`).
 2. Freeze every layer except the last ``trainable_layers``; run the frozen part once over all
    images and cache its activations, so only the trained layers run per epoch.
-3. Train the last layers with dropout on their inputs, through the pooling, against the
+3. Train the last layers through the pooling, with dropout on the hypervector, against the
    standardised scene-state targets with a linear read-out (discarded afterwards), AdamW + MSE.
 4. Re-estimate the trained layers' BatchNorm statistics for their final weights, freeze all.
 5. Report the R^2 of a ridge read-out of the hypervector on held-out conditions, before and after.
@@ -24,7 +24,7 @@ from imitcli.config import BackboneConfig, CameraConfig, ExpertConfig, Perceptio
 from imitcli.errors import ConfigError
 from imitcli.perception.batchnorm import batchnorm_layers, reestimate_batchnorm
 from imitcli.perception.model import Perception, build_perception
-from imitcli.perception.ridge import heldout_r2
+from imitcli.perception.ridge import heldout_r2, select_penalty
 from imitcli.perception.scenedata import SceneImages, generate_scene_images, resolve_conditions
 
 Log = Callable[[str], None]
@@ -39,7 +39,7 @@ class PretrainResult:
 
 
 class _TrainedPart(nn.Module):
-    """The trained layers with dropout on their inputs, pooling and a linear read-out of K targets."""
+    """The trained layers, pooling, dropout on the hypervector and a linear read-out of K targets."""
 
     def __init__(self, perception: Perception, start: int, dropout: float, targets: int) -> None:
         super().__init__()
@@ -49,14 +49,14 @@ class _TrainedPart(nn.Module):
         self.readout = nn.Linear(perception.hypervector_size, targets)
 
     def hypervector(self, a: torch.Tensor) -> torch.Tensor:
-        """Cached activations -> hypervector (dropout active only in train mode)."""
+        """Cached activations -> hypervector."""
         for unit in self.units:
-            a = unit(self.drop(a))
+            a = unit(a)
         return self.pool(a)
 
     def forward(self, a: torch.Tensor) -> torch.Tensor:
-        """Cached activations -> predicted standardised targets."""
-        return self.readout(self.hypervector(a))
+        """Cached activations -> predicted standardised targets (dropout on the hypervector in training)."""
+        return self.readout(self.drop(self.hypervector(a)))
 
 
 def _batches(n: int, size: int) -> list[slice]:
@@ -142,7 +142,7 @@ def transfer_learn(
         unit.requires_grad_(True)
     train_rows = torch.as_tensor(np.flatnonzero(train_mask))
     H = hypervectors_from_cache(part, cache, cfg.batch_size)
-    r2_before = _r2(H, Y_np, train_mask, cfg.ridge)
+    r2_before = _r2(H, Y_np, train_mask, images.condition, cfg.ridge)
     t1 = time.perf_counter()
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(cfg.seed)
@@ -158,7 +158,7 @@ def transfer_learn(
     seconds_train = time.perf_counter() - t1
     perception.freeze()
     H = hypervectors_from_cache(part, cache, cfg.batch_size)
-    r2_after = _r2(H, Y_np, train_mask, cfg.ridge)
+    r2_after = _r2(H, Y_np, train_mask, images.condition, cfg.ridge)
     after = _parameters(perception)
     changed = sorted(k for k in before if not torch.equal(before[k], after[k]))
     frozen_identical = all(torch.equal(before[k], after[k]) for k in before if k not in trained_names)
@@ -177,9 +177,15 @@ def transfer_learn(
     }
 
 
-def _r2(H: np.ndarray, Y: np.ndarray, train_mask: np.ndarray, penalty: float) -> list[float]:
+RIDGE_GRID = (1.0, 10.0, 100.0, 1000.0, 10000.0)
+
+
+def _r2(H: np.ndarray, Y: np.ndarray, train_mask: np.ndarray, groups: np.ndarray, penalty: float | None) -> list[float]:
+    """Held-out R^2 of a ridge read-out; ``penalty=None`` picks it by leave-one-condition-out on training rows."""
     if train_mask.all() or not train_mask.any():
         return [float("nan")] * Y.shape[1]
+    if penalty is None:
+        penalty = select_penalty(H[train_mask], Y[train_mask], groups[train_mask], RIDGE_GRID)
     r2 = heldout_r2(H[train_mask], Y[train_mask], H[~train_mask], Y[~train_mask], penalty)
     return [round(float(v), 4) for v in r2]
 
