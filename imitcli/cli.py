@@ -112,6 +112,27 @@ def bench(
     _guard(call)
 
 
+@app.command()
+def deploy(
+    policy: Path = typer.Option(..., "--policy", help="a saved policy file, e.g. runs/<run>/policies/pi_15.pt"),
+    camera: str = typer.Option("0", "--camera", help="camera index, video file, or GStreamer pipeline"),
+    port: str = typer.Option(None, "--port", help="serial port of the board, e.g. /dev/ttyACM0"),
+    rate: float = typer.Option(10.0, "--rate", help="loop rate in Hz (0: as fast as possible)"),
+    max_throttle: float = typer.Option(1.0, "--max-throttle", help="cap on the throttle sent, in [0, 1]"),
+    dry_run: bool = typer.Option(False, "--dry-run", help="run the loop without a board"),
+    record: Path = typer.Option(None, "--record", help="save frames and commands into this folder"),
+    frames: int = typer.Option(0, "--frames", help="stop after this many frames (0: until the video ends)"),
+    arm: bool = typer.Option(False, "--arm", help="clear a board latched in ESTOP before driving"),
+    boot_wait: float = typer.Option(1.5, "--boot-wait", help="seconds a board needs after the port opens (0: pty)"),
+) -> None:
+    """Drive the robot: camera frames -> policy -> DRIVE commands over serial; ESTOP at the end."""
+    from imitcli.deploy.loop import DeployOptions, run_deploy
+
+    opts = DeployOptions(policy, camera, port, rate, max_throttle, dry_run, record, frames, arm, boot_wait=boot_wait)
+    result = _guard(lambda: run_deploy(opts))
+    print(" ".join(f"{k}={v}" for k, v in result.summary().items()))
+
+
 def main() -> None:
     """Entry point for `python -m imitcli`."""
     app()

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import time
+import warnings
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -309,9 +310,13 @@ class Agent:
         if not path.is_file():
             raise UserError(f"policy file {path} not found")
         try:
-            payload = torch.load(path, map_location="cpu", weights_only=True)
+            with warnings.catch_warnings():  # torch warns about foreign pickle protocols before refusing them
+                warnings.simplefilter("ignore")
+                payload = torch.load(path, map_location="cpu", weights_only=True)
         except Exception as exc:  # not a policy, truncated, or pickled objects we do not execute
-            raise UserError(f"cannot read policy {path}: {type(exc).__name__}") from None
+            raise UserError(
+                f"cannot read policy {path} ({type(exc).__name__}); pass a runs/<run>/policies/pi_N.pt file"
+            ) from None
         if not isinstance(payload, dict) or payload.get("format") != POLICY_FORMAT:
             raise UserError(f"{path} is not an imitcli policy file ({POLICY_FORMAT})")
         manifest = json.loads(payload["manifest"])
