@@ -14,6 +14,7 @@ import time
 from collections.abc import Iterator
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from imitcli.deploy import protocol as p
@@ -236,3 +237,35 @@ def test_killed_board_is_reported_and_reconnected(firmware_build: str, tmp_path:
         link.close()
         proc.kill()
         proc.wait()
+
+
+def test_deploy_drives_the_simulated_firmware_through_a_whole_video(
+    simavr_port: str, tmp_path_factory: pytest.TempPathFactory
+) -> None:
+    """`imitcli deploy` end to end: video from `imitcli drive`, a saved policy, the firmware on simavr."""
+    from imitcli.config import BackboneConfig, HeadConfig, PoolingConfig
+    from imitcli.deploy.emulator import pwm_of
+    from imitcli.deploy.loop import DeployOptions, run_deploy
+    from imitcli.perception import build_perception
+    from imitcli.policy import Agent, Heads
+    from tests.conftest import run_cli
+
+    out = tmp_path_factory.mktemp("deploy")
+    frames = 30
+    drive = run_cli("drive", "scene=lane_keep", "camera=small", f"drive.frames={frames}", f"hydra.run.dir={out}")
+    assert drive.returncode == 0, drive.stderr[-1500:]
+    perception = build_perception(BackboneConfig(input_size=32), PoolingConfig("avg"), seed=0)
+    agent = Agent(perception, Heads(perception.hypervector_size, HeadConfig(), seed=0), {"frame_shape": [32, 32]})
+    policy = agent.save(out / "pi_0.pt")
+    opts = DeployOptions(policy, str(out / "drive.avi"), port=simavr_port, rate=10, arm=True, boot_wait=0.0)
+    report = run_deploy(opts)
+    assert report.frames == frames and report.drives_sent == frames
+    assert "RUN" in report.states_seen and report.final_state == "ESTOP"
+    # Untrained heads give one command for every frame; the firmware reported its mixed outputs.
+    steer, throttle = Agent.load(policy).act(np.zeros((32, 32, 3), np.uint8))
+    run = report.last_run_status
+    assert run is not None
+    assert (run.pwm_left, run.pwm_right) == pwm_of(p.Drive.from_float(steer, throttle)) != (0, 0)
+    with BoardLink(simavr_port, boot_wait=0.0, hello_timeout=3.0) as link:
+        _, status = link.wait_status(lambda s: True, timeout=1.0)
+        assert status.state == S.ESTOP and (status.pwm_left, status.pwm_right) == (0, 0)

@@ -67,6 +67,7 @@ class DeployReport:
     link_events: list[str] = field(default_factory=list)
     drives_sent: int = 0
     drives_skipped: int = 0
+    last_run_status: p.Status | None = None  # the latest STATUS in RUN: the board's view of our commands
 
     @property
     def loop_hz(self) -> float:
@@ -226,6 +227,8 @@ def _loop(
         status = link.status if link is not None else None
         if status is not None:
             report.states_seen.add(status.state.name)
+            if status.state == p.BoardState.RUN:
+                report.last_run_status = status
         if recorder is not None:
             recorder.add(report.frames - 1, t1 - start, frame, steer, throttle, sent, _state_name(status))
         if t4 - last_line >= 1.0:
