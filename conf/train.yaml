@@ -22,7 +22,8 @@ hydra:
     dir: runs/${run_name}_${now:%Y%m%d-%H%M%S}
   sweep:
     dir: runs/sweep_${now:%Y%m%d-%H%M%S}
-    subdir: ${hydra:job.num}_${hydra:job.override_dirname}
+    # imitcli.dirname: one folder even when a value is a path; long names end in a hash
+    subdir: ${hydra:job.num}_${imitcli.dirname:${hydra:job.override_dirname}}
   job:
     chdir: false
     config:

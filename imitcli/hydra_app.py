@@ -21,8 +21,10 @@ from omegaconf import DictConfig
 from imitcli.config import SCHEMAS, compose, validate
 from imitcli.errors import UserError
 from imitcli.paths import conf_dir
+from imitcli.resolvers import register as register_resolvers
 
 CONF = str(conf_dir())
+register_resolvers()
 
 
 def output_dir() -> Path:

@@ -7,14 +7,21 @@ checked against the runs' own metrics.csv.
 
 from __future__ import annotations
 
+import csv
+import math
+import shutil
 from pathlib import Path
 
+import pandas as pd
 import pytest
 from typer.testing import CliRunner
 
 from imitcli.cli import app
-from imitcli.errors import ConfigError
-from imitcli.sweep import plan
+from imitcli.errors import ConfigError, UserError
+from imitcli.report import write_report
+from imitcli.resolvers import MAX_DIRNAME, job_dirname
+from imitcli.runs import DONE, FAILED, TIMING_COLUMNS, RunDir
+from imitcli.sweep import Outcome, plan, resume_args, run_sweep
 
 GRID = ["+experiment=smoke", "dagger.beta0=0.5,0.7", "seed=0,1"]
 
@@ -104,3 +111,152 @@ def test_launcher_presets_size_the_jobs() -> None:
     assert local.job.env_set.OMP_NUM_THREADS == "1"
     assert slurm.hydra.launcher._target_.endswith("SlurmLauncher")
     assert slurm.hydra.job.env_set.OMP_NUM_THREADS == "6"
+
+
+def test_job_folder_is_one_safe_name() -> None:
+    assert job_dirname("perception.cache_dir=/tmp/a/b,seed=0") == "perception.cache_dir=_tmp_a_b,seed=0"
+    long_a, long_b = "x" * 300 + "a", "x" * 300 + "b"
+    assert len(job_dirname(long_a)) == MAX_DIRNAME
+    assert job_dirname(long_a) != job_dirname(long_b)
+    sweep = plan(["scene.name=/tmp/s/broken.yaml,lane_keep", "hydra.sweep.dir=/tmp/sw"])
+    assert [j.run_dir for j in sweep.jobs] == [
+        Path("/tmp/sw/0_scene.name=_tmp_s_broken.yaml"),
+        Path("/tmp/sw/1_scene.name=lane_keep"),
+    ]
+
+
+# ------------------------------------------------------------------------------- real sweeps
+TRIM = ["dagger.iterations=2", "dagger.frames=10", "dagger.eval_episodes=1", "dagger.eval_frames=10", "threads=1"]
+
+
+@pytest.fixture(scope="module")
+def cache(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """One perception cache for every sweep of this file: the smoke perception is pretrained once."""
+    return tmp_path_factory.mktemp("perception_cache")
+
+
+def smoke_args(root: Path, cache: Path, *extra: str) -> list[str]:
+    return [*GRID, *TRIM, f"perception.cache_dir={cache}", f"hydra.sweep.dir={root}", *extra]
+
+
+def smoke_sweep(root: Path, cache: Path, *extra: str) -> list[Outcome]:
+    return run_sweep(smoke_args(root, cache, *extra))
+
+
+@pytest.fixture(scope="module")
+def basic(tmp_path_factory: pytest.TempPathFactory, cache: Path) -> Path:
+    root = tmp_path_factory.mktemp("basic") / "sweep"
+    smoke_sweep(root, cache)
+    return root
+
+
+def metrics(run: Path) -> list[dict[str, str]]:
+    with open(run / "metrics.csv", newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def check_sweep_and_report(root: Path, cache: Path) -> None:
+    """4 finished runs of 2 iterations, and a report whose numbers are the runs' own."""
+    runs = sorted(p for p in root.iterdir() if (p / ".hydra").is_dir())
+    expected = plan(smoke_args(root, cache)).jobs
+    assert runs == [j.run_dir for j in expected]
+    assert [j.overrides[:3] for j in expected] == [
+        ("+experiment=smoke", f"dagger.beta0={b}", f"seed={s}") for b in ("0.5", "0.7") for s in (0, 1)
+    ]
+    assert [RunDir(p).status()["state"] for p in runs] == [DONE] * 4
+    assert [len(metrics(p)) for p in runs] == [2] * 4
+    report = write_report([root])
+    assert report.unfinished == ()
+    for name in ("aef.png", "aef_steer.png"):
+        assert (root / "report" / name).read_bytes()[:4] == b"\x89PNG"
+    table = pd.read_csv(root / "report" / "summary.csv").set_index("variant")
+    assert list(table.index) == ["dagger.beta0=0.5", "dagger.beta0=0.7"]
+    for variant, pair in zip(table.index, (runs[:2], runs[2:]), strict=True):
+        finals = [metrics(p)[-1] for p in pair]
+        row = table.loc[variant]
+        assert row["runs"] == 2
+        assert row["final_aef"] == pytest.approx(sum(float(f["aef"]) for f in finals) / 2)
+        assert row["final_aef_steer"] == pytest.approx(sum(float(f["aef_steer"]) for f in finals) / 2)
+        areas = [sum(float(r["aef"]) for r in metrics(p)) / 2 for p in pair]  # trapezoid over i = 1, 2
+        assert row["auc_aef"] == pytest.approx(sum(areas) / 2)
+        status = RunDir(pair[0]).status()
+        assert row["trainable_parameters"] == status["trainable_parameters"] == 2050
+        assert row["conv_parameters"] == status["conv_parameters"]
+        fps = [RunDir(p).status()["hypervector_fps"] for p in pair]
+        assert row["hypervector_fps"] == pytest.approx(sum(fps) / 2)
+        walls = [RunDir(p).status()["wall_seconds"] for p in pair]
+        assert row["wall_seconds"] == pytest.approx(sum(walls) / 2)
+        expert = [float(f["expert_aef"]) for f in finals]
+        assert row["expert_aef"] == pytest.approx(sum(expert) / 2)
+        first = row["first_within_1.2x_expert"]
+        means = [sum(float(metrics(p)[i]["aef"]) for p in pair) / 2 for i in (0, 1)]
+        floor = [sum(float(metrics(p)[i]["expert_aef"]) for p in pair) / 2 for i in (0, 1)]
+        expected = next((i + 1 for i in (0, 1) if means[i] <= 1.2 * floor[i]), math.nan)
+        assert first == expected or (math.isnan(first) and math.isnan(expected))
+
+
+def test_basic_launcher(basic: Path, cache: Path) -> None:
+    check_sweep_and_report(basic, cache)
+    assert (basic / "multirun.yaml").exists()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("launcher", ["parallel", "local_cluster"])
+def test_parallel_launchers(launcher: str, tmp_path: Path, cache: Path, basic: Path) -> None:
+    root = tmp_path / "sweep"
+    smoke_sweep(root, cache, f"hydra/launcher={launcher}")
+    check_sweep_and_report(root, cache)
+    # every job saw the 1-thread limit of the launcher preset
+    assert (RunDir(next(root.glob("0_*"))).config_path.parent / "hydra.yaml").read_text().count("OMP_NUM_THREADS: '1'")
+    # the same grid and seeds give the same AEF whichever launcher ran them
+    ours = pd.read_csv(root / "report" / "summary.csv")["final_aef"]
+    assert list(ours) == pytest.approx(list(pd.read_csv(basic / "report" / "summary.csv")["final_aef"]))
+
+
+@pytest.mark.slow
+def test_a_failing_job_does_not_stop_the_others(tmp_path: Path, cache: Path) -> None:
+    # Exists at preflight, so the grid is accepted; only loading it at run time finds it cut short.
+    broken = tmp_path / "broken.yaml"
+    broken.write_text((Path(__file__).parents[1] / "scenes" / "lane_keep.yaml").read_text()[:400])
+    root = tmp_path / "sweep"
+    args = ["sweep", "+experiment=smoke", *TRIM, f"scene.name=lane_keep,{broken}", "seed=0"]
+    result = CliRunner().invoke(app, [*args, f"perception.cache_dir={cache}", f"hydra.sweep.dir={root}"])
+    assert result.exit_code == 1, result.output
+    assert "1 of 2 runs done" in result.output
+    assert f"job 1 [failed] {root}/1_" in result.output
+    assert "conditions: missing required key" in result.output
+    good, bad = sorted(p for p in root.iterdir() if (p / ".hydra").is_dir())
+    assert RunDir(good).status()["state"] == DONE
+    assert RunDir(bad).status()["state"] == FAILED
+    report = write_report([root])
+    assert [r.path for r in report.unfinished] == [bad]
+    assert len(report.summary) == 1
+    assert report.summary["variant"][0] == "scene.name=lane_keep"
+    text = (root / "report" / "summary.md").read_text()
+    assert f"`{bad.name}`: failed, last completed iteration 0" in text
+
+
+@pytest.mark.slow
+def test_resume_skips_done_and_continues_interrupted(tmp_path: Path, basic: Path) -> None:
+    root = tmp_path / "copy"
+    shutil.copytree(basic, root)
+    runs = sorted(p for p in root.iterdir() if (p / ".hydra").is_dir())
+    before = {p: (p / "metrics.csv").stat().st_mtime_ns for p in runs}
+    full = metrics(runs[3])
+    # What a run killed during iteration 2 leaves: iteration 1 saved, nothing of iteration 2.
+    RunDir(runs[3]).write_metrics(full[:1])
+    (runs[3] / "policies" / "pi_2.pt").unlink()
+    (runs[3] / "dataset" / "iter_002.npz").unlink()
+    RunDir(runs[3]).set_status("interrupted", last_completed=1)
+    assert resume_args(root)[-1] == f"hydra.sweep.dir='{root}'"
+    outcomes = run_sweep([], resume=root)
+    assert [o.state for o in outcomes] == [DONE] * 4
+    assert [(p / "metrics.csv").stat().st_mtime_ns == before[p] for p in runs] == [True, True, True, False]
+    again = metrics(runs[3])
+    keep = [c for c in full[0] if c not in TIMING_COLUMNS]
+    assert [{c: r[c] for c in keep} for r in again] == [{c: r[c] for c in keep} for r in full]
+
+
+def test_resume_needs_a_sweep_dir(tmp_path: Path) -> None:
+    with pytest.raises(UserError, match="not a sweep directory"):
+        resume_args(tmp_path)
