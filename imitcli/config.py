@@ -280,11 +280,122 @@ class TrainApp:
     dagger: DaggerConfig = spec(factory=DaggerConfig)
 
 
+# ------------------------------------------------------ on-robot training (issue 7): gamepad expert
+@dataclass
+class GamepadConfig:
+    """Which joystick is the expert and how its axes and buttons map (conf/gamepad/)."""
+
+    name: str = spec("f710", doc="name of the preset, for logs")
+    device: str | None = spec(None, doc="use the first joystick whose name contains this; null = the first one")
+    steer_axis: int = spec(3, low=0, high=31, doc="axis that steers (-1 full left .. +1 full right)")
+    steer_invert: bool = spec(False, doc="flip the steer axis")
+    throttle_axis: int = spec(1, low=0, high=31, doc="axis that sets the throttle")
+    throttle_invert: bool = spec(True, doc="flip the throttle axis (a stick reads -1 when pushed forward)")
+    throttle_range: str = spec(
+        "half", choices=("half", "full"), doc="half: stick centre..forward is 0..1; full: the axis' -1..+1 is 0..1"
+    )
+    deadzone: float = spec(0.05, low=0.0, high=0.5, open_high=True, doc="stick values closer to rest read as rest")
+    estop_button: int = spec(1, low=0, high=63, doc="sends ESTOP at once; latched")
+    arm_button: int = spec(7, low=0, high=63, doc="clears a latched e-stop (throttle stick at rest)")
+    end_button: int = spec(3, low=0, high=63, doc="ends the current iteration early")
+    pause_button: int = spec(2, low=0, high=63, doc="pauses / resumes (also starts an iteration that waits)")
+
+    def check(self, prefix: str) -> None:
+        """Four distinct buttons and two distinct axes."""
+        buttons = [self.estop_button, self.arm_button, self.end_button, self.pause_button]
+        if len(set(buttons)) != 4:
+            raise ConfigError(f"config error: {prefix}*_button={buttons}: the four buttons must differ")
+        if self.steer_axis == self.throttle_axis:
+            raise ConfigError(f"config error: {prefix}steer_axis and {prefix}throttle_axis must differ")
+
+
+@dataclass
+class PersonConfig:
+    """The scripted person of sim-in-the-loop: the autopilot with a human's noise and reaction delay."""
+
+    delay_s: float = spec(0.25, low=0.0, high=5.0, doc="reaction delay: the stick shows the command of this long ago")
+    steer_noise: float = spec(0.08, low=0.0, high=1.0, doc="std of the slow (correlated) steer error")
+    throttle_noise: float = spec(0.03, low=0.0, high=1.0, doc="std of the slow throttle error")
+    noise_tau_s: float = spec(0.5, low=0.01, high=60.0, doc="correlation time of the hand's error")
+    jitter: float = spec(0.02, low=0.0, high=1.0, doc="std of the per-frame stick jitter")
+    seed: int = spec(0, low=0, doc="seed of the noise")
+    presses: list[str] = spec(
+        factory=list, doc="scripted button presses 'TICK:ACTION' (ACTION estop|arm|end|pause; a tick is one poll)"
+    )
+
+    def check(self, prefix: str) -> None:
+        """Each press is 'TICK:ACTION' with a known action."""
+        for press in self.presses:
+            tick, _, action = press.partition(":")
+            if not tick.isdigit() or action not in ("estop", "arm", "end", "pause"):
+                raise ConfigError(
+                    f"config error: {prefix}presses: {press!r} is not TICK:ACTION with ACTION estop|arm|end|pause"
+                )
+
+
+@dataclass
+class OnRobotConfig:
+    """`imitcli deploy --train`: where frames come from, where commands go, labels and AEF."""
+
+    world: str = spec("robot", choices=("robot", "sim"), doc="a real robot (camera + board) or the simulator")
+    person: str = spec(
+        "gamepad", choices=("gamepad", "scripted"), doc="a person on a gamepad, or the scripted one (sim)"
+    )
+    camera: str = spec("0", doc="robot: camera index, video file or GStreamer pipeline")
+    port: str | None = spec(None, doc="serial port of the board; null: no board (world=sim only, or dry_run)")
+    dry_run: bool = spec(False, doc="robot world without a board")
+    rate: float = spec(10.0, low=0.0, high=200.0, doc="frames per second of wall time; 0 = as fast as it goes (sim)")
+    max_throttle: float = spec(1.0, low=0.0, high=1.0, doc="cap on the throttle sent")
+    arm: bool = spec(False, doc="clear a board latched in ESTOP when starting")
+    boot_wait: float = spec(1.5, low=0.0, high=10.0, doc="seconds a board needs after the port opens (0: pty)")
+    cutoff_hz: float = spec(1.5, low=0.0, open_low=True, high=100.0, doc="low-pass cutoff on the expert's labels")
+    reference_policy: str | None = spec(None, doc="a saved policy: AEF Eq. 2 against its steering on the same frames")
+    start_policy: str | None = spec(None, doc="a saved policy whose heads are pi_1 (null: untrained heads)")
+    start_paused: bool = spec(False, doc="each iteration waits for the pause button before it drives")
+    gamepad_wait_s: float = spec(30.0, low=0.0, doc="how long to wait for a gamepad to be plugged in")
+
+
+@dataclass
+class DeployTrainApp:
+    """Top-level config of `imitcli deploy --train`: DAgger with a person (or a scripted one) as the expert."""
+
+    seed: int = spec(0, low=0, doc="seed of every random choice of the run")
+    run_name: str = spec("onrobot", doc="name prefix of the run directory")
+    threads: int = spec(0, low=0, doc="torch threads; 0 = torch's default")
+    scene: SceneConfig = spec(factory=SceneConfig)
+    camera: CameraConfig = spec(factory=CameraConfig)
+    expert: ExpertConfig = spec(factory=ExpertConfig)
+    backbone: BackboneConfig = spec(factory=BackboneConfig)
+    pooling: PoolingConfig = spec(factory=PoolingConfig)
+    head: HeadConfig = spec(factory=HeadConfig)
+    perception: PerceptionConfig = spec(factory=PerceptionConfig)
+    dagger: DaggerConfig = spec(factory=DaggerConfig)
+    gamepad: GamepadConfig = spec(factory=GamepadConfig)
+    person: PersonConfig = spec(factory=PersonConfig)
+    onrobot: OnRobotConfig = spec(factory=OnRobotConfig)
+
+    def check(self, prefix: str) -> None:
+        """Combinations the robot cannot do."""
+        o = self.onrobot
+        if o.world == "robot" and o.port is None and not o.dry_run:
+            raise ConfigError("config error: onrobot.port: a robot run needs --port PORT (or --dry-run)")
+        if o.person == "scripted" and o.world != "sim":
+            raise ConfigError("config error: onrobot.person=scripted needs the simulator (--sim)")
+        if o.world == "robot" and self.dagger.mixing == "gated":
+            raise ConfigError(
+                "config error: dagger.mixing=gated needs the simulator's ground-truth envelope; use blend or sample"
+            )
+
+
+# --------------------------------------------------------------------- end of on-robot training
+
+
 SCHEMAS: dict[str, type] = {
     "drive": DriveApp,
     "pretrain": PretrainApp,
     "describe": DescribeApp,
     "train": TrainApp,
+    "deploy_train": DeployTrainApp,
 }
 
 
