@@ -23,6 +23,7 @@ YLABEL = {
     "aef": "AEF, Eq. (1): collision + other lane + off road, per frame",
     "aef_steer": "AEF, Eq. (2): |steer − expert steer|, per frame",
 }
+AEF_MAX = 2.0  # x1 + x2 + x3 <= 2 per frame (Eq. 1); |steer difference| <= 2 (Eq. 2)
 FLOOR_LABEL = {"aef": "expert (floor)", "aef_steer": "expert (0 by definition)"}
 
 
@@ -44,7 +45,9 @@ def plot_metric(runs: Sequence[Run], variants: Sequence[str], metric: str, path:
         x = c.index.to_numpy(dtype=float)
         ax.plot(x, c["mean"], "o-", ms=3, lw=1.5, color=palette[variant], label=f"{variant} (n={len(group)})")
         if len(group) > 1:
-            ax.fill_between(x, c["lo"], c["hi"], color=palette[variant], alpha=0.18, lw=0)
+            # Both AEFs lie in [0, 2]; a band of two seeds (t = 12.7) would otherwise dwarf the means.
+            lo, hi = c["lo"].clip(0.0, AEF_MAX), c["hi"].clip(0.0, AEF_MAX)
+            ax.fill_between(x, lo, hi, color=palette[variant], alpha=0.18, lw=0)
     if done:
         if metric == "aef":
             floor = curve(done, "expert_aef")["mean"]
@@ -57,7 +60,7 @@ def plot_metric(runs: Sequence[Run], variants: Sequence[str], metric: str, path:
     ax.set_ylim(bottom=0.0)
     ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, loc="upper right")
+    ax.legend(fontsize=7, loc="best")
     fig.tight_layout()
     with atomic_path(path) as tmp:
         fig.savefig(tmp, format="png", dpi=100)
