@@ -115,7 +115,8 @@ def markdown_table(sections: list[Section]) -> str:
     for section in sections:
         for row in section.rows:
             target = row.target + ("" if row.met is None else (" met" if row.met else " missed"))
-            lines.append(f"| {row.benchmark} | {row.name} | {_value(row.value)} | {row.unit} | {target.strip()} |")
+            name = row.name.strip().replace("|", "\\|")
+            lines.append(f"| {row.benchmark} | {name} | {_value(row.value)} | {row.unit} | {target.strip()} |")
     return "\n".join(lines)
 
 
