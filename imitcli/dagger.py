@@ -28,7 +28,7 @@ from typing import Protocol
 import numpy as np
 
 from imitcli.mixed_policy import Envelope, Mixer, beta_schedule
-from imitcli.rollout import ExpertLike, Learner, Rollout, rollout
+from imitcli.rollout import ExpertLike, Learner, Rollout, World, rollout
 from imitcli.sim import Pose, SimWorld
 
 # Stream names of the per-iteration generators: distinct streams for distinct uses.
@@ -47,9 +47,9 @@ class Trainable(Learner, Protocol):
 
 
 class StartPoses(Protocol):
-    """Draws start poses along the track (``SimWorld.random_pose``)."""
+    """Draws start poses along the track (``SimWorld.random_pose``); None: start where it stands (robot)."""
 
-    def random_pose(self, rng: np.random.Generator) -> Pose: ...
+    def random_pose(self, rng: np.random.Generator) -> Pose | None: ...
 
 
 @dataclass
@@ -62,7 +62,7 @@ class DaggerSettings:
     schedule: str = "exponential"
     mixing: str = "blend"
     envelope: Envelope | None = None
-    eval_episodes: int = 3  # E
+    eval_episodes: int = 3  # E; 0 on a robot: no evaluation episodes, the AEF comes from D_i (Eq. 2)
     eval_frames: int = 200
     constant_throttle: float | None = None
     keep_frames: bool = False
@@ -95,16 +95,18 @@ class Evaluation:
     episodes: list[Rollout]
 
     def aef(self) -> float:
-        """Mean Eq. 1 AEF over the episodes."""
-        return float(np.mean([e.aef() for e in self.episodes]))
+        """Mean Eq. 1 AEF over the episodes (nan without episodes)."""
+        return float(np.mean([e.aef() for e in self.episodes])) if self.episodes else float("nan")
 
     def components(self) -> np.ndarray:
         """Mean x1, x2, x3 over the episodes."""
+        if not self.episodes:
+            return np.full(3, np.nan)
         return np.mean([e.aef_components() for e in self.episodes], axis=0)
 
     def aef_steer(self) -> float:
         """Mean Eq. 2 steering gap over the episodes."""
-        return float(np.mean([e.aef_steer() for e in self.episodes]))
+        return float(np.mean([e.aef_steer() for e in self.episodes])) if self.episodes else float("nan")
 
 
 @dataclass
@@ -119,7 +121,7 @@ class IterationResult:
     evaluation: Evaluation
 
 
-def evaluation_poses(poses: StartPoses, seed: int, episodes: int) -> list[Pose]:
+def evaluation_poses(poses: StartPoses, seed: int, episodes: int) -> list[Pose | None]:
     """The fixed evaluation start poses: their own stream, never used by training."""
     rng = rng_for(seed, _EVAL)
     return [poses.random_pose(rng) for _ in range(episodes)]
@@ -129,7 +131,7 @@ def evaluate(
     world: SimWorld,
     expert: ExpertLike,
     learner: Learner | None,
-    starts: list[Pose],
+    starts: list[Pose | None],
     settings: DaggerSettings,
     worlds: Sequence[SimWorld] = (),
 ) -> Evaluation:
@@ -164,19 +166,21 @@ def evaluate(
 def dagger(
     settings: DaggerSettings,
     seed: int,
-    world: SimWorld,
+    world: World,
     poses: StartPoses,
     expert: ExpertLike,
     agent: Trainable,
     D: Dataset,
     first: int = 1,
     on_iteration: Callable[[IterationResult], None] | None = None,
+    end_early: Callable[[], bool] | None = None,
 ) -> Dataset:
     """Run iterations ``first`` .. N of Algorithm 1 and return the aggregated dataset D.
 
     ``D`` and ``agent`` hold the state after iteration ``first - 1`` (empty and untrained for a new
     run; loaded from the run directory on resume). ``on_iteration`` saves each result before the
-    next iteration starts.
+    next iteration starts. ``end_early`` (a person's button on the robot) ends an iteration before
+    its f frames. With ``settings.eval_episodes == 0`` no evaluation episodes are driven.
     """
     beta_of = beta_schedule(settings.schedule, settings.beta0)
     eval_starts = evaluation_poses(poses, seed, settings.eval_episodes)
@@ -193,12 +197,16 @@ def dagger(
             start,
             constant_throttle=settings.constant_throttle,
             keep_frames=settings.keep_frames,
+            end_early=end_early,
         )
         D.add(D_i)
         t0 = time.perf_counter()
         agent.fit(*D.arrays(), seed=int(rng_for(seed, i, _TRAIN).integers(2**31)))
         train_seconds = time.perf_counter() - t0
-        evaluation = evaluate(world, expert, agent, eval_starts, settings)
+        evaluation = Evaluation([])
+        if settings.eval_episodes:
+            assert isinstance(world, SimWorld), "evaluation episodes need the simulator"
+            evaluation = evaluate(world, expert, agent, eval_starts, settings)
         if on_iteration is not None:
             on_iteration(IterationResult(i, beta, D_i, len(D), train_seconds, evaluation))
     return D

@@ -54,7 +54,7 @@ def rollouts_lockstep(
     learner: Learner,
     mixers: Sequence[Mixer],
     frames: int,
-    starts: Sequence[Pose],
+    starts: Sequence[Pose | None],
     constant_throttle: float | None = None,
     features: Features | None = None,
     keep_frames: bool = False,

@@ -8,13 +8,30 @@ Training rollouts, evaluation episodes and the expert's floor all go through :fu
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 import numpy as np
 
 from imitcli.mixed_policy import Action, Mixer
-from imitcli.sim import Pose, SimWorld
+from imitcli.sim import FrameErrors, Pose
+
+
+class World(Protocol):
+    """What an episode drives: the simulator (``SimWorld``) or the robot (``deploy.robot_world``).
+
+    ``errors`` and ``scene_targets`` are ground truth in the simulator; a robot has none and
+    reports zeros (its AEF is Eq. 2, from the steering alone).
+    """
+
+    @property
+    def pose(self) -> Pose: ...
+
+    def reset(self, pose: Pose | None = None) -> np.ndarray: ...
+    def step(self, steer: float, throttle: float, render: bool = True) -> np.ndarray | None: ...
+    def errors(self) -> FrameErrors: ...
+    def scene_targets(self) -> np.ndarray: ...
 
 
 class ExpertLike(Protocol):
@@ -44,6 +61,7 @@ class Rollout:
     seconds: float
     takeovers: int = 0
     frames: np.ndarray | None = None  # (f, H, W, 3) uint8 when kept
+    meta: dict[str, np.ndarray] = field(default_factory=dict)  # extra per-frame columns (on-robot log)
 
     @property
     def n(self) -> int:
@@ -73,21 +91,24 @@ class Episode:
     ``frame`` is the camera frame of the current state. :meth:`advance` takes the agent's
     hypervector and action for that frame, has the expert label the state, mixes, records the row
     (labels, actions, AEF components, pose) and steps the world, which renders the next frame.
+    ``end_early`` (a person's button on the robot) ends the episode after at least one frame.
     """
 
     def __init__(
         self,
-        world: SimWorld,
+        world: World,
         expert: ExpertLike,
         mixer: Mixer,
         frames: int,
         start_pose: Pose | None,
         constant_throttle: float | None = None,
         keep_frames: bool = False,
+        end_early: Callable[[], bool] | None = None,
     ) -> None:
         self.t0 = time.perf_counter()
         self.world, self.expert, self.mixer = world, expert, mixer
         self.frames, self.constant_throttle, self.keep_frames = frames, constant_throttle, keep_frames
+        self.end_early = end_early
         self.frame = world.reset(pose=start_pose)
         self.j = 0
         self.dim = 0
@@ -98,8 +119,10 @@ class Episode:
 
     @property
     def done(self) -> bool:
-        """Whether all ``frames`` frames are recorded."""
-        return self.j >= self.frames
+        """Whether all ``frames`` frames are recorded (or the episode was ended early)."""
+        if self.j >= self.frames:
+            return True
+        return self.j > 0 and self.end_early is not None and self.end_early()
 
     def advance(self, h: np.ndarray | None, agent_action: Action) -> None:
         """Record frame j with the agent's hypervector ``h`` (None: no agent) and action, then step."""
@@ -135,8 +158,8 @@ class Episode:
 
     def result(self) -> Rollout:
         """The recorded episode (its wall time runs from construction to now)."""
-        rows, frames = self.rows, self.frames
-        hyper = self.hyper
+        frames = self.j  # fewer than self.frames when ended early
+        rows, hyper = self.rows[:frames], self.hyper
         return Rollout(
             hypervectors=np.stack(hyper).astype(np.float32) if hyper else np.zeros((frames, self.dim), np.float32),
             expert=rows[:, 0:2].copy(),
@@ -144,7 +167,7 @@ class Episode:
             executed=rows[:, 4:6].copy(),
             errors=rows[:, 6:9].copy(),
             poses=rows[:, 9:12].copy(),
-            expert_in_control=self.control,
+            expert_in_control=self.control[:frames],
             seconds=time.perf_counter() - self.t0,
             takeovers=self.mixer.takeovers,
             frames=np.stack(self.kept) if self.kept else None,
@@ -152,7 +175,7 @@ class Episode:
 
 
 def rollout(
-    world: SimWorld,
+    world: World,
     expert: ExpertLike,
     learner: Learner | None,
     mixer: Mixer,
@@ -160,6 +183,7 @@ def rollout(
     start_pose: Pose | None,
     constant_throttle: float | None = None,
     keep_frames: bool = False,
+    end_early: Callable[[], bool] | None = None,
 ) -> Rollout:
     """Drive ``frames`` control steps from ``start_pose`` with the mixed policy.
 
@@ -173,8 +197,9 @@ def rollout(
         constant_throttle: if set, the executed throttle is this constant (the paper's simulation
             held speed constant); otherwise it comes from the mix of the safety heads.
         keep_frames: keep the RGB frames in the result.
+        end_early: polled before each frame after the first; True ends the episode there.
     """
-    episode = Episode(world, expert, mixer, frames, start_pose, constant_throttle, keep_frames)
+    episode = Episode(world, expert, mixer, frames, start_pose, constant_throttle, keep_frames, end_early)
     while not episode.done:
         if learner is not None:
             h = learner.hypervector(episode.frame)

@@ -144,13 +144,13 @@ class RunDir:
         with open(self.metrics_path, newline="") as fh:
             return list(csv.DictReader(fh))
 
-    def write_metrics(self, rows: Sequence[dict[str, Any]]) -> None:
-        """Rewrite ``metrics.csv`` atomically with ``rows``."""
+    def write_metrics(self, rows: Sequence[dict[str, Any]], columns: Sequence[str] = METRIC_COLUMNS) -> None:
+        """Rewrite ``metrics.csv`` atomically with ``rows`` (``columns``: METRIC_COLUMNS and any extra)."""
         out = io.StringIO()
-        writer = csv.DictWriter(out, fieldnames=list(METRIC_COLUMNS), lineterminator="\n")
+        writer = csv.DictWriter(out, fieldnames=list(columns), lineterminator="\n")
         writer.writeheader()
         for row in rows:
-            writer.writerow({k: _fmt(row[k]) for k in METRIC_COLUMNS})
+            writer.writerow({k: _fmt(row[k]) for k in columns})
         write_text(self.metrics_path, out.getvalue())
 
 

@@ -33,6 +33,7 @@ from imitcli.rollout import Rollout
 from imitcli.runs import DONE, FAILED, INTERRUPTED, RUNNING, RunDir, write_npz
 
 _BLOCK_KEYS = ("hypervectors", "expert", "agent", "executed", "errors", "poses", "expert_in_control")
+_META = "meta_"  # prefix of the extra per-frame columns (the on-robot log) in a block
 
 
 def dagger_settings(cfg: Any) -> DaggerSettings:
@@ -57,6 +58,7 @@ def save_block(path: Path, D_i: Rollout) -> None:
     arrays = {k: getattr(D_i, k) for k in _BLOCK_KEYS}
     if D_i.frames is not None:
         arrays["frames"] = D_i.frames
+    arrays.update({f"{_META}{k}": v for k, v in D_i.meta.items()})
     write_npz(path, **arrays)
 
 
@@ -65,7 +67,8 @@ def load_block(path: Path) -> Rollout:
     with np.load(path) as data:
         fields = {k: data[k] for k in _BLOCK_KEYS}
         frames = data["frames"] if "frames" in data.files else None
-    return Rollout(**fields, seconds=0.0, frames=frames)
+        meta = {k[len(_META) :]: data[k] for k in data.files if k.startswith(_META)}
+    return Rollout(**fields, seconds=0.0, frames=frames, meta=meta)
 
 
 def metrics_row(result: IterationResult, expert: Evaluation) -> dict[str, Any]:
