@@ -112,25 +112,39 @@ def bench(
     _guard(call)
 
 
-@app.command()
+@app.command(context_settings=HYDRA)
 def deploy(
-    policy: Path = typer.Option(..., "--policy", help="a saved policy file, e.g. runs/<run>/policies/pi_15.pt"),
-    camera: str = typer.Option("0", "--camera", help="camera index, video file, or GStreamer pipeline"),
+    overrides: list[str] = typer.Argument(None, help="with --train: config overrides, e.g. dagger.frames=200"),
+    policy: Path = typer.Option(None, "--policy", help="a saved policy (with --train: the heads of pi_1)"),
+    camera: str = typer.Option(None, "--camera", help="camera index, video file, or GStreamer pipeline (default 0)"),
     port: str = typer.Option(None, "--port", help="serial port of the board, e.g. /dev/ttyACM0"),
-    rate: float = typer.Option(10.0, "--rate", help="loop rate in Hz (0: as fast as possible)"),
-    max_throttle: float = typer.Option(1.0, "--max-throttle", help="cap on the throttle sent, in [0, 1]"),
+    rate: float = typer.Option(None, "--rate", help="loop rate in Hz (default 10; 0: as fast as possible)"),
+    max_throttle: float = typer.Option(None, "--max-throttle", help="cap on the throttle sent, in [0, 1] (default 1)"),
     dry_run: bool = typer.Option(False, "--dry-run", help="run the loop without a board"),
     record: Path = typer.Option(None, "--record", help="save frames and commands into this folder"),
     frames: int = typer.Option(0, "--frames", help="stop after this many frames (0: until the video ends)"),
     arm: bool = typer.Option(False, "--arm", help="clear a board latched in ESTOP before driving"),
-    boot_wait: float = typer.Option(1.5, "--boot-wait", help="seconds a board needs after the port opens (0: pty)"),
+    boot_wait: float = typer.Option(
+        None, "--boot-wait", help="seconds a board needs after the port opens (default 1.5; 0: pty)"
+    ),
+    train: bool = typer.Option(False, "--train", help="on-robot DAgger: a person on a gamepad is the expert"),
+    reference_policy: Path = typer.Option(
+        None, "--reference-policy", help="with --train: AEF Eq. 2 against this policy"
+    ),
+    sim: bool = typer.Option(False, "--sim", help="with --train: the simulator instead of the robot (rehearsal)"),
+    scripted: bool = typer.Option(False, "--scripted", help="with --sim: a scripted person drives the virtual gamepad"),
+    resume: Path = typer.Option(None, "--resume", help="with --train: continue this run directory"),
 ) -> None:
-    """Drive the robot: camera frames -> policy -> DRIVE commands over serial; ESTOP at the end."""
-    from imitcli.deploy.loop import DeployOptions, run_deploy
+    """Drive the robot: camera -> policy -> DRIVE over serial; ESTOP at the end. --train: DAgger on the robot."""
+    from imitcli.deploy.command import DeployArgs, run
 
-    opts = DeployOptions(policy, camera, port, rate, max_throttle, dry_run, record, frames, arm, boot_wait=boot_wait)
-    result = _guard(lambda: run_deploy(opts))
-    print(" ".join(f"{k}={v}" for k, v in result.summary().items()))
+    args = DeployArgs(
+        policy, camera, port, rate, max_throttle, dry_run, record, frames, arm, boot_wait,
+        train, reference_policy, sim, scripted, resume, list(overrides or []),
+    )  # fmt: skip
+    line = _guard(lambda: run(args))
+    if line:
+        print(line)
 
 
 def main() -> None:

@@ -68,6 +68,14 @@ def pretrain_app(cfg: DictConfig) -> None:
     _guarded("pretrain", run_pretrain, cfg)
 
 
+@hydra.main(config_path=CONF, config_name="deploy_train", version_base="1.3")
+def deploy_train_app(cfg: DictConfig) -> None:
+    """`imitcli deploy --train`: DAgger on the robot (or the simulator) with a person as the expert."""
+    from imitcli.deploy.onrobot import train_onrobot
+
+    _guarded("deploy_train", train_onrobot, cfg)
+
+
 def describe(args: list[str]) -> str:
     """`imitcli describe`: compose and validate (no Hydra app, no run directory) and describe as JSON."""
     from imitcli.perception.command import run_describe
@@ -76,7 +84,12 @@ def describe(args: list[str]) -> str:
     return run_describe(compose("describe", overrides))
 
 
-APPS: dict[str, Callable[[], Any]] = {"drive": drive_app, "train": train_app, "pretrain": pretrain_app}
+APPS: dict[str, Callable[[], Any]] = {
+    "drive": drive_app,
+    "train": train_app,
+    "pretrain": pretrain_app,
+    "deploy_train": deploy_train_app,
+}
 
 
 _VALUED_FLAGS = {"--cfg", "-c", "--package", "-p", "--config-dir", "-cd", "--info", "-i"}

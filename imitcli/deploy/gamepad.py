@@ -246,6 +246,7 @@ class GamepadExpert:
     cutoff_hz: float
     raw: list[tuple[float, float]] = field(default_factory=list)
     filtered: list[tuple[float, float]] = field(default_factory=list)
+    dts: list[float] = field(default_factory=list)  # the frame time each filter step used
 
     def __post_init__(self) -> None:
         self.filter = LowPass(self.cutoff_hz)
@@ -254,9 +255,10 @@ class GamepadExpert:
         """(steer, throttle): the person's stick command, low-pass filtered."""
         if world.frame_index == 0:
             self.filter.reset()
-            self.raw, self.filtered = [], []
+            self.raw, self.filtered, self.dts = [], [], []
         sticks = self.operator.poll()
         raw = (sticks.steer, sticks.throttle)
+        self.dts.append(world.frame_dt)
         y = self.filter(np.array(raw), world.frame_dt)
         label = (float(y[0]), float(y[1]))
         self.raw.append(raw)

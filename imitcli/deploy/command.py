@@ -1,0 +1,131 @@
+"""`imitcli deploy`: the plain control loop, or with ``--train`` the on-robot DAgger run.
+
+The Typer command hands its options here unchanged. Without ``--train`` they make the
+:class:`~imitcli.deploy.loop.DeployOptions` of the control loop; with ``--train`` the options
+that were given become overrides of the ``deploy_train`` config (``onrobot.*``), so the run
+directory's ``.hydra/config.yaml`` records them, and ``--resume DIR`` re-applies only the
+hardware ones (port, camera, boot wait, arm) to the saved config.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from omegaconf import DictConfig, OmegaConf
+
+from imitcli.config import SCHEMAS, DeployTrainApp, validate
+from imitcli.errors import UserError
+from imitcli.runs import RunDir
+
+
+@dataclass
+class DeployArgs:
+    """The options of `imitcli deploy` as typed (None: not given)."""
+
+    policy: Path | None = None
+    camera: str | None = None
+    port: str | None = None
+    rate: float | None = None
+    max_throttle: float | None = None
+    dry_run: bool = False
+    record: Path | None = None
+    frames: int = 0
+    arm: bool = False
+    boot_wait: float | None = None
+    train: bool = False
+    reference_policy: Path | None = None
+    sim: bool = False
+    scripted: bool = False
+    resume: Path | None = None
+    overrides: list[str] = field(default_factory=list)
+
+
+def _quote(value: str) -> str:
+    # Hydra's override grammar: quote anything that is not a plain word (paths, pipelines).
+    return "'" + value.replace("\\", "\\\\").replace("'", "\\'") + "'"
+
+
+def train_overrides(a: DeployArgs, hardware_only: bool = False) -> list[str]:
+    """The ``onrobot.*`` overrides of the options that were given."""
+    out: list[str] = []
+    if a.port is not None:
+        out.append(f"onrobot.port={_quote(a.port)}")
+    if a.camera is not None:
+        out.append(f"onrobot.camera={_quote(a.camera)}")
+    if a.boot_wait is not None:
+        out.append(f"onrobot.boot_wait={a.boot_wait}")
+    if a.arm:
+        out.append("onrobot.arm=true")
+    if a.dry_run:
+        out.append("onrobot.dry_run=true")
+    if hardware_only:
+        return out
+    if a.rate is not None:
+        out.append(f"onrobot.rate={a.rate}")
+    if a.max_throttle is not None:
+        out.append(f"onrobot.max_throttle={a.max_throttle}")
+    if a.reference_policy is not None:
+        out.append(f"onrobot.reference_policy={_quote(str(a.reference_policy))}")
+    if a.policy is not None:
+        out.append(f"onrobot.start_policy={_quote(str(a.policy))}")
+    if a.sim:
+        out.append("onrobot.world=sim")
+    if a.scripted:
+        out.append("onrobot.person=scripted")
+    return out
+
+
+def run(a: DeployArgs) -> str:
+    """Run what the options ask for; return the line to print (the loop's summary, or '')."""
+    if a.train:
+        return _train(a)
+    for flag, given in (("--reference-policy", a.reference_policy), ("--resume", a.resume)):
+        if given is not None:
+            raise UserError(f"{flag} belongs to on-robot training; add --train")
+    if a.sim or a.scripted or a.overrides:
+        raise UserError("--sim, --scripted and config overrides belong to on-robot training; add --train")
+    if a.policy is None:
+        raise UserError("deploy needs --policy FILE (a saved policy, e.g. runs/<run>/policies/pi_15.pt)")
+    from imitcli.deploy.loop import DeployOptions, run_deploy
+
+    opts = DeployOptions(
+        a.policy,
+        a.camera if a.camera is not None else "0",
+        a.port,
+        a.rate if a.rate is not None else 10.0,
+        a.max_throttle if a.max_throttle is not None else 1.0,
+        a.dry_run,
+        a.record,
+        a.frames,
+        a.arm,
+        boot_wait=a.boot_wait if a.boot_wait is not None else 1.5,
+    )
+    return " ".join(f"{k}={v}" for k, v in run_deploy(opts).summary().items())
+
+
+def _train(a: DeployArgs) -> str:
+    if a.record is not None or a.frames:
+        raise UserError("--record and --frames are for the plain loop; a training run's frames go to its dataset")
+    from imitcli import hydra_app
+
+    if a.resume is not None:
+        cfg = resume_config(a.resume, train_overrides(a, hardware_only=True))
+        from imitcli.deploy.onrobot import train_onrobot  # after the checks: it imports torch and pybullet
+
+        train_onrobot(cfg, a.resume)
+        return ""
+    hydra_app.run("deploy_train", [*train_overrides(a), *a.overrides])
+    return ""
+
+
+def resume_config(run_dir: Path, overrides: list[str]) -> DeployTrainApp:
+    """The saved config of an on-robot run, with hardware overrides (a new port, camera) applied."""
+    path = RunDir(run_dir).config_path
+    if not path.exists():
+        raise UserError(f"--resume {run_dir}: no run there ({path} is missing); pass a run directory")
+    merged = OmegaConf.merge(OmegaConf.load(path), OmegaConf.from_dotlist(overrides))
+    assert isinstance(merged, DictConfig)
+    cfg = validate(merged, SCHEMAS["deploy_train"])
+    assert isinstance(cfg, DeployTrainApp)
+    return cfg
