@@ -154,6 +154,9 @@ class BackboneConfig:
         "random",
         doc="'random' (seeded by perception.seed), 'imagenet' (files under TORCH_HOME) or a checkpoint path",
     )
+    init: str = spec(
+        "delta_orthogonal", choices=("delta_orthogonal", "default"), doc="the random draw of weights=random"
+    )
     download: bool = spec(True, doc="with weights=imagenet, try to fetch missing torchvision files")
     input_size: int = spec(
         96, low=32, high=512, doc="side of the square network input; frames are resized to it"
@@ -212,7 +215,9 @@ class PerceptionConfig:
     holdout_conditions: int = spec(2, low=0, doc="conditions left out of training, for the R^2 report")
     images_per_condition: int = spec(500, low=1, doc="scene images per condition (the paper: 500 x 10)")
     trainable_layers: int = spec(2, low=0, doc="last layers (units) trained; every other layer stays frozen")
-    dropout: float = spec(0.5, low=0.0, high=1.0, open_high=True, doc="dropout on the hypervector while the last layers train")
+    dropout: float = spec(
+        0.5, low=0.0, high=1.0, open_high=True, doc="dropout on the hypervector while the last layers train"
+    )
     epochs: int = spec(30, low=0, doc="epochs over the cached activations; 0 = BatchNorm re-estimation only")
     lr: float = spec(1e-3, low=0.0, open_low=True, doc="Adam learning rate of the trained layers")
     weight_decay: float = spec(1e-4, low=0.0, doc="AdamW weight decay of the trained layers")
@@ -381,6 +386,10 @@ class DeployTrainApp:
             raise ConfigError("config error: onrobot.port: a robot run needs --port PORT (or --dry-run)")
         if o.person == "scripted" and o.world != "sim":
             raise ConfigError("config error: onrobot.person=scripted needs the simulator (--sim)")
+        if o.person == "scripted" and o.start_paused:
+            raise ConfigError(
+                "config error: onrobot.start_paused waits for a person's pause button; the scripted person has none"
+            )
         if o.world == "robot" and self.dagger.mixing == "gated":
             raise ConfigError(
                 "config error: dagger.mixing=gated needs the simulator's ground-truth envelope; use blend or sample"
