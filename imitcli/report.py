@@ -245,6 +245,16 @@ def not_finished(runs: Sequence[Run]) -> list[Run]:
     return [r for r in runs if not r.complete]
 
 
+def mixed_perception(runs: Sequence[Run]) -> dict[str, int]:
+    """Variants whose finished runs used more than one perception checkpoint (e.g. a run resumed
+    after the perception code changed), with the number of distinct checkpoints."""
+    keys: dict[str, set[str]] = {}
+    for r in runs:
+        if r.complete and r.status.get("perception_key"):
+            keys.setdefault(r.variant, set()).add(str(r.status["perception_key"]))
+    return {variant: len(k) for variant, k in keys.items() if len(k) > 1}
+
+
 # ------------------------------------------------------------------------------------------- write
 @dataclass(frozen=True)
 class Report:
@@ -267,7 +277,7 @@ def _fmt(value: Any, ci: Any = None, digits: int = 3) -> str:
     return text
 
 
-def markdown(summary: pd.DataFrame, unfinished: Sequence[Run], title: str) -> str:
+def markdown(summary: pd.DataFrame, unfinished: Sequence[Run], title: str, mixed: dict[str, int] | None = None) -> str:
     """The summary table and the list of unfinished runs as Markdown."""
     head = (
         "| variant | runs | final AEF (Eq. 1) | final AEF (Eq. 2) | expert AEF | first i ≤ 1.2× expert "
@@ -291,6 +301,8 @@ def markdown(summary: pd.DataFrame, unfinished: Sequence[Run], title: str) -> st
             _fmt(row["wall_seconds"], digits=1),
         ]
         lines.append("| " + " | ".join(cells) + " |")
+    for variant, n in (mixed or {}).items():
+        lines.append(f"\nWarning: the runs of `{variant}` used {n} different perception checkpoints.")
     lines += ["", f"## Failed or incomplete runs ({len(unfinished)})", ""]
     for run in unfinished:
         last = run.status.get("last_completed", 0)
@@ -360,7 +372,7 @@ def write_report(paths: Sequence[Path], out: Path | None = None) -> Report:
             plot_metric(runs, variants, metric, files[-1], f"{title}: mean and 95% band over seeds")
     write_text(out / "summary.csv", summary.to_csv(index=False))
     write_text(out / "runs.csv", runs_table(runs).to_csv(index=False))
-    write_text(out / "summary.md", markdown(summary, unfinished, title))
+    write_text(out / "summary.md", markdown(summary, unfinished, title, mixed_perception(runs)))
     files += [out / "summary.csv", out / "runs.csv", out / "summary.md"]
     return Report(out=out, summary=summary, unfinished=unfinished, files=tuple(files))
 

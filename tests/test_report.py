@@ -16,7 +16,7 @@ from typer.testing import CliRunner
 
 from imitcli.cli import app
 from imitcli.errors import UserError
-from imitcli.report import load_runs, t975, varying_keys, write_report
+from imitcli.report import load_runs, mixed_perception, t975, varying_keys, write_report
 from imitcli.runs import DONE, FAILED, METRIC_COLUMNS, RunDir
 
 EXPERT = 0.1
@@ -109,6 +109,16 @@ def test_summary_numbers(sweep_dir: Path) -> None:
     assert "3_+experiment=smoke,dagger.beta0=0.7,seed=1`: failed, last completed iteration 3: SceneError" in md
     for name in ("aef.png", "aef_steer.png"):
         assert (report.out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_mixed_perception_checkpoints_are_flagged(sweep_dir: Path) -> None:
+    RunDir(sweep_dir / "0_+experiment=smoke,dagger.beta0=0.5,seed=0").set_status(DONE, perception_key="aaa")
+    RunDir(sweep_dir / "1_+experiment=smoke,dagger.beta0=0.5,seed=1").set_status(DONE, perception_key="bbb")
+    RunDir(sweep_dir / "2_+experiment=smoke,dagger.beta0=0.7,seed=0").set_status(DONE, perception_key="aaa")
+    assert mixed_perception(load_runs([sweep_dir])) == {"dagger.beta0=0.5": 2}
+    md = (write_report([sweep_dir]).out / "summary.md").read_text()
+    assert "`dagger.beta0=0.5` used 2 different perception checkpoints" in md
+    assert "dagger.beta0=0.7` used" not in md
 
 
 def test_run_dirs_and_out(sweep_dir: Path, tmp_path: Path) -> None:
