@@ -214,11 +214,11 @@ class PerceptionConfig:
     )
     holdout_conditions: int = spec(2, low=0, doc="conditions left out of training, for the R^2 report")
     images_per_condition: int = spec(500, low=1, doc="scene images per condition (the paper: 500 x 10)")
-    trainable_layers: int = spec(2, low=0, doc="last layers (units) trained; every other layer stays frozen")
+    trainable_layers: int = spec(6, low=0, doc="last layers (units) trained; every other layer stays frozen")
     dropout: float = spec(
         0.5, low=0.0, high=1.0, open_high=True, doc="dropout on the hypervector while the last layers train"
     )
-    epochs: int = spec(30, low=0, doc="epochs over the cached activations; 0 = BatchNorm re-estimation only")
+    epochs: int = spec(6, low=0, doc="epochs over the cached activations; 0 = BatchNorm re-estimation only")
     lr: float = spec(1e-3, low=0.0, open_low=True, doc="Adam learning rate of the trained layers")
     weight_decay: float = spec(1e-4, low=0.0, doc="AdamW weight decay of the trained layers")
     batch_size: int = spec(64, low=1, doc="batch size of feature extraction and training")

@@ -42,8 +42,10 @@ def test_pretrain_changes_only_the_last_layers(tmp_path) -> None:
     before = {k: v.clone() for k, v in fresh.trunk.body.named_parameters()}
     result = transfer_module.pretrain(cfg.backbone, cfg.pooling, cfg.perception, cfg.camera, cfg.expert, log=str)
     after = dict(result.perception.trunk.body.named_parameters())
-    trained = {k for k in before if k.startswith(("layers.25.", "layers.26."))}
-    assert len(trained) == 6  # conv + BN gamma/beta of the last two layers
+    k = cfg.perception.trainable_layers
+    assert k == 6  # the default: the last three depthwise-separable blocks
+    trained = {name for name in before if name.startswith(tuple(f"layers.{i}." for i in range(27 - k, 27)))}
+    assert len(trained) == 3 * k  # conv + BN gamma/beta of each trained layer
     for name, value in before.items():
         if name in trained:
             assert not torch.equal(value, after[name]), name

@@ -2,6 +2,7 @@
 # Google's [-1, 1] input scaling, which is what torchvision's transform_input reproduces.
 name: inceptionv3
 weights: random
+init: delta_orthogonal   # the random draw: delta_orthogonal (signal-preserving) | default (PyTorch)
 download: true
 input_size: 96
 mean: [0.5, 0.5, 0.5]

@@ -2,6 +2,7 @@
 # Keras' [-1, 1] input scaling; weights: random | imagenet | path/to/checkpoint.pt
 name: mobilenet
 weights: random
+init: delta_orthogonal   # the random draw: delta_orthogonal (signal-preserving) | default (PyTorch)
 download: true
 input_size: 96
 mean: [0.5, 0.5, 0.5]

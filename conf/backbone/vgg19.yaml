@@ -1,6 +1,7 @@
 # VGG19 convolutional part (torchvision): 512-channel hypervector, 20,024,384 parameters.
 name: vgg19
 weights: random
+init: delta_orthogonal   # the random draw: delta_orthogonal (signal-preserving) | default (PyTorch)
 download: true
 input_size: 96
 mean: [0.485, 0.456, 0.406]

@@ -4,9 +4,9 @@ scenes: [lane_keep, obstacle, brake_wall, overtake]
 conditions: null
 holdout_conditions: 2
 images_per_condition: 500
-trainable_layers: 2
+trainable_layers: 6
 dropout: 0.5
-epochs: 30
+epochs: 6
 lr: 0.001
 weight_decay: 0.0001
 batch_size: 64

@@ -11,6 +11,7 @@ from torch import nn
 
 from imitcli.config import BackboneConfig, PoolingConfig
 from imitcli.perception.backbones import Trunk, build_trunk
+from imitcli.perception.init import delta_orthogonal_
 from imitcli.perception.pooling import GlobalPool
 from imitcli.perception.preprocess import preprocess_frames
 from imitcli.perception.weights import load_weights
@@ -111,6 +112,8 @@ def build_perception(backbone: BackboneConfig, pooling: PoolingConfig, seed: int
     """
     trunk = build_trunk(backbone.name, seed)
     source = load_weights(trunk, backbone.weights, backbone.download)
+    if source == "random" and backbone.init == "delta_orthogonal":
+        delta_orthogonal_(trunk.body, seed)
     return Perception(trunk, pooling.kind, backbone.input_size, backbone.mean, backbone.std, source)
 
 
