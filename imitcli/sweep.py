@@ -191,7 +191,7 @@ def outcome(job: Job) -> Outcome:
         return Outcome(job, "missing", "the job never started (its run directory does not exist)")
     status = RunDir(job.run_dir).status()
     if not status:
-        return Outcome(job, "missing", "the job started but wrote no status.json")
+        return Outcome(job, "missing", "the job started but wrote no status.json (its error is printed above)")
     return Outcome(job, str(status.get("state", "?")), str(status.get("error", "")))
 
 
