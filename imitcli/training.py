@@ -135,7 +135,7 @@ def train_run(cfg: Any, out: Path) -> None:
     except Exception as exc:
         run.set_status(FAILED, error=f"{type(exc).__name__}: {exc}")
         raise
-    run.set_status(DONE, wall_seconds=round(time.time() - started + run.status().get("wall_seconds", 0), 2))
+    run.set_status(DONE, error=None, wall_seconds=round(time.time() - started + run.status().get("wall_seconds", 0), 2))
 
 
 def _train(cfg: Any, run: RunDir, parts: Any, first: int) -> None:

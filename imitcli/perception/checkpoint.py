@@ -21,6 +21,7 @@ import imitcli
 from imitcli.config import BackboneConfig, CameraConfig, ExpertConfig, PerceptionConfig, PoolingConfig
 from imitcli.errors import UserError
 from imitcli.perception.model import Perception, perception_from_manifest
+from imitcli.runs import atomic_path, write_text
 
 CHECKPOINT_FORMAT = "imitcli-perception/1"
 # Bump when a change to the pretraining code changes what the same config produces.
@@ -113,10 +114,10 @@ def save_perception(perception: Perception, path: Path) -> Path:
         "report": json.dumps(perception.report, sort_keys=True),
         "state_dict": perception.state_dict(),
     }
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(payload, tmp)
-    tmp.replace(path)
-    path.with_suffix(".json").write_text(json.dumps({"manifest": manifest, "report": perception.report}, indent=2))
+    # A per-process temporary name: parallel sweep jobs may pretrain the same key at once.
+    with atomic_path(path) as tmp:
+        torch.save(payload, tmp)
+    write_text(path.with_suffix(".json"), json.dumps({"manifest": manifest, "report": perception.report}, indent=2))
     return path
 
 
