@@ -232,7 +232,9 @@ def _loop(
         if recorder is not None:
             recorder.add(report.frames - 1, t1 - start, frame, steer, throttle, sent, _state_name(status))
         if t4 - last_line >= 1.0:
-            print("\r" + _status_line(report, steer, throttle, status), end="", file=sys.stderr, flush=True)
+            # One line rewritten in place on a terminal, one line per second into a log file.
+            end = "" if sys.stderr.isatty() else "\n"
+            print("\r" + _status_line(report, steer, throttle, status), end=end, file=sys.stderr, flush=True)
             last_line = t4
         next_at += period
         delay = next_at - time.perf_counter()
