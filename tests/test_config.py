@@ -43,12 +43,25 @@ def test_bad_values_are_one_line_errors(override: str, needle: str) -> None:
     assert "\n" not in message
 
 
-def test_bad_value_on_command_line_exits_nonzero_without_traceback(cli) -> None:
-    result = cli("drive", "camera.width=abc")
+@pytest.mark.parametrize(
+    ("command", "override", "needle"),
+    [
+        ("drive", "camera.width=abc", "camera.width"),
+        ("drive", "scene=nowhere", "scene/nowhere"),
+        ("drive", "+camera.widht=64", "camera.widht"),
+        ("drive", "drive.frames=-5", "drive.frames"),
+        ("train", "dagger.mixing=mixed", "dagger.mixing"),
+        ("train", "backbone=resnet", "backbone/resnet"),
+        ("train", "head.hidden=[0]", "head.hidden"),
+        ("train", "dagger.iterations=0", "dagger.iterations"),
+    ],
+)
+def test_bad_value_on_command_line_is_one_line(cli, command: str, override: str, needle: str) -> None:
+    result = cli(command, override)
     assert result.returncode == 2
     assert "Traceback" not in result.stderr
     assert result.stderr.strip().count("\n") == 0
-    assert "camera.width" in result.stderr
+    assert needle in result.stderr
 
 
 def test_hydra_flags_are_not_overrides() -> None:

@@ -117,3 +117,44 @@ def test_resume_of_a_missing_run_is_one_line(tmp_path: Path) -> None:
     result = run_cli("train", f"resume={tmp_path / 'nothing'}")
     assert result.returncode == 2
     assert "resume=" in result.stderr and "Traceback" not in result.stderr
+
+
+def test_drive_watches_a_trained_policy_with_the_expert_beside_it(full_run: Path, tmp_path: Path) -> None:
+    out = tmp_path / "watch"
+    policy = full_run / "policies" / "pi_4.pt"
+    result = run_cli(
+        "drive", "scene=lane_keep", "camera=small", "drive.frames=25", f"drive.policy={policy}", f"hydra.run.dir={out}"
+    )
+    assert result.returncode == 0, result.stderr[-1500:]
+    with open(out / "frames.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == 25
+    # The agent drove; the expert's label of every visited state is logged beside its action.
+    assert any(abs(float(r["steer"]) - float(r["expert_steer"])) > 1e-4 for r in rows)
+    assert all(0.0 <= float(r["throttle"]) <= 1.0 for r in rows)
+    assert (out / "trajectory.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_ctrl_c_marks_the_run_interrupted_and_it_resumes(full_run: Path, cache: Path, tmp_path: Path) -> None:
+    out = tmp_path / "interrupted"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "imitcli", "train", *smoke_args(cache, out)],
+        cwd=REPO,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    status = out / "status.json"
+    deadline = time.time() + 300
+    while time.time() < deadline and proc.poll() is None:
+        if status.exists() and json.loads(status.read_text()).get("last_completed") == 1:
+            break
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGINT)
+    _, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 130
+    assert "resume with: imitcli train resume=" in stderr and "Traceback" not in stderr
+    state = json.loads(status.read_text())
+    assert state["state"] == "interrupted" and state["last_completed"] >= 1
+    assert run_cli("train", f"resume={out}").returncode == 0
+    assert deterministic_rows(out) == deterministic_rows(full_run)
