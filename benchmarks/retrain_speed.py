@@ -1,8 +1,9 @@
 """Head retraining time against |D| (target <= 0.1 s at 10k), and against fine-tuning the whole CNN.
 
 The rows of D are real hypervectors and expert labels of autopilot frames, tiled to each size with
-a little noise so no two rows are equal. Heads train cold (fresh weights: the slowest case; DAgger
-warm-starts). The baseline, as in Duckietown's and jetbot's imitation examples, fine-tunes every CNN
+a little noise so no two rows are equal. The target is DAgger's own retraining: the default
+closed-form solver (`imitcli/ridge_heads.py`) after one iteration's f = 300 new rows; L-BFGS from
+fresh weights is shown beside it. The baseline, as in Duckietown's and jetbot's imitation examples, fine-tunes every CNN
 layer plus the heads for one epoch (Adam, batch 32); it is timed on a few batches of the same
 frames and scaled to |D| rows.
 
@@ -21,6 +22,7 @@ from benchmarks.common import Section, Sizes, median
 
 TARGET_SECONDS = 0.1
 TARGET_ROWS = 10_000
+NEW_ROWS = 300  # f, the rows one DAgger iteration adds (the default dagger.frames)
 FINETUNE_BATCH = 32
 
 
@@ -62,6 +64,22 @@ def head_seconds(X: np.ndarray, y: np.ndarray, repeats: int) -> dict[str, Any]:
         times.append(stats.seconds)
         calls = stats.iterations
     return {"seconds": median(times), "evaluations": calls}
+
+
+def dagger_retrain_seconds(X: np.ndarray, y: np.ndarray, new_rows: int, repeats: int) -> dict[str, Any]:
+    """Median wall seconds of DAgger's retraining (the default closed-form incremental solver) after
+    ``new_rows`` rows joined a D of ``len(X) - new_rows`` rows it was already trained on."""
+    from imitcli.config import HeadConfig
+    from imitcli.policy import Heads
+    from imitcli.ridge_heads import RidgeHeads
+
+    times = []
+    old = len(X) - new_rows
+    for _ in range(repeats):
+        heads, solver = Heads(X.shape[1], HeadConfig(), seed=0), RidgeHeads()
+        solver.fit(heads, X[:old], y[:old, 0], y[:old, 1], l2=heads.config.l2)
+        times.append(solver.fit(heads, X, y[:, 0], y[:, 1], l2=heads.config.l2).seconds)
+    return {"seconds": median(times), "new_rows": new_rows}
 
 
 def finetune_seconds_per_row(perception: Any, frames: np.ndarray, y: np.ndarray) -> float:
@@ -107,12 +125,17 @@ def run(sizes: Sizes) -> Section:
     X = perception.features(frames)
     rng = np.random.default_rng(0)
     heads: dict[int, dict[str, Any]] = {}
+    dagger: dict[int, dict[str, Any]] = {}
     for rows in sizes.retrain_rows:
         Xr, yr = tiled(X, y, rows, rng)
-        heads[rows] = head_seconds(Xr, yr, 1 if rows >= 100_000 else 3)
+        repeats = 1 if rows >= 100_000 else 3
+        dagger[rows] = dagger_retrain_seconds(Xr, yr, min(NEW_ROWS, rows // 2), repeats)
         target = f"<= {TARGET_SECONDS} s" if rows == TARGET_ROWS else ""
-        met = heads[rows]["seconds"] <= TARGET_SECONDS if rows == TARGET_ROWS else None
-        section.add(f"heads, |D| = {rows:,}", heads[rows]["seconds"], "s", target, met)
+        met = dagger[rows]["seconds"] <= TARGET_SECONDS if rows == TARGET_ROWS else None
+        new = dagger[rows]["new_rows"]
+        section.add(f"heads, |D| = {rows:,} (+{new} rows)", dagger[rows]["seconds"], "s", target, met, "closed-form")
+        heads[rows] = head_seconds(Xr, yr, repeats)
+        section.add(f"heads, |D| = {rows:,}, L-BFGS cold", heads[rows]["seconds"], "s")
     ft_frames = np.resize(frames, (max(sizes.finetune_frames, FINETUNE_BATCH), *frames.shape[1:]))
     ft_y = np.resize(y, (len(ft_frames), 2))
     per_row = finetune_seconds_per_row(perception, ft_frames, ft_y)
@@ -121,7 +144,8 @@ def run(sizes: Sizes) -> Section:
     section.add(f"fine-tune CNN, 1 epoch of {ref:,}", epoch, "s", note=f"timed on {len(ft_frames)} frames, scaled")
     section.add("speed-up heads vs fine-tune", epoch / heads[ref]["seconds"], "x")
     section.details = {
-        "heads": {str(k): v for k, v in heads.items()},
+        "heads_lbfgs_cold": {str(k): v for k, v in heads.items()},
+        "heads_dagger_incremental": {str(k): v for k, v in dagger.items()},
         "finetune_seconds_per_row": per_row,
         "finetune_timed_rows": len(ft_frames),
         "input_size": sizes.input_size,

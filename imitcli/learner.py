@@ -20,6 +20,7 @@ from imitcli.mixed_policy import Action
 from imitcli.perception import parameter_counts
 from imitcli.plots import plot_aef, plot_head_images
 from imitcli.policy import Agent, Heads, head_weight_image, train_heads
+from imitcli.ridge_heads import RidgeHeads, is_linear
 from imitcli.sim import Autopilot, Pose, SimWorld, load_scene
 from imitcli.sim.topdown import plot_trajectories
 
@@ -30,6 +31,7 @@ class OnlineAgent:
     def __init__(self, agent: Agent, max_iter: int | None = None) -> None:
         self.agent = agent
         self.max_iter = max_iter
+        self.ridge = RidgeHeads()
 
     def hypervector(self, frame: np.ndarray) -> np.ndarray:
         """One frame -> its hypervector (D,)."""
@@ -41,8 +43,12 @@ class OnlineAgent:
         return float(s[0]), float(t[0])
 
     def fit(self, X: np.ndarray, steer: np.ndarray, throttle: np.ndarray, seed: int) -> None:
-        """Retrain both heads on all of D, warm-starting from the current weights."""
-        train_heads(self.agent.heads, X, steer, throttle, seed=seed, max_iter=self.max_iter)
+        """Retrain both heads on all of D: closed-form and incremental for linear heads, else L-BFGS."""
+        heads = self.agent.heads
+        if heads.config.solver == "lbfgs" or not is_linear(heads):
+            train_heads(heads, X, steer, throttle, seed=seed, max_iter=self.max_iter)
+        else:
+            self.ridge.fit(heads, X, steer, throttle, l2=heads.config.l2)
 
     def save(self, path: Path) -> None:
         """Write the current policy (self-contained: perception + heads + manifest)."""

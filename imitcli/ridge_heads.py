@@ -1,0 +1,123 @@
+"""Closed-form, incremental retraining of the linear heads on the aggregated dataset D.
+
+DAgger only ever appends to D, so the sufficient statistics of a least-squares fit grow by the
+new rows alone: G = sum z z^T and r = sum z y^T over the normalised hypervectors z = [(x - mean) /
+scale, 1]. Retraining both heads is then one (D+1) x (D+1) solve, whatever |D| is:
+
+    [w; b] = (G + l2 * |D| * I') ^-1 r,      I' = I without the bias entry
+
+with the targets in pre-activation space, y = (atanh(steer), logit(throttle)), the labels clipped
+to (-1 + e, 1 - e) and (e, 1 - e) so both are finite. This is ridge regression on the heads'
+pre-activations, an approximation of the soft-label cross-entropy that :func:`imitcli.policy.
+train_heads` minimises by L-BFGS; it costs O(f D^2 + D^3) per iteration instead of O(|D| D) per
+L-BFGS step times ~100 steps.
+
+The statistics are summed over fixed chunks of rows counted from the first row of D, so the
+result does not depend on how the rows arrived (one iteration at a time, or all of D at once
+after a resume): a resumed run retrains to bit-identical heads.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from imitcli.policy import Heads, HeadTrainStats
+
+CHUNK = 256
+MAE_ROWS = 1024
+EPS = 5e-3
+
+
+def is_linear(heads: Heads) -> bool:
+    """Whether both heads are a single linear layer (the paper's 1024 -> 1)."""
+    return not heads.hidden
+
+
+def targets(steer: np.ndarray, throttle: np.ndarray) -> np.ndarray:
+    """Labels in pre-activation space: (atanh(steer), logit(throttle)), clipped to be finite."""
+    s = np.clip(np.asarray(steer, dtype=np.float64), -1 + EPS, 1 - EPS)
+    u = np.clip(np.asarray(throttle, dtype=np.float64), EPS, 1 - EPS)
+    return np.column_stack([np.arctanh(s), np.log(u / (1 - u))])
+
+
+@dataclass
+class RidgeHeads:
+    """The running statistics of D for one pair of linear heads; :meth:`fit` retrains them."""
+
+    chunks: int = 0  # full chunks of CHUNK rows summed into gram/rhs, in row order
+    gram: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    rhs: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+
+    def _design(self, heads: Heads, X: np.ndarray) -> np.ndarray:
+        mean = heads.x_mean.numpy().astype(np.float64)
+        scale = float(heads.x_scale)
+        z = (np.asarray(X, dtype=np.float64) - mean) / scale
+        return np.hstack([z, np.ones((len(z), 1))])
+
+    def _stats(self, heads: Heads, X: np.ndarray, Y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        Z = self._design(heads, X)
+        return Z.T @ Z, Z.T @ Y
+
+    def fit(self, heads: Heads, X: np.ndarray, steer: np.ndarray, throttle: np.ndarray, l2: float) -> HeadTrainStats:
+        """Retrain ``heads`` in place on all rows of D = (X, steer, throttle), reusing earlier rows' sums."""
+        t0 = time.perf_counter()
+        if not is_linear(heads):
+            raise ValueError("the closed-form solver needs linear heads (head.hidden=[])")
+        n = len(X)
+        if not bool(heads.fitted):
+            # Normalisation from the first training, kept for every later one (as train_heads does).
+            x = torch.as_tensor(np.asarray(X, dtype=np.float32))
+            mean = x.mean(dim=0)
+            var = (x.pow(2).sum(dim=1).mean() - mean.pow(2).sum()) / heads.hypervector_size
+            heads.x_mean.copy_(mean)
+            heads.x_scale.copy_(var.clamp_min(0.0).sqrt().clamp_min(1e-6))
+            heads.fitted.fill_(True)
+            self.chunks = 0
+        dim = heads.hypervector_size + 1
+        if self.chunks == 0:
+            self.gram, self.rhs = np.zeros((dim, dim)), np.zeros((dim, 2))
+        Y = targets(steer, throttle)
+        full = n // CHUNK
+        for c in range(self.chunks, full):
+            g, y = self._stats(heads, X[c * CHUNK : (c + 1) * CHUNK], Y[c * CHUNK : (c + 1) * CHUNK])
+            self.gram += g
+            self.rhs += y
+        self.chunks = full
+        G, r = self.gram, self.rhs
+        if n > full * CHUNK:
+            g, y = self._stats(heads, X[full * CHUNK :], Y[full * CHUNK :])
+            G, r = G + g, r + y
+        ridge = np.full(dim, l2 * n)
+        ridge[-1] = 0.0  # the biases are not penalised
+        W = _solve(G + np.diag(ridge), r)
+        with torch.no_grad():
+            for k, head in enumerate((heads.steer, heads.throttle)):
+                linear = head[0]
+                assert isinstance(linear, torch.nn.Linear)
+                linear.weight.copy_(torch.as_tensor(W[:-1, k], dtype=torch.float32)[None])
+                linear.bias.fill_(float(W[-1, k]))
+            # The fit's error on the newest rows (a pass over all of D would cost more than the solve).
+            recent = slice(max(0, n - MAE_ROWS), n)
+            s_hat, u_hat = heads(torch.as_tensor(np.asarray(X[recent], dtype=np.float32)))
+        return HeadTrainStats(
+            rows=n,
+            seconds=time.perf_counter() - t0,
+            iterations=1,
+            loss_steer=float("nan"),
+            loss_throttle=float("nan"),
+            mae_steer=float(np.abs(s_hat.numpy() - steer[recent]).mean()),
+            mae_throttle=float(np.abs(u_hat.numpy() - throttle[recent]).mean()),
+        )
+
+
+def _solve(A: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """A^-1 r for the symmetric positive definite A of the normal equations (Cholesky; lstsq if singular)."""
+    At, rt = torch.as_tensor(A), torch.as_tensor(r)
+    L, info = torch.linalg.cholesky_ex(At)
+    if int(info) == 0:
+        return torch.cholesky_solve(rt, L).numpy()
+    return np.linalg.lstsq(A, r, rcond=None)[0]
