@@ -1,11 +1,12 @@
 """Head retraining time against |D| (target <= 0.1 s at 10k), and against fine-tuning the whole CNN.
 
 The rows of D are real hypervectors and expert labels of autopilot frames, tiled to each size with
-a little noise so no two rows are equal. The target is DAgger's own retraining: the default
-closed-form solver (`imitcli/ridge_heads.py`) after one iteration's f = 300 new rows; L-BFGS from
-fresh weights is shown beside it. The baseline, as in Duckietown's and jetbot's imitation examples, fine-tunes every CNN
-layer plus the heads for one epoch (Adam, batch 32); it is timed on a few batches of the same
-frames and scaled to |D| rows.
+a little noise so no two rows are equal. The target is DAgger's own retraining after one
+iteration's f = 300 new rows, warm: with the default L-BFGS and with the closed-form incremental
+solver (`head.solver=ridge`, `imitcli/ridge_heads.py`); L-BFGS from fresh weights is shown beside.
+The baseline, as in Duckietown's and jetbot's imitation examples, fine-tunes every CNN layer plus
+the heads for one epoch (Adam, batch 32); it is timed on a few batches of the same frames and
+scaled to |D| rows.
 
 Usage: python -m benchmarks.retrain_speed [--quick]
 """
@@ -66,20 +67,24 @@ def head_seconds(X: np.ndarray, y: np.ndarray, repeats: int) -> dict[str, Any]:
     return {"seconds": median(times), "evaluations": calls}
 
 
-def dagger_retrain_seconds(X: np.ndarray, y: np.ndarray, new_rows: int, repeats: int) -> dict[str, Any]:
-    """Median wall seconds of DAgger's retraining (the default closed-form incremental solver) after
-    ``new_rows`` rows joined a D of ``len(X) - new_rows`` rows it was already trained on."""
+def dagger_retrain_seconds(X: np.ndarray, y: np.ndarray, new_rows: int, solver: str, repeats: int) -> dict[str, Any]:
+    """Median wall seconds of DAgger's retraining (warm, with ``solver``) after ``new_rows`` rows joined a D
+    of ``len(X) - new_rows`` rows the heads were already trained on."""
     from imitcli.config import HeadConfig
-    from imitcli.policy import Heads
+    from imitcli.policy import Heads, train_heads
     from imitcli.ridge_heads import RidgeHeads
 
     times = []
     old = len(X) - new_rows
     for _ in range(repeats):
-        heads, solver = Heads(X.shape[1], HeadConfig(), seed=0), RidgeHeads()
-        solver.fit(heads, X[:old], y[:old, 0], y[:old, 1], l2=heads.config.l2)
-        times.append(solver.fit(heads, X, y[:, 0], y[:, 1], l2=heads.config.l2).seconds)
-    return {"seconds": median(times), "new_rows": new_rows}
+        heads, ridge = Heads(X.shape[1], HeadConfig(solver=solver), seed=0), RidgeHeads()
+        if solver == "ridge":
+            ridge.fit(heads, X[:old], y[:old, 0], y[:old, 1], l2=heads.config.l2)
+            times.append(ridge.fit(heads, X, y[:, 0], y[:, 1], l2=heads.config.l2).seconds)
+        else:
+            train_heads(heads, X[:old], y[:old, 0], y[:old, 1], seed=0)
+            times.append(train_heads(heads, X, y[:, 0], y[:, 1], seed=0).seconds)
+    return {"seconds": median(times), "new_rows": new_rows, "solver": solver}
 
 
 def finetune_seconds_per_row(perception: Any, frames: np.ndarray, y: np.ndarray) -> float:
@@ -125,17 +130,19 @@ def run(sizes: Sizes) -> Section:
     X = perception.features(frames)
     rng = np.random.default_rng(0)
     heads: dict[int, dict[str, Any]] = {}
-    dagger: dict[int, dict[str, Any]] = {}
+    dagger: dict[str, dict[int, dict[str, Any]]] = {"lbfgs": {}, "ridge": {}}
     for rows in sizes.retrain_rows:
         Xr, yr = tiled(X, y, rows, rng)
         repeats = 1 if rows >= 100_000 else 3
-        dagger[rows] = dagger_retrain_seconds(Xr, yr, min(NEW_ROWS, rows // 2), repeats)
-        target = f"<= {TARGET_SECONDS} s" if rows == TARGET_ROWS else ""
-        met = dagger[rows]["seconds"] <= TARGET_SECONDS if rows == TARGET_ROWS else None
-        new = dagger[rows]["new_rows"]
-        section.add(f"heads, |D| = {rows:,} (+{new} rows)", dagger[rows]["seconds"], "s", target, met, "closed-form")
+        new = min(NEW_ROWS, rows // 2)
+        for solver, label in (("lbfgs", "L-BFGS, the default"), ("ridge", "head.solver=ridge")):
+            result = dagger_retrain_seconds(Xr, yr, new, solver, repeats)
+            dagger[solver][rows] = result
+            target = f"<= {TARGET_SECONDS} s" if rows == TARGET_ROWS else ""
+            met = result["seconds"] <= TARGET_SECONDS if rows == TARGET_ROWS else None
+            section.add(f"heads, |D| = {rows:,} (+{new} rows), {label}", result["seconds"], "s", target, met, "warm")
         heads[rows] = head_seconds(Xr, yr, repeats)
-        section.add(f"heads, |D| = {rows:,}, L-BFGS cold", heads[rows]["seconds"], "s")
+        section.add(f"heads, |D| = {rows:,}, L-BFGS from fresh weights", heads[rows]["seconds"], "s")
     ft_frames = np.resize(frames, (max(sizes.finetune_frames, FINETUNE_BATCH), *frames.shape[1:]))
     ft_y = np.resize(y, (len(ft_frames), 2))
     per_row = finetune_seconds_per_row(perception, ft_frames, ft_y)
@@ -145,7 +152,7 @@ def run(sizes: Sizes) -> Section:
     section.add("speed-up heads vs fine-tune", epoch / heads[ref]["seconds"], "x")
     section.details = {
         "heads_lbfgs_cold": {str(k): v for k, v in heads.items()},
-        "heads_dagger_incremental": {str(k): v for k, v in dagger.items()},
+        "heads_dagger_warm": {solver: {str(k): v for k, v in d.items()} for solver, d in dagger.items()},
         "finetune_seconds_per_row": per_row,
         "finetune_timed_rows": len(ft_frames),
         "input_size": sizes.input_size,

@@ -193,9 +193,9 @@ class HeadConfig:
     l2: float = spec(1e-3, low=0.0, doc="L2 penalty on the head weights (per row of D)")
     max_iter: int = spec(100, low=1, high=100000, doc="L-BFGS iterations per training of the heads")
     solver: str = spec(
-        "auto",
-        choices=("auto", "ridge", "lbfgs"),
-        doc="auto: closed-form incremental ridge for linear heads, L-BFGS with hidden layers",
+        "lbfgs",
+        choices=("lbfgs", "ridge"),
+        doc="lbfgs: cross-entropy by L-BFGS; ridge: closed-form incremental (linear heads, ~10x faster)",
     )
 
     def check(self, prefix: str) -> None:
@@ -203,7 +203,7 @@ class HeadConfig:
         if any(h < 1 for h in self.hidden):
             raise ConfigError(f"config error: {prefix}hidden={self.hidden} needs positive sizes")
         if self.solver == "ridge" and self.hidden:
-            raise ConfigError(f"config error: {prefix}solver=ridge needs linear heads (use auto or lbfgs)")
+            raise ConfigError(f"config error: {prefix}solver=ridge needs linear heads (use lbfgs)")
 
 
 @dataclass

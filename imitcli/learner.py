@@ -43,7 +43,7 @@ class OnlineAgent:
         return float(s[0]), float(t[0])
 
     def fit(self, X: np.ndarray, steer: np.ndarray, throttle: np.ndarray, seed: int) -> None:
-        """Retrain both heads on all of D: closed-form and incremental for linear heads, else L-BFGS."""
+        """Retrain both heads on all of D (L-BFGS, or the closed-form incremental ridge solver)."""
         heads = self.agent.heads
         if heads.config.solver == "lbfgs" or not is_linear(heads):
             train_heads(heads, X, steer, throttle, seed=seed, max_iter=self.max_iter)

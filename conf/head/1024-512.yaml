@@ -4,4 +4,4 @@ hidden: [512]
 scale_hidden: true
 l2: 0.001
 max_iter: 100
-solver: auto   # auto: closed-form incremental ridge for linear heads, L-BFGS with hidden layers
+solver: lbfgs  # lbfgs: cross-entropy by L-BFGS | ridge: closed-form incremental, linear heads only
