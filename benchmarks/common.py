@@ -253,3 +253,14 @@ def write_json(path: Path, payload: dict[str, Any]) -> Path:
     tmp.write_text(json.dumps(payload, indent=2, default=str) + "\n")
     tmp.replace(path)
     return path
+
+
+def script_main(run: Callable[[Sizes], Section], doc: str, argv: list[str] | None = None) -> None:
+    """The command line of one benchmark module: ``--quick``, then one printed line per row."""
+    import argparse
+
+    parser = argparse.ArgumentParser(description=doc.splitlines()[0])
+    parser.add_argument("--quick", action="store_true")
+    args = parser.parse_args(argv)
+    for row in run(Sizes.make(args.quick)).rows:
+        print(f"{row.name:56s} {row.value:12.3f} {row.unit:9s} {row.target} {row.note}".rstrip())

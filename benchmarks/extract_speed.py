@@ -5,11 +5,9 @@ Usage: python -m benchmarks.extract_speed [--quick]
 
 from __future__ import annotations
 
-import argparse
-
 import numpy as np
 
-from benchmarks.common import Section, Sizes, expert_frames, seconds_per_call
+from benchmarks.common import Section, Sizes, expert_frames, script_main, seconds_per_call
 
 MIN_INPUT = {"inceptionv3": 75}  # torchvision's InceptionV3 needs at least 75 px
 
@@ -53,11 +51,7 @@ def run(sizes: Sizes) -> Section:
 
 def main() -> None:
     """Measure and print."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true")
-    args = parser.parse_args()
-    for row in run(Sizes.make(args.quick)).rows:
-        print(f"{row.name:32s} {row.value:9.1f} {row.unit}")
+    script_main(run, __doc__ or "")
 
 
 if __name__ == "__main__":

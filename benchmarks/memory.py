@@ -10,12 +10,11 @@ Usage: python -m benchmarks.memory [--quick]
 
 from __future__ import annotations
 
-import argparse
 import sys
 import tempfile
 from pathlib import Path
 
-from benchmarks.common import Section, Sizes, random_perception_checkpoint, run_measured
+from benchmarks.common import Section, Sizes, random_perception_checkpoint, run_measured, script_main
 
 MIB = 1024 * 1024
 
@@ -51,11 +50,7 @@ def run(sizes: Sizes, deploy_rss: int | None = None) -> Section:
 
 def main() -> None:
     """Measure and print."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true")
-    args = parser.parse_args()
-    for row in run(Sizes.make(args.quick)).rows:
-        print(f"{row.name:32s} {row.value:12.1f} {row.unit} {row.note}")
+    script_main(run, __doc__ or "")
 
 
 if __name__ == "__main__":

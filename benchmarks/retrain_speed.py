@@ -13,13 +13,12 @@ Usage: python -m benchmarks.retrain_speed [--quick]
 
 from __future__ import annotations
 
-import argparse
 import time
 from typing import Any
 
 import numpy as np
 
-from benchmarks.common import Section, Sizes, median
+from benchmarks.common import Section, Sizes, median, script_main
 
 TARGET_SECONDS = 0.1
 TARGET_ROWS = 10_000
@@ -162,11 +161,7 @@ def run(sizes: Sizes) -> Section:
 
 def main() -> None:
     """Measure and print."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true")
-    args = parser.parse_args()
-    for row in run(Sizes.make(args.quick)).rows:
-        print(f"{row.name:36s} {row.value:9.3f} {row.unit} {row.target}")
+    script_main(run, __doc__ or "")
 
 
 if __name__ == "__main__":

@@ -9,13 +9,12 @@ Usage: python -m benchmarks.rollout_speed [--quick]
 
 from __future__ import annotations
 
-import argparse
 import time
 from typing import Any
 
 import numpy as np
 
-from benchmarks.common import Section, Sizes, median
+from benchmarks.common import Section, Sizes, median, script_main
 
 TARGET = 0.8
 
@@ -117,11 +116,7 @@ def _lockstep(section: Section, worlds: list[Any], expert: Any, agent: Any, star
 
 def main() -> None:
     """Measure and print."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true")
-    args = parser.parse_args()
-    for row in run(Sizes.make(args.quick)).rows:
-        print(f"{row.name:32s} {row.value:9.3f} {row.unit} {row.target}")
+    script_main(run, __doc__ or "")
 
 
 if __name__ == "__main__":

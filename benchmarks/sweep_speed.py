@@ -10,12 +10,11 @@ Usage: python -m benchmarks.sweep_speed [--quick]
 
 from __future__ import annotations
 
-import argparse
 import sys
 import tempfile
 from pathlib import Path
 
-from benchmarks.common import Section, Sizes, random_perception_checkpoint, run_measured
+from benchmarks.common import Section, Sizes, random_perception_checkpoint, run_measured, script_main
 
 
 def sweep_seconds(folder: Path, sizes: Sizes, ckpt: Path, launcher: str | None) -> float:
@@ -47,11 +46,7 @@ def run(sizes: Sizes) -> Section:
 
 def main() -> None:
     """Measure and print."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true")
-    args = parser.parse_args()
-    for row in run(Sizes.make(args.quick)).rows:
-        print(f"{row.name:36s} {row.value:9.2f} {row.unit} {row.note}")
+    script_main(run, __doc__ or "")
 
 
 if __name__ == "__main__":
