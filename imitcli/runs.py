@@ -21,13 +21,16 @@ import csv
 import io
 import json
 import os
+import sys
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from imitcli.errors import UserError
 
 RUNNING, DONE, FAILED, INTERRUPTED = "running", "done", "failed", "interrupted"
 
@@ -158,3 +161,34 @@ def _fmt(value: Any) -> str:
     if isinstance(value, float | np.floating):
         return f"{float(value):.6g}"
     return str(value)
+
+
+def supervise(run: RunDir, body: Callable[[int], None], resume_hint: str) -> bool:
+    """Run ``body(first)`` from the first iteration not yet completed, with ``status.json`` kept true.
+
+    A finished run is skipped (returns False). While ``body`` runs the state is ``running``; Ctrl-C
+    marks it ``interrupted`` and exits 130 with ``resume_hint``; an error marks it ``failed`` with
+    the message and propagates; otherwise it ends ``done``. Each iteration's own saves update
+    ``last_completed``, so whatever stops the run, it resumes after the last completed iteration.
+    """
+    if run.status().get("state") == DONE:
+        print(f"{run.root}: already done, skipped (delete status.json to run it again)")
+        return False
+    first = run.last_completed() + 1
+    started = time.time()
+    run.set_status(RUNNING, last_completed=first - 1, pid=os.getpid())
+    try:
+        body(first)
+    except KeyboardInterrupt:
+        run.set_status(INTERRUPTED, error=f"interrupted by the user (Ctrl-C); resume with {resume_hint}")
+        print(f"\ninterrupted; resume with: {resume_hint}", file=sys.stderr)
+        raise SystemExit(130) from None
+    except UserError as exc:
+        run.set_status(FAILED, error=str(exc))
+        raise
+    except Exception as exc:
+        run.set_status(FAILED, error=f"{type(exc).__name__}: {exc}")
+        raise
+    wall = round(time.time() - started + run.status().get("wall_seconds", 0), 2)
+    run.set_status(DONE, error=None, wall_seconds=wall)
+    return True

@@ -8,9 +8,6 @@ point), and picks up after the last completed iteration when the run directory a
 from __future__ import annotations
 
 import math
-import os
-import sys
-import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -30,7 +27,7 @@ from imitcli.dagger import (
 from imitcli.errors import UserError
 from imitcli.mixed_policy import Envelope
 from imitcli.rollout import Rollout
-from imitcli.runs import DONE, FAILED, INTERRUPTED, RUNNING, RunDir, write_npz
+from imitcli.runs import RUNNING, RunDir, supervise, write_npz
 
 _BLOCK_KEYS = ("hypervectors", "expert", "agent", "executed", "errors", "poses", "expert_in_control")
 _META = "meta_"  # prefix of the extra per-frame columns (the on-robot log) in a block
@@ -116,26 +113,7 @@ def train_run(cfg: Any, out: Path) -> None:
     from imitcli.learner import build_parts
 
     run = RunDir(out)
-    if run.status().get("state") == DONE:
-        print(f"{out}: already done, skipped (delete status.json to run it again)")
-        return
-    first = run.last_completed() + 1
-    started = time.time()
-    run.set_status(RUNNING, last_completed=first - 1, pid=os.getpid())
-    try:
-        parts = build_parts(cfg, out)
-        _train(cfg, run, parts, first)
-    except KeyboardInterrupt:
-        run.set_status(INTERRUPTED, error="interrupted by the user (Ctrl-C); resume with train resume=DIR")
-        print(f"\ninterrupted; resume with: imitcli train resume={out}", file=sys.stderr)
-        raise SystemExit(130) from None
-    except UserError as exc:
-        run.set_status(FAILED, error=str(exc))
-        raise
-    except Exception as exc:
-        run.set_status(FAILED, error=f"{type(exc).__name__}: {exc}")
-        raise
-    run.set_status(DONE, error=None, wall_seconds=round(time.time() - started + run.status().get("wall_seconds", 0), 2))
+    supervise(run, lambda first: _train(cfg, run, build_parts(cfg, out), first), f"imitcli train resume={out}")
 
 
 def _train(cfg: Any, run: RunDir, parts: Any, first: int) -> None:

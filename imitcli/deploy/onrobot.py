@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import os
 import sys
 import time
 from collections.abc import Callable
@@ -36,7 +35,7 @@ from imitcli.errors import UserError
 from imitcli.learner import OnlineAgent, StartPoseSampler
 from imitcli.policy import Agent, Heads
 from imitcli.rollout import Rollout, World
-from imitcli.runs import DONE, FAILED, INTERRUPTED, METRIC_COLUMNS, RUNNING, RunDir
+from imitcli.runs import METRIC_COLUMNS, RUNNING, RunDir, supervise
 from imitcli.training import dagger_settings, load_block, save_block
 
 EXTRA_COLUMNS = ("aef_against", "iteration_frames", "ended_early", "estops", "label_lag_s")
@@ -129,26 +128,12 @@ def metrics_row(result: IterationResult, aef: float, against: str, estops: int, 
 def train_onrobot(cfg: DeployTrainApp, out: Path, log: Log = _stderr) -> None:
     """Run (or resume, or skip when done) the on-robot DAgger run of ``cfg`` in ``out``."""
     run = RunDir(out)
-    if run.status().get("state") == DONE:
-        print(f"{out}: already done, skipped (delete status.json to run it again)")
-        return
-    first = run.last_completed() + 1
-    started = time.time()
-    run.set_status(RUNNING, last_completed=first - 1, pid=os.getpid())
-    try:
-        with ExitStack() as stack:
+
+    def body(first: int) -> None:
+        with ExitStack() as stack:  # closes the board link (ESTOP), the camera and the gamepad
             _train(cfg, run, first, stack, log)
-    except KeyboardInterrupt:
-        run.set_status(INTERRUPTED, error="interrupted (Ctrl-C); resume with deploy --train --resume DIR")
-        log(f"\ninterrupted: ESTOP sent; resume with: imitcli deploy --train --resume {out}")
-        raise SystemExit(130) from None
-    except UserError as exc:
-        run.set_status(FAILED, error=str(exc))
-        raise
-    except Exception as exc:
-        run.set_status(FAILED, error=f"{type(exc).__name__}: {exc}")
-        raise
-    run.set_status(DONE, wall_seconds=round(time.time() - started + run.status().get("wall_seconds", 0), 2))
+
+    supervise(run, body, f"imitcli deploy --train --resume {out}")
 
 
 def _build_agent(cfg: DeployTrainApp, log: Log) -> Agent:
