@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import json
 import time
-import warnings
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -23,7 +22,7 @@ from torch import nn
 
 from imitcli.config import HeadConfig
 from imitcli.errors import UserError
-from imitcli.perception.checkpoint import check_manifest
+from imitcli.perception.checkpoint import check_manifest, read_payload
 from imitcli.perception.model import Perception, perception_from_manifest
 
 __all__ = ["Agent", "HeadTrainStats", "Heads", "check_manifest", "head_weight_image", "train_heads"]
@@ -307,18 +306,7 @@ class Agent:
     def load(cls, path: str | Path, expected: dict[str, Any] | None = None) -> Agent:
         """Read a policy file; refuse one whose manifest differs from ``expected`` (one-line UserError)."""
         path = Path(path)
-        if not path.is_file():
-            raise UserError(f"policy file {path} not found")
-        try:
-            with warnings.catch_warnings():  # torch warns about foreign pickle protocols before refusing them
-                warnings.simplefilter("ignore")
-                payload = torch.load(path, map_location="cpu", weights_only=True)
-        except Exception as exc:  # not a policy, truncated, or pickled objects we do not execute
-            raise UserError(
-                f"cannot read policy {path} ({type(exc).__name__}); pass a runs/<run>/policies/pi_N.pt file"
-            ) from None
-        if not isinstance(payload, dict) or payload.get("format") != POLICY_FORMAT:
-            raise UserError(f"{path} is not an imitcli policy file ({POLICY_FORMAT})")
+        payload = read_payload(path, POLICY_FORMAT, "policy", "pass a runs/<run>/policies/pi_N.pt file")
         manifest = json.loads(payload["manifest"])
         if expected is not None:
             check_manifest(manifest, expected, f"policy {path}")

@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -121,17 +122,32 @@ def save_perception(perception: Perception, path: Path) -> Path:
     return path
 
 
+def read_payload(path: Path, fmt: str, what: str, hint: str) -> dict[str, Any]:
+    """The dict saved in an imitcli file of format ``fmt``, read without running pickled code.
+
+    Raises:
+        UserError: one line for a missing file, a file that is not ``what`` (a foreign or
+            malicious pickle, a truncated file) or one of another format; ``hint`` says what to pass.
+    """
+    if not path.is_file():
+        raise UserError(f"{what} {path} not found; {hint}")
+    try:
+        with warnings.catch_warnings():  # torch warns about foreign pickle protocols before refusing them
+            warnings.simplefilter("ignore")
+            payload = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # not ours, truncated, or pickled objects we do not execute
+        raise UserError(f"cannot read {what} {path} ({type(exc).__name__}); {hint}") from None
+    if not isinstance(payload, dict) or payload.get("format") != fmt:
+        raise UserError(f"{path} is not an imitcli {what} ({fmt}); {hint}")
+    return payload
+
+
 def load_perception(path: str | Path, expected: dict[str, Any] | None = None) -> Perception:
     """Read a perception checkpoint, refusing one whose manifest differs from ``expected``."""
     path = Path(path).expanduser()
-    if not path.is_file():
-        raise UserError(f"perception checkpoint {path} not found (perception.checkpoint=... or null to pretrain)")
-    try:
-        payload = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # truncated, or pickled objects we will not execute
-        raise UserError(f"cannot read perception checkpoint {path}: {type(exc).__name__}") from None
-    if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:
-        raise UserError(f"{path} is not an imitcli perception checkpoint ({CHECKPOINT_FORMAT})")
+    payload = read_payload(
+        path, CHECKPOINT_FORMAT, "perception checkpoint", "set perception.checkpoint=... or null to pretrain"
+    )
     manifest = json.loads(payload["manifest"])
     if expected is not None:
         check_manifest(manifest, expected, f"perception checkpoint {path}")
