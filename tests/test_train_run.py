@@ -35,6 +35,29 @@ def deterministic_rows(run: Path) -> list[dict[str, str]]:
         return [{k: v for k, v in row.items() if k not in TIMING_COLUMNS} for row in csv.DictReader(fh)]
 
 
+def start_smoke_run(cache: Path, out: Path, stderr: int) -> subprocess.Popen[str]:
+    """`imitcli train +experiment=smoke` in the background."""
+    return subprocess.Popen(
+        [sys.executable, "-m", "imitcli", "train", *smoke_args(cache, out)],
+        cwd=REPO,
+        stdout=subprocess.DEVNULL,
+        stderr=stderr,
+        text=True,
+        env=dict(os.environ),
+    )
+
+
+def wait_until_completed(proc: subprocess.Popen[str], out: Path, iteration: int) -> Path:
+    """Poll the run's status.json until ``iteration`` is completed (or the run ends); return its path."""
+    status = out / "status.json"
+    deadline = time.time() + 300
+    while time.time() < deadline and proc.poll() is None:
+        if status.exists() and json.loads(status.read_text()).get("last_completed") == iteration:
+            break
+        time.sleep(0.02)
+    return status
+
+
 @pytest.fixture(scope="module")
 def full_run(cache: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("runs") / "full"
@@ -85,20 +108,9 @@ def test_kill_9_in_iteration_3_then_resume_gives_the_uninterrupted_metrics(
     full_run: Path, cache: Path, tmp_path: Path
 ) -> None:
     out = tmp_path / "killed"
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "imitcli", "train", *smoke_args(cache, out)],
-        cwd=REPO,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-        env=dict(os.environ),
-    )
-    status = out / "status.json"
-    deadline = time.time() + 300
-    while time.time() < deadline and proc.poll() is None:
-        if status.exists() and json.loads(status.read_text()).get("last_completed") == 2:
-            break
-        time.sleep(0.02)
-    time.sleep(0.3)  # iteration 3 is under way: its rollout takes longer than this
+    proc = start_smoke_run(cache, out, stderr=subprocess.DEVNULL)
+    status = wait_until_completed(proc, out, 2)
+    time.sleep(0.1)  # iteration 3 is under way: its 30-frame rollout alone takes longer than this
     assert proc.poll() is None, "the run ended before it could be killed"
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
@@ -137,19 +149,8 @@ def test_drive_watches_a_trained_policy_with_the_expert_beside_it(full_run: Path
 
 def test_ctrl_c_marks_the_run_interrupted_and_it_resumes(full_run: Path, cache: Path, tmp_path: Path) -> None:
     out = tmp_path / "interrupted"
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "imitcli", "train", *smoke_args(cache, out)],
-        cwd=REPO,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    status = out / "status.json"
-    deadline = time.time() + 300
-    while time.time() < deadline and proc.poll() is None:
-        if status.exists() and json.loads(status.read_text()).get("last_completed") == 1:
-            break
-        time.sleep(0.02)
+    proc = start_smoke_run(cache, out, stderr=subprocess.PIPE)
+    status = wait_until_completed(proc, out, 1)
     proc.send_signal(signal.SIGINT)
     _, stderr = proc.communicate(timeout=120)
     assert proc.returncode == 130
