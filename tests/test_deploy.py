@@ -145,7 +145,8 @@ def test_the_board_stops_within_300_ms_when_the_host_dies(video: Path, policy: P
     proc.wait()
     while board.snapshot().state == p.BoardState.RUN and time.monotonic() - killed < 2.0:
         time.sleep(0.002)
-    stopped = time.monotonic() - killed
+    with board.lock:  # when the board itself stopped, not when this thread noticed
+        stopped = board.logic.state_since - killed
     status = board.snapshot()
     assert status.state == p.BoardState.WATCHDOG and (status.pwm_left, status.pwm_right) == (0, 0)
     assert stopped <= 0.3

@@ -53,6 +53,7 @@ class BoardLogic:
         self.version = version
         self.start = now
         self.state = p.BoardState.IDLE
+        self.state_since = now  # when the state last changed (board clock)
         self.have_seq = False
         self.last_seq = 0
         self.crc_errors = 0
@@ -91,7 +92,7 @@ class BoardLogic:
 
     def _set_state(self, state: p.BoardState, now: float, out: list[p.Message]) -> None:
         if state != self.state:
-            self.state = state
+            self.state, self.state_since = state, now
             out.append(self.report(now))
 
     def _accept(self, seq: int) -> bool:
