@@ -169,16 +169,21 @@ def supervise(run: RunDir, body: Callable[[int], None], resume_hint: str) -> boo
     A finished run is skipped (returns False). While ``body`` runs the state is ``running``; Ctrl-C
     marks it ``interrupted`` and exits 130 with ``resume_hint``; an error marks it ``failed`` with
     the message and propagates; otherwise it ends ``done``. Each iteration's own saves update
-    ``last_completed``, so whatever stops the run, it resumes after the last completed iteration.
+    ``last_completed``, so whatever stops the run, it resumes after the last completed iteration,
+    and the temporary files a killed writer left behind are removed.
     """
     if run.status().get("state") == DONE:
         print(f"{run.root}: already done, skipped (delete status.json to run it again)")
         return False
     first = run.last_completed() + 1
+    for stale in run.root.rglob(".*.tmp"):  # half-written by a process that was killed
+        stale.unlink()
     started = time.time()
     run.set_status(RUNNING, last_completed=first - 1, pid=os.getpid())
     try:
         body(first)
+        wall = round(time.time() - started + run.status().get("wall_seconds", 0), 2)
+        run.set_status(DONE, error=None, wall_seconds=wall)
     except KeyboardInterrupt:
         run.set_status(INTERRUPTED, error=f"interrupted by the user (Ctrl-C); resume with {resume_hint}")
         print(f"\ninterrupted; resume with: {resume_hint}", file=sys.stderr)
@@ -189,6 +194,4 @@ def supervise(run: RunDir, body: Callable[[int], None], resume_hint: str) -> boo
     except Exception as exc:
         run.set_status(FAILED, error=f"{type(exc).__name__}: {exc}")
         raise
-    wall = round(time.time() - started + run.status().get("wall_seconds", 0), 2)
-    run.set_status(DONE, error=None, wall_seconds=wall)
     return True

@@ -47,15 +47,20 @@ def start_smoke_run(cache: Path, out: Path, stderr: int) -> subprocess.Popen[str
     )
 
 
-def wait_until_completed(proc: subprocess.Popen[str], out: Path, iteration: int) -> Path:
-    """Poll the run's status.json until ``iteration`` is completed (or the run ends); return its path."""
+def stop_after(proc: subprocess.Popen[str], out: Path, iteration: int) -> dict[str, object]:
+    """Poll status.json until ``iteration`` is completed, then freeze the run with SIGSTOP.
+
+    Returns the status read while the process is stopped, so the test knows exactly where the run
+    is when it signals it, however long this process was descheduled. Send SIGCONT after.
+    """
     status = out / "status.json"
     deadline = time.time() + 300
     while time.time() < deadline and proc.poll() is None:
-        if status.exists() and json.loads(status.read_text()).get("last_completed") == iteration:
-            break
+        if status.exists() and json.loads(status.read_text()).get("last_completed", 0) >= iteration:
+            os.kill(proc.pid, signal.SIGSTOP)
+            return dict(json.loads(status.read_text()))
         time.sleep(0.02)
-    return status
+    raise AssertionError(f"the run ended (rc {proc.poll()}) before iteration {iteration} was completed")
 
 
 @pytest.fixture(scope="module")
@@ -109,19 +114,22 @@ def test_kill_9_in_iteration_3_then_resume_gives_the_uninterrupted_metrics(
 ) -> None:
     out = tmp_path / "killed"
     proc = start_smoke_run(cache, out, stderr=subprocess.DEVNULL)
-    status = wait_until_completed(proc, out, 2)
+    stop_after(proc, out, 2)
+    os.kill(proc.pid, signal.SIGCONT)
     time.sleep(0.1)  # iteration 3 is under way: its 30-frame rollout alone takes longer than this
-    assert proc.poll() is None, "the run ended before it could be killed"
+    os.kill(proc.pid, signal.SIGSTOP)
+    killed = json.loads((out / "status.json").read_text())
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
-    killed = json.loads(status.read_text())
-    assert killed["state"] == "running" and killed["last_completed"] == 2
-    assert not (out / "policies" / "pi_3.pt").exists()
-    assert not list(out.rglob("*.tmp"))
+    assert killed["state"] == "running", "the run ended before it could be killed"
+    k = killed["last_completed"]
+    assert k >= 2
+    assert (out / "policies" / f"pi_{k}.pt").exists() and not (out / "policies" / f"pi_{k + 1}.pt").exists()
 
     result = run_cli("train", f"resume={out}")
     assert result.returncode == 0, result.stderr[-2000:]
-    assert json.loads(status.read_text())["state"] == "done"
+    assert json.loads((out / "status.json").read_text())["state"] == "done"
+    assert not list(out.rglob("*.tmp"))
     assert deterministic_rows(out) == deterministic_rows(full_run)
 
 
@@ -150,12 +158,15 @@ def test_drive_watches_a_trained_policy_with_the_expert_beside_it(full_run: Path
 def test_ctrl_c_marks_the_run_interrupted_and_it_resumes(full_run: Path, cache: Path, tmp_path: Path) -> None:
     out = tmp_path / "interrupted"
     proc = start_smoke_run(cache, out, stderr=subprocess.PIPE)
-    status = wait_until_completed(proc, out, 1)
+    frozen = stop_after(proc, out, 1)
+    # Frozen while still inside the run (not yet `done`), Ctrl-C is certain to land mid-run.
+    assert frozen["state"] == "running", "the run finished before it could be interrupted"
     proc.send_signal(signal.SIGINT)
+    os.kill(proc.pid, signal.SIGCONT)
     _, stderr = proc.communicate(timeout=120)
-    assert proc.returncode == 130
+    assert proc.returncode == 130, stderr[-2000:]
     assert "resume with: imitcli train resume=" in stderr and "Traceback" not in stderr
-    state = json.loads(status.read_text())
+    state = json.loads((out / "status.json").read_text())
     assert state["state"] == "interrupted" and state["last_completed"] >= 1
     assert run_cli("train", f"resume={out}").returncode == 0
     assert deterministic_rows(out) == deterministic_rows(full_run)
