@@ -32,6 +32,7 @@ class Sizes:
     rollout_frames: int
     rollout_repeats: int
     eval_episodes: int
+    iteration_frames: tuple[int, int]  # (f, eval frames) of one DAgger iteration's driving
     retrain_rows: tuple[int, ...]
     real_rows: int  # rows of real hypervectors the retraining data is tiled from
     finetune_frames: int  # frames the one-epoch CNN fine-tuning is timed on
@@ -55,6 +56,7 @@ class Sizes:
                 rollout_frames=10,
                 rollout_repeats=1,
                 eval_episodes=2,
+                iteration_frames=(10, 6),
                 retrain_rows=(100, 1000),
                 real_rows=40,
                 finetune_frames=8,
@@ -86,6 +88,7 @@ class Sizes:
             rollout_frames=60,
             rollout_repeats=2,
             eval_episodes=3,
+            iteration_frames=(300, 200),  # conf/dagger/default.yaml
             retrain_rows=(1_000, 10_000, 100_000),
             real_rows=500,
             finetune_frames=128,

@@ -4,11 +4,18 @@ A rollout frame covers physics, rendering, CNN, heads, expert label, mixing and 
 measured alternately, several times, and the ratio is the median of the per-repeat ratios, so
 the load of a shared machine hits both alike.
 
+Two loops are measured. One training episode alone is a closed loop in which rendering and the
+CNN take turns, so it cannot pass CNN / (CNN + render). One DAgger iteration's driving (the E
+evaluation episodes of pi_i and the training rollout of iteration i + 1, as `imitcli train` runs
+it) overlaps them: world processes render while this process runs the CNN
+(:mod:`imitcli.parallel`), on the torch threads `imitcli train` gives it (``run_threads``).
+
 Usage: python -m benchmarks.rollout_speed [--quick]
 """
 
 from __future__ import annotations
 
+import os
 import time
 from typing import Any
 
@@ -45,13 +52,13 @@ def cnn_only_fps(agent: Any, frames: np.ndarray) -> float:
 
 
 def run(sizes: Sizes) -> Section:
-    """Measurement 2 of issue 8: sequential rollouts, and lock-step evaluation episodes when available."""
+    """Measurement 2 of issue 8: one sequential episode, and one iteration's driving in world processes."""
     from imitcli.dagger import rng_for
     from imitcli.mixed_policy import Mixer
     from imitcli.rollout import rollout
 
     section = Section("rollout")
-    worlds, expert, agent, starts = _parts(sizes, sizes.eval_episodes)
+    worlds, expert, agent, starts = _parts(sizes, 1)
     world = worlds[0]
     f = sizes.rollout_frames
     rollout(world, expert, agent, Mixer("blend", 0.0, rng_for(0, 4)), 3, starts[0])  # warm-up
@@ -67,51 +74,90 @@ def run(sizes: Sizes) -> Section:
     section.details["sequential"] = seq
     section.add("CNN only, batch 1", median([s["cnn_fps"] for s in seq]), "frames/s")
     section.add("rollout, one episode", median([s["rollout_fps"] for s in seq]), "frames/s")
-    section.add("ratio rollout / CNN", ratio, "x", f">= {TARGET}", ratio >= TARGET)
-    if len(starts) > 1:
-        _lockstep(section, worlds, expert, agent, starts, sizes)
-    for w in worlds:
-        w.close()
+    section.add("ratio one episode / CNN", ratio, "x", note="closed loop: render and CNN take turns")
+    _iteration(section, world, expert, agent, starts, sizes)
+    world.close()
     return section
 
 
-def _lockstep(section: Section, worlds: list[Any], expert: Any, agent: Any, starts: list[Any], sizes: Sizes) -> None:
-    """E evaluation episodes: one after the other, and in lock-step (eager and traced CNN), vs CNN-only."""
-    from imitcli.dagger import rng_for
-    from imitcli.lockstep import rollouts_lockstep, traced_features
-    from imitcli.mixed_policy import Mixer
-    from imitcli.rollout import rollout
+def _iteration(section: Section, world: Any, expert: Any, agent: Any, starts: list[Any], sizes: Sizes) -> None:
+    """One iteration's driving (E evaluation episodes + the next training rollout): sequential vs world processes."""
+    import torch
 
-    f, n = sizes.rollout_frames, len(starts)
-    mixers = lambda: [Mixer("blend", 0.0, rng_for(0, 4)) for _ in starts]  # noqa: E731
-    first = rollout(worlds[0], expert, agent, mixers()[0], 2, starts[0], keep_frames=True)
-    assert first.frames is not None
-    traced = traced_features(agent.agent.perception, first.frames[0])
+    from imitcli.dagger import drive, rng_for
+    from imitcli.mixed_policy import Mixer
+    from imitcli.parallel import EpisodeSpec, WorldPool
+
+    train_frames, eval_frames = sizes.iteration_frames
+    default_threads = torch.get_num_threads()
+    threads = max(1, (os.cpu_count() or 1) - (len(starts) + 1))  # imitcli.learner.run_threads
+
+    def episodes(keep: bool) -> list[EpisodeSpec]:
+        evaluation = [EpisodeSpec(Mixer("blend", 0.0, rng_for(0, 4)), eval_frames, s, keep_frames=keep) for s in starts]
+        return [*evaluation, EpisodeSpec(Mixer("blend", 0.49, rng_for(0, 3, 2)), train_frames, starts[0], None, keep)]
+
     runs: list[dict[str, float]] = []
-    for _ in range(sizes.rollout_repeats):
-        t0 = time.perf_counter()
-        eps = [
-            rollout(worlds[0], expert, agent, m, f, s, keep_frames=True) for m, s in zip(mixers(), starts, strict=True)
-        ]
-        seq = n * f / (time.perf_counter() - t0)
-        frames = np.concatenate([e.frames for e in eps if e.frames is not None])
-        t0 = time.perf_counter()
-        rollouts_lockstep(worlds, expert, agent, mixers(), f, starts)
-        eager = n * f / (time.perf_counter() - t0)
-        t0 = time.perf_counter()
-        rollouts_lockstep(worlds, expert, agent, mixers(), f, starts, features=traced)
-        fast = n * f / (time.perf_counter() - t0)
-        cnn = cnn_only_fps(agent, frames)
-        runs.append({"sequential_fps": seq, "lockstep_fps": eager, "lockstep_traced_fps": fast, "cnn_fps": cnn})
-    section.details["evaluation"] = {"episodes": n, "traced_identical": traced is not None, "runs": runs}
-    for key, label in (
-        ("sequential_fps", f"{n} eval episodes, one after another"),
-        ("lockstep_fps", f"{n} eval episodes, lock-step"),
-        ("lockstep_traced_fps", f"{n} eval episodes, lock-step + traced CNN"),
-    ):
-        ratio = median([r[key] / r["cnn_fps"] for r in runs])
-        section.add(label, median([r[key] for r in runs]), "frames/s")
-        section.add("  ratio to CNN only", ratio, "x", f">= {TARGET}", ratio >= TARGET)
+    with WorldPool(world, expert, len(starts) + 1) as pool:
+        torch.set_num_threads(threads)
+        try:
+            pool.run(agent, [EpisodeSpec(Mixer("blend", 0.0, rng_for(0, 4)), 3, starts[0])])  # warm-up
+            for _ in range(sizes.rollout_repeats):
+                t0 = time.perf_counter()
+                plain = drive(world, expert, agent, episodes(keep=True))
+                seq = sum(e.n for e in plain) / (time.perf_counter() - t0)
+                t0 = time.perf_counter()
+                fast = pool.run(agent, episodes(keep=False))
+                par = sum(e.n for e in fast) / (time.perf_counter() - t0)
+                same = all(
+                    np.array_equal(a.agent, b.agent) and np.array_equal(a.errors, b.errors)
+                    for a, b in zip(plain, fast, strict=True)
+                )
+                frames = np.concatenate([e.frames for e in plain if e.frames is not None])
+                cnn = cnn_only_fps(agent, frames)
+                torch.set_num_threads(default_threads)
+                cnn_default = cnn_only_fps(agent, frames)
+                torch.set_num_threads(threads)
+                runs.append(
+                    {
+                        "sequential_fps": seq,
+                        "world_processes_fps": par,
+                        "cnn_fps": cnn,
+                        "cnn_default_fps": cnn_default,
+                        "identical": float(same),
+                    }
+                )
+        finally:
+            torch.set_num_threads(default_threads)
+    n = len(starts)
+    section.details["iteration"] = {
+        "episodes": f"{n} x {eval_frames} evaluation + 1 x {train_frames} training frames",
+        "torch_threads": threads,
+        "default_threads": default_threads,
+        "runs": runs,
+    }
+    label = f"iteration: {n}x{eval_frames} eval + {train_frames} train"
+    section.add(
+        f"{label}, sequential",
+        median([r["sequential_fps"] for r in runs]),
+        "frames/s",
+        note=f"{threads} torch thread(s)",
+    )
+    section.add(
+        f"{label}, world processes",
+        median([r["world_processes_fps"] for r in runs]),
+        "frames/s",
+        note="identical" if all(r["identical"] for r in runs) else "DIFFERENT from sequential",
+    )
+    section.add(f"CNN only, batch 1, {threads} thread(s)", median([r["cnn_fps"] for r in runs]), "frames/s")
+    ratio = median([r["world_processes_fps"] / r["cnn_fps"] for r in runs])
+    section.add("ratio iteration / CNN (same threads)", ratio, "x", f">= {TARGET}", ratio >= TARGET)
+    ratio_default = median([r["world_processes_fps"] / r["cnn_default_fps"] for r in runs])
+    section.add(
+        f"ratio iteration / CNN ({default_threads} threads)",
+        ratio_default,
+        "x",
+        note="the CNN alone may use every core",
+    )
 
 
 def main() -> None:

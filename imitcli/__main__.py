@@ -1,3 +1,6 @@
+"""`python -m imitcli`."""
+
 from imitcli.cli import main
 
-main()
+if __name__ == "__main__":
+    main()

@@ -137,6 +137,9 @@ class DaggerConfig:
     throttle: str = spec("agent", choices=("agent", "constant"), doc="executed throttle source")
     constant_throttle: float = spec(0.6, low=0.0, high=1.0, doc="the throttle when throttle=constant")
     keep_frames: bool = spec(False, doc="store the RGB frames in the dataset too")
+    world_processes: bool = spec(
+        True, doc="drive the evaluation and the next training rollout in lock-step, one world process each"
+    )
     start_lateral_m: float = spec(0.08, low=0.0, high=1.0, doc="sigma of the start poses' lateral offset")
     start_heading_deg: float = spec(10.0, low=0.0, high=90.0, doc="sigma of the start poses' heading")
 
@@ -281,7 +284,9 @@ class TrainApp:
     seed: int = spec(0, low=0, doc="seed of every random choice of the run")
     run_name: str = spec("train", doc="name prefix of the run directory")
     resume: str | None = spec(None, doc="a run directory to continue from its last completed iteration")
-    threads: int = spec(0, low=0, doc="torch threads per run; 0 = torch's default")
+    threads: int = spec(
+        0, low=0, doc="torch threads of the run's CNN; 0 = the cores less one per world process (at least 1)"
+    )
     scene: SceneConfig = spec(factory=SceneConfig)
     camera: CameraConfig = spec(factory=CameraConfig)
     expert: ExpertConfig = spec(factory=ExpertConfig)

@@ -28,6 +28,7 @@ from typing import Protocol
 import numpy as np
 
 from imitcli.mixed_policy import Envelope, Mixer, beta_schedule
+from imitcli.parallel import EpisodeSpec, WorldPool
 from imitcli.rollout import ExpertLike, Learner, Rollout, World, rollout
 from imitcli.sim import Pose, SimWorld
 
@@ -119,6 +120,7 @@ class IterationResult:
     frames_total: int
     train_seconds: float
     evaluation: Evaluation
+    drive_fps: float = 0.0  # frames/s of all the driving done in this iteration (rollouts and evaluation)
 
 
 def evaluation_poses(poses: StartPoses, seed: int, episodes: int) -> list[Pose | None]:
@@ -127,40 +129,48 @@ def evaluation_poses(poses: StartPoses, seed: int, episodes: int) -> list[Pose |
     return [poses.random_pose(rng) for _ in range(episodes)]
 
 
+def evaluation_episodes(
+    learner: Learner | None, starts: list[Pose | None], settings: DaggerSettings
+) -> list[EpisodeSpec]:
+    """One episode per evaluation start pose: the pure agent (beta = 0), or the expert if no agent."""
+    beta = 1.0 if learner is None else 0.0
+    return [
+        EpisodeSpec(Mixer("blend", beta, rng_for(0, _EVAL)), settings.eval_frames, start, settings.constant_throttle)
+        for start in starts
+    ]
+
+
+def drive(
+    world: World,
+    expert: ExpertLike,
+    learner: Learner | None,
+    episodes: Sequence[EpisodeSpec],
+    pool: WorldPool | None = None,
+    end_early: Callable[[], bool] | None = None,
+) -> list[Rollout]:
+    """Drive ``episodes``: in lock-step on the world processes of ``pool``, or one after another on ``world``."""
+    if pool is not None and end_early is None:
+        return pool.run(learner, episodes)
+    return [
+        rollout(world, expert, learner, e.mixer, e.frames, e.start, e.constant_throttle, e.keep_frames, end_early)
+        for e in episodes
+    ]
+
+
 def evaluate(
     world: SimWorld,
     expert: ExpertLike,
     learner: Learner | None,
     starts: list[Pose | None],
     settings: DaggerSettings,
-    worlds: Sequence[SimWorld] = (),
+    pool: WorldPool | None = None,
 ) -> Evaluation:
     """Drive one episode per start pose with the pure agent (beta = 0), or the expert if no agent.
 
-    With ``worlds`` (one distinct world per start pose, same scene, camera and condition) the
-    agent's episodes run in lock-step (:mod:`imitcli.lockstep`): the same episodes, faster.
+    With ``pool`` (:mod:`imitcli.parallel`) the episodes run in lock-step in world processes:
+    the same episodes, faster.
     """
-    beta = 1.0 if learner is None else 0.0
-    if learner is not None and len(starts) > 1 and len(worlds) >= len(starts):
-        from imitcli.lockstep import rollouts_lockstep
-
-        mixers = [Mixer("blend", beta, rng_for(0, _EVAL)) for _ in starts]
-        return Evaluation(
-            rollouts_lockstep(worlds, expert, learner, mixers, settings.eval_frames, starts, settings.constant_throttle)
-        )
-    episodes = [
-        rollout(
-            world,
-            expert,
-            learner,
-            Mixer("blend", beta, rng_for(0, _EVAL)),
-            settings.eval_frames,
-            start,
-            constant_throttle=settings.constant_throttle,
-        )
-        for start in starts
-    ]
-    return Evaluation(episodes)
+    return Evaluation(drive(world, expert, learner, evaluation_episodes(learner, starts, settings), pool))
 
 
 def dagger(
@@ -174,39 +184,51 @@ def dagger(
     first: int = 1,
     on_iteration: Callable[[IterationResult], None] | None = None,
     end_early: Callable[[], bool] | None = None,
+    pool: WorldPool | None = None,
 ) -> Dataset:
     """Run iterations ``first`` .. N of Algorithm 1 and return the aggregated dataset D.
 
     ``D`` and ``agent`` hold the state after iteration ``first - 1`` (empty and untrained for a new
     run; loaded from the run directory on resume). ``on_iteration`` saves each result before the
     next iteration starts. ``end_early`` (a person's button on the robot) ends an iteration before
-    its f frames. With ``settings.eval_episodes == 0`` no evaluation episodes are driven.
+    its f frames. With ``settings.eval_episodes == 0`` no evaluation episodes are driven. With
+    ``pool`` (at least E + 1 world processes) the evaluation of pi_i and the training rollout of
+    iteration i + 1 run in lock-step; the results are the same as without.
     """
     beta_of = beta_schedule(settings.schedule, settings.beta0)
     eval_starts = evaluation_poses(poses, seed, settings.eval_episodes)
+    ahead = pool is not None and end_early is None and isinstance(world, SimWorld)
+
+    def training_episode(i: int) -> EpisodeSpec:
+        pi_mix = Mixer(settings.mixing, beta_of(i), rng_for(seed, i, _MIX), settings.envelope)
+        start = poses.random_pose(rng_for(seed, i, _START))
+        return EpisodeSpec(pi_mix, settings.frames, start, settings.constant_throttle, settings.keep_frames)
+
+    D_next: Rollout | None = None  # D_i, driven beside the evaluation of pi_(i-1)
     for i in range(first, settings.iterations + 1):
         beta = beta_of(i)
-        pi_mix = Mixer(settings.mixing, beta, rng_for(seed, i, _MIX), settings.envelope)
-        start = poses.random_pose(rng_for(seed, i, _START))
-        D_i = rollout(
-            world,
-            expert,
-            agent,
-            pi_mix,
-            settings.frames,
-            start,
-            constant_throttle=settings.constant_throttle,
-            keep_frames=settings.keep_frames,
-            end_early=end_early,
-        )
+        driving = 0.0
+        t0 = time.perf_counter()
+        D_i = D_next if D_next is not None else drive(world, expert, agent, [training_episode(i)], pool, end_early)[0]
+        driving += time.perf_counter() - t0
+        frames = 0 if D_next is not None else D_i.n
         D.add(D_i)
         t0 = time.perf_counter()
         agent.fit(*D.arrays(), seed=int(rng_for(seed, i, _TRAIN).integers(2**31)))
         train_seconds = time.perf_counter() - t0
-        evaluation = Evaluation([])
-        if settings.eval_episodes:
+        episodes = evaluation_episodes(agent, eval_starts, settings) if settings.eval_episodes else []
+        if episodes:
             assert isinstance(world, SimWorld), "evaluation episodes need the simulator"
-            evaluation = evaluate(world, expert, agent, eval_starts, settings)
+        # D_(i+1) depends only on pi_i, like the evaluation: with world processes it runs beside it.
+        if ahead and i < settings.iterations:
+            episodes.append(training_episode(i + 1))
+        t0 = time.perf_counter()
+        driven = drive(world, expert, agent, episodes, pool) if episodes else []
+        driving += time.perf_counter() - t0
+        frames += sum(r.n for r in driven)
+        evaluation = Evaluation(driven[: settings.eval_episodes])
+        D_next = driven[settings.eval_episodes] if len(driven) > settings.eval_episodes else None
         if on_iteration is not None:
-            on_iteration(IterationResult(i, beta, D_i, len(D), train_seconds, evaluation))
+            fps = frames / driving if driving > 0 else 0.0
+            on_iteration(IterationResult(i, beta, D_i, len(D), train_seconds, evaluation, fps))
     return D

@@ -8,6 +8,7 @@ heads on D. The CNN runs once per visited frame; retraining never re-runs it.
 from __future__ import annotations
 
 import math
+import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -111,6 +112,20 @@ class Parts:
         plot_head_images(images, plots / "head_weights.png")
 
 
+def run_threads(cfg: Any) -> int:
+    """torch threads of a train run's CNN: ``threads``, or the cores the world processes leave free.
+
+    Measured here (2 cores, MobileNet at 96 px): with 4 world processes rendering, one torch
+    thread drives 1.7x the frames/s of sequential rollouts and two threads are slower than
+    sequential, because the second thread's spin-waits take the core the renderers need.
+    """
+    if cfg.threads:
+        return int(cfg.threads)
+    if not cfg.dagger.world_processes:
+        return torch.get_num_threads()
+    return max(1, (os.cpu_count() or 1) - (cfg.dagger.eval_episodes + 1))
+
+
 def _hypervector_fps(agent: Agent, frame: np.ndarray, n: int = 20) -> float:
     agent.features(frame[None])
     t0 = time.perf_counter()
@@ -127,7 +142,8 @@ def build_parts(cfg: Any, out: Path) -> Parts:
         torch.set_num_threads(cfg.threads)
     scene = load_scene(cfg.scene.name)
     world = SimWorld(scene, cfg.camera, condition=cfg.scene.condition, seed=cfg.seed)
-    perception = load_or_pretrain(cfg)
+    perception = load_or_pretrain(cfg)  # pretraining, if it runs, has every thread
+    torch.set_num_threads(run_threads(cfg))
     heads = Heads(perception.hypervector_size, cfg.head, seed=cfg.seed)
     frame = world.reset(start=cfg.scene.start)
     agent = Agent(perception, heads, {"frame_shape": list(frame.shape[:2]), "scene": scene.name})
@@ -137,6 +153,7 @@ def build_parts(cfg: Any, out: Path) -> Parts:
         "conv_parameters": counts["parameters"],
         "hypervector_size": perception.hypervector_size,
         "hypervector_fps": round(_hypervector_fps(agent, frame), 1),
+        "torch_threads": torch.get_num_threads(),
         "perception_key": perception.key,
     }
     poses = StartPoseSampler(world, cfg.dagger.start_lateral_m, math.radians(cfg.dagger.start_heading_deg))

@@ -7,6 +7,7 @@ point), and picks up after the last completed iteration when the run directory a
 
 from __future__ import annotations
 
+import contextlib
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,6 +27,7 @@ from imitcli.dagger import (
 )
 from imitcli.errors import UserError
 from imitcli.mixed_policy import Envelope
+from imitcli.parallel import WorldPool
 from imitcli.rollout import Rollout
 from imitcli.runs import RUNNING, RunDir, supervise, write_npz
 
@@ -86,7 +88,7 @@ def metrics_row(result: IterationResult, expert: Evaluation) -> dict[str, Any]:
         "train_aef_steer": result.D_i.aef_steer(),
         "takeovers": result.D_i.takeovers,
         "train_seconds": result.train_seconds,
-        "rollout_fps": result.D_i.fps(),
+        "rollout_fps": result.drive_fps,
     }
 
 
@@ -126,19 +128,23 @@ def _train(cfg: Any, run: RunDir, parts: Any, first: int) -> None:
         agent.save(run.policy_path(0))
     rows: list[dict[str, Any]] = list(run.read_metrics()[: first - 1])
     starts = evaluation_poses(parts.poses, cfg.seed, settings.eval_episodes)
-    expert_eval = evaluate(world, parts.expert, None, starts, settings)
-    progress = Progress(settings.iterations)
-    run.set_status(RUNNING, **parts.describe)
+    with contextlib.ExitStack() as stack:
+        pool = None
+        if cfg.dagger.world_processes:
+            pool = stack.enter_context(WorldPool(world, parts.expert, settings.eval_episodes + 1))
+        expert_eval = evaluate(world, parts.expert, None, starts, settings, pool)
+        progress = Progress(settings.iterations)
+        run.set_status(RUNNING, **parts.describe)
 
-    def on_iteration(result: IterationResult) -> None:
-        save_block(run.dataset_path(result.i), result.D_i)
-        agent.save(run.policy_path(result.i))
-        rows.append(metrics_row(result, expert_eval))
-        run.write_metrics(rows)
-        run.set_status(RUNNING, last_completed=result.i)
-        progress.show(rows[-1])
+        def on_iteration(result: IterationResult) -> None:
+            save_block(run.dataset_path(result.i), result.D_i)
+            agent.save(run.policy_path(result.i))
+            rows.append(metrics_row(result, expert_eval))
+            run.write_metrics(rows)
+            run.set_status(RUNNING, last_completed=result.i)
+            progress.show(rows[-1])
 
-    dagger(settings, cfg.seed, world, parts.poses, parts.expert, agent, D, first, on_iteration)
+        dagger(settings, cfg.seed, world, parts.poses, parts.expert, agent, D, first, on_iteration, pool=pool)
     parts.plot(run, rows, expert_eval, starts, settings)
 
 

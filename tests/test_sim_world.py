@@ -142,3 +142,27 @@ def test_gym_env_passes_check_env() -> None:
             break
     assert total == 30 and not terminated
     env.close()
+
+
+@pytest.mark.parametrize("scene", ["brake_wall", "overtake"])
+def test_the_sky_is_painted_exactly_where_the_renderer_hit_nothing(scene: str) -> None:
+    import pybullet as p
+
+    # The camera finds the sky in the depth buffer (no segmentation pass); it must be the same
+    # pixels as pybullet's own "no body hit" mask, for a view with much sky and a normal one.
+    world = SimWorld(scene, CameraConfig(width=64, height=48))
+    cam, cond = world.camera, world.condition
+    sky = (np.asarray(cond.sky) * 255).astype(np.uint8)
+    looked = 0
+    for pitch in (35.0, cam.cfg.pitch_deg):
+        cam.cfg.pitch_deg = pitch
+        frame = cam.render(world.pose, cond)
+        *_, seg = p.getCameraImage(
+            64, 48, viewMatrix=cam.view(world.pose), projectionMatrix=cam.projection, physicsClientId=world.cid
+        )
+        nothing_hit = np.asarray(seg).reshape(48, 64) < 0
+        assert (frame[nothing_hit] == sky).all()
+        assert not (frame[~nothing_hit] == sky).all(axis=1).all()
+        looked += int(nothing_hit.sum())
+    assert looked > 100
+    world.close()

@@ -1,4 +1,4 @@
-"""The speed-ups keep the closed loop exact: lock-step episodes equal sequential rollouts, bit for bit."""
+"""The speed-ups keep the closed loop exact: episodes in world processes equal sequential rollouts, bit for bit."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ import pytest
 from imitcli.config import BackboneConfig, CameraConfig, HeadConfig, PoolingConfig
 from imitcli.dagger import DaggerSettings, evaluate, evaluation_poses, rng_for
 from imitcli.learner import OnlineAgent, StartPoseSampler
-from imitcli.lockstep import rollouts_lockstep, traced_features
 from imitcli.mixed_policy import Mixer
+from imitcli.parallel import EpisodeSpec, WorldPool
 from imitcli.perception import build_perception
 from imitcli.policy import Agent, Heads, train_heads
 from imitcli.rollout import Rollout, rollout
@@ -20,13 +20,16 @@ EPISODES = 3
 
 
 @pytest.fixture(scope="module")
-def worlds():
-    camera = CameraConfig(width=32, height=32)
-    scene = load_scene("overtake")
-    ws = [SimWorld(scene, camera, seed=0) for _ in range(EPISODES)]
-    yield ws
-    for w in ws:
-        w.close()
+def world():
+    w = SimWorld(load_scene("overtake"), CameraConfig(width=32, height=32), seed=0)
+    yield w
+    w.close()
+
+
+@pytest.fixture(scope="module")
+def pool(world):
+    with WorldPool(world, Autopilot(), EPISODES + 1) as p:
+        yield p
 
 
 @pytest.fixture(scope="module")
@@ -56,38 +59,33 @@ def _assert_same(a: Rollout, b: Rollout) -> None:
     assert a.aef() == b.aef() and a.aef_steer() == b.aef_steer()
 
 
-@pytest.mark.parametrize("traced", [False, True])
-def test_lockstep_episodes_equal_sequential_rollouts(worlds, agent, traced: bool) -> None:
+def test_episodes_in_world_processes_equal_sequential_rollouts(world, pool, agent) -> None:
     expert = Autopilot()
-    starts = evaluation_poses(StartPoseSampler(worlds[0], 0.1, 0.3), 5, EPISODES)
+    starts = evaluation_poses(StartPoseSampler(world, 0.1, 0.3), 5, EPISODES)
+    # Episodes of different lengths, as the evaluation (200 frames) beside a training rollout (300).
+    lengths = [FRAMES, FRAMES - 4, FRAMES + 6]
     sequential = [
-        rollout(worlds[0], expert, agent, m, FRAMES, s, keep_frames=True)
-        for m, s in zip(_mixers(), starts, strict=True)
+        rollout(world, expert, agent, m, f, s, keep_frames=True)
+        for m, f, s in zip(_mixers(), lengths, starts, strict=True)
     ]
     # The episodes really differ from each other and the agent really acts (not the expert's copy).
     assert not np.array_equal(sequential[0].poses, sequential[1].poses)
     assert np.abs(sequential[0].executed - sequential[0].expert).max() > 1e-3
-    features = traced_features(agent.agent.perception, sequential[0].frames[0]) if traced else None
-    if traced:
-        assert features is not None
-    lock = rollouts_lockstep(worlds, expert, agent, _mixers(), FRAMES, starts, features=features, keep_frames=True)
-    for seq_ep, lock_ep in zip(sequential, lock, strict=True):
-        _assert_same(seq_ep, lock_ep)
+    specs = [EpisodeSpec(m, f, s, keep_frames=True) for m, f, s in zip(_mixers(), lengths, starts, strict=True)]
+    parallel = pool.run(agent, specs)
+    assert [e.n for e in parallel] == lengths
+    for seq_ep, par_ep in zip(sequential, parallel, strict=True):
+        _assert_same(seq_ep, par_ep)
 
 
-def test_evaluate_with_worlds_gives_the_sequential_evaluation(worlds, agent) -> None:
+def test_evaluate_with_world_processes_gives_the_sequential_evaluation(world, pool, agent) -> None:
     settings = DaggerSettings(iterations=1, frames=5, beta0=0.7, eval_episodes=EPISODES, eval_frames=FRAMES)
-    starts = evaluation_poses(StartPoseSampler(worlds[0], 0.1, 0.3), 9, EPISODES)
-    plain = evaluate(worlds[0], Autopilot(), agent, starts, settings)
-    fast = evaluate(worlds[0], Autopilot(), agent, starts, settings, worlds=worlds)
-    assert fast.aef() == plain.aef() and fast.aef_steer() == plain.aef_steer()
-    for a, b in zip(plain.episodes, fast.episodes, strict=True):
-        np.testing.assert_array_equal(a.agent, b.agent)
-        np.testing.assert_array_equal(a.errors, b.errors)
-        np.testing.assert_array_equal(a.hypervectors, b.hypervectors)
-
-
-def test_lockstep_refuses_a_world_shared_by_two_episodes(worlds, agent) -> None:
-    starts = [worlds[0].start_pose(0)] * 2
-    with pytest.raises(ValueError, match="distinct worlds"):
-        rollouts_lockstep([worlds[0], worlds[0]], Autopilot(), agent, _mixers(), 3, starts)
+    starts = evaluation_poses(StartPoseSampler(world, 0.1, 0.3), 9, EPISODES)
+    for learner in (agent, None):  # the agent's evaluation, and the expert's floor (no CNN)
+        plain = evaluate(world, Autopilot(), learner, starts, settings)
+        fast = evaluate(world, Autopilot(), learner, starts, settings, pool=pool)
+        assert fast.aef() == plain.aef() and fast.aef_steer() == plain.aef_steer()
+        for a, b in zip(plain.episodes, fast.episodes, strict=True):
+            np.testing.assert_array_equal(a.agent, b.agent)
+            np.testing.assert_array_equal(a.errors, b.errors)
+            np.testing.assert_array_equal(a.hypervectors, b.hypervectors)

@@ -27,7 +27,8 @@ def cache(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def smoke_args(cache: Path, out: Path) -> list[str]:
-    return ["+experiment=smoke", f"perception.cache_dir={cache}", f"hydra.run.dir={out}"]
+    # One torch thread however many cores: thread counts change the CNN's last bits.
+    return ["+experiment=smoke", f"perception.cache_dir={cache}", f"hydra.run.dir={out}", "threads=1"]
 
 
 def deterministic_rows(run: Path) -> list[dict[str, str]]:
@@ -107,6 +108,15 @@ def test_forbidden_beta0_is_refused_before_any_output(tmp_path: Path, beta0: str
     assert "dagger.beta0" in result.stderr and "allowed (0, 1)" in result.stderr
     assert "Traceback" not in result.stderr and result.stderr.strip().count("\n") == 0
     assert not out.exists()
+
+
+def test_world_processes_change_nothing_but_the_speed(full_run: Path, cache: Path, tmp_path: Path) -> None:
+    # full_run drove the evaluation and the next training rollout in lock-step in world processes.
+    out = tmp_path / "sequential"
+    result = run_cli("train", *smoke_args(cache, out), "dagger.world_processes=false")
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert deterministic_rows(out) == deterministic_rows(full_run)
+    assert json.loads((full_run / "status.json").read_text())["torch_threads"] == 1
 
 
 def test_kill_9_in_iteration_3_then_resume_gives_the_uninterrupted_metrics(

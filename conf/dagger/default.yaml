@@ -11,5 +11,6 @@ eval_frames: 200
 throttle: agent         # agent (the safety head) | constant (the paper's simulation)
 constant_throttle: 0.6
 keep_frames: false
+world_processes: true   # E + 1 world processes render while the CNN runs: same results, faster
 start_lateral_m: 0.08
 start_heading_deg: 10.0

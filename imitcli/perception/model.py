@@ -67,10 +67,11 @@ class Perception(nn.Module):
         """Preprocessed input -> hypervectors."""
         return self.pool(self.trunk(x))
 
-    @torch.no_grad()
+    @torch.inference_mode()
     def features(self, frames: np.ndarray | torch.Tensor, batch_size: int = 64) -> np.ndarray:
         """uint8 frames -> float32 hypervectors ``(N, D)``, in eval mode, without gradients."""
-        self.eval()
+        if self.training:  # eval() walks every module: ~1 ms a frame at batch 1 if done each call
+            self.eval()
         x = torch.as_tensor(frames)
         if x.ndim == 3:
             x = x.unsqueeze(0)

@@ -1,0 +1,196 @@
+"""Episodes in world processes: each world renders in its own process while the CNN runs here.
+
+A closed loop cannot render frame j+1 before the agent has acted on frame j, so within one
+episode the CNN and the renderer take turns. Episodes that do not depend on each other overlap:
+the E evaluation episodes of pi_i, and the training rollout of iteration i+1, which drives with
+pi_i too. While this process runs the CNN on episode k's frame, the world processes of the other
+episodes have the expert label their state, mix, step and render. pybullet holds the GIL while it
+renders, so threads cannot overlap it with the CNN (measured: no gain); processes can.
+
+Each world process owns a :class:`~imitcli.sim.SimWorld` of the same scene, camera, condition and
+seed, and the expert, and runs :class:`~imitcli.rollout.Episode` (the code of
+:func:`~imitcli.rollout.rollout`) on the actions this process sends, so frames, actions and AEF
+equal the sequential rollouts bit for bit (``tests/test_speed_equivalence.py``).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import multiprocessing as mp
+import signal
+import sys
+from collections.abc import Sequence
+from dataclasses import dataclass
+from multiprocessing.connection import Connection
+from types import TracebackType
+from typing import Any
+
+import numpy as np
+
+from imitcli.mixed_policy import Mixer
+from imitcli.rollout import Episode, ExpertLike, Learner, Rollout
+from imitcli.sim import Pose, SimWorld
+
+START_TIMEOUT_S = 60.0
+_PR_SET_PDEATHSIG = 1  # prctl(2)
+
+
+@dataclass
+class EpisodeSpec:
+    """One episode to drive: pi_mix, f frames, the start pose (the arguments of ``rollout``)."""
+
+    mixer: Mixer
+    frames: int
+    start: Pose | None
+    constant_throttle: float | None = None
+    keep_frames: bool = False
+
+
+class WorldProcessError(RuntimeError):
+    """A world process failed or died; the message says what it reported."""
+
+
+def _die_with_parent() -> None:
+    """Linux: have the kernel kill this process when its parent dies, even by kill -9."""
+    with contextlib.suppress(OSError, AttributeError):
+        ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGKILL)
+
+
+def _serve(conn: Connection, inherited: list[Connection], world_args: tuple[Any, ...], expert: ExpertLike) -> None:
+    """The world process: build the world, then run episodes on the actions that arrive."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
+    if sys.platform.startswith("linux"):
+        _die_with_parent()
+    for other in inherited:  # a forked child holds the parent's pipe ends too; they would hide EOF
+        other.close()
+    try:
+        world = SimWorld(*world_args)
+    except Exception as exc:  # reported to the parent, which raises it
+        conn.send(("error", f"{type(exc).__name__}: {exc}"))
+        return
+    conn.send(("ok", None))
+    episode: Episode | None = None
+    while True:
+        try:
+            command, arg = conn.recv()
+        except EOFError:  # the parent is gone
+            break
+        try:
+            if command == "begin":
+                episode = Episode(world, expert, *arg)
+                reply: Any = None if episode.done else episode.frame
+            elif command == "advance":
+                assert episode is not None
+                episode.advance(None, arg)
+                reply = None if episode.done else episode.frame
+            elif command == "result":
+                assert episode is not None
+                reply = episode.result()
+            else:
+                break
+        except Exception as exc:
+            conn.send(("error", f"{type(exc).__name__}: {exc}"))
+            continue
+        conn.send(("ok", reply))
+    world.close()
+
+
+class WorldPool:
+    """``n`` world processes, each with a copy of ``world`` (scene, camera, condition, seed) and ``expert``.
+
+    Use as a context manager, or call :meth:`close`. On Linux the processes are forked: they
+    never touch torch (whose threads make a fork unsafe only for a child that uses them), start
+    in milliseconds and import nothing. Elsewhere they are spawned, in about a second.
+    """
+
+    def __init__(self, world: SimWorld, expert: ExpertLike, n: int) -> None:
+        fork = sys.platform.startswith("linux")
+        ctx: Any = mp.get_context("fork" if fork else "spawn")
+        args = (world.scene, world.cfg, world.condition_name, world.seed)
+        self._conns: list[Connection] = []
+        self._procs: list[Any] = []
+        for _ in range(n):
+            parent, child = ctx.Pipe()
+            inherited = [*self._conns, parent] if fork else []
+            proc = ctx.Process(
+                target=_serve, args=(child, inherited, args, expert), daemon=True, name="imitcli-world"
+            )
+            proc.start()
+            child.close()
+            self._conns.append(parent)
+            self._procs.append(proc)
+        try:
+            for conn in self._conns:
+                if not conn.poll(START_TIMEOUT_S):
+                    raise WorldProcessError(f"a world process did not start within {START_TIMEOUT_S:.0f} s")
+                self._reply(conn)
+        except BaseException:
+            self.close()
+            raise
+
+    def __len__(self) -> int:
+        return len(self._conns)
+
+    def __enter__(self) -> WorldPool:
+        return self
+
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """End the world processes."""
+        for conn in self._conns:
+            with contextlib.suppress(BrokenPipeError, OSError):
+                conn.send(("close", None))
+            conn.close()
+        for proc in self._procs:
+            proc.join(timeout=5)
+            if proc.is_alive():
+                proc.kill()
+        self._conns, self._procs = [], []
+
+    @staticmethod
+    def _reply(conn: Connection) -> Any:
+        try:
+            status, value = conn.recv()
+        except EOFError:
+            raise WorldProcessError("a world process died; see the messages above") from None
+        if status == "error":
+            raise WorldProcessError(f"a world process failed: {value}")
+        return value
+
+    def run(self, learner: Learner | None, episodes: Sequence[EpisodeSpec]) -> list[Rollout]:
+        """Drive ``episodes`` (at most one per process) in lock-step; their rollouts, in order.
+
+        ``learner`` None drives expert-only episodes (no CNN), as ``rollout`` does.
+        """
+        if len(episodes) > len(self._conns):
+            raise ValueError(f"{len(episodes)} episodes need {len(episodes)} world processes, the pool has {len(self)}")
+        conns = self._conns[: len(episodes)]
+        for conn, ep in zip(conns, episodes, strict=True):
+            conn.send(("begin", (ep.mixer, ep.frames, ep.start, ep.constant_throttle, ep.keep_frames)))
+        hyper: list[list[np.ndarray]] = [[] for _ in episodes]
+        active = list(range(len(episodes)))
+        while active:
+            for k in list(active):
+                frame = self._reply(conns[k])  # episode k's current frame, rendered meanwhile
+                if frame is None:
+                    active.remove(k)
+                    continue
+                action = (0.0, 0.0)
+                if learner is not None:
+                    h = learner.hypervector(frame)
+                    hyper[k].append(h)
+                    action = learner.act_hypervector(h)
+                conns[k].send(("advance", action))
+        results = []
+        for conn, hs in zip(conns, hyper, strict=True):
+            conn.send(("result", None))
+            result: Rollout = self._reply(conn)
+            if hs:
+                result.hypervectors = np.stack(hs).astype(np.float32)
+            results.append(result)
+        return results

@@ -1,0 +1,77 @@
+"""World processes: their lifecycle (start, refuse, fail, close, die with the parent)."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from imitcli.dagger import rng_for
+from imitcli.mixed_policy import Mixer
+from imitcli.parallel import EpisodeSpec, WorldPool, WorldProcessError
+from imitcli.sim import Autopilot, SimWorld
+
+from .conftest import REPO
+
+
+@pytest.fixture(scope="module")
+def world():
+    w = SimWorld("lane_keep")
+    yield w
+    w.close()
+
+
+def _alive(pids: list[int]) -> list[int]:
+    """The pids that still run (not gone, not zombies)."""
+    alive = []
+    for pid in pids:
+        try:
+            with open(f"/proc/{pid}/stat") as fh:
+                if fh.read().rsplit(")", 1)[1].split()[0] != "Z":
+                    alive.append(pid)
+        except FileNotFoundError:
+            pass
+    return alive
+
+
+def test_a_pool_drives_expert_episodes_and_refuses_more_than_it_has(world) -> None:
+    with WorldPool(world, Autopilot(), 2) as pool:
+        runs = pool.run(None, [EpisodeSpec(Mixer("blend", 1.0, rng_for(0, k)), 5 + k, None) for k in range(2)])
+        assert [r.n for r in runs] == [5, 6] and [r.hypervectors.shape[1] for r in runs] == [0, 0]
+        with pytest.raises(ValueError, match="the pool has 2"):
+            pool.run(None, [EpisodeSpec(Mixer("blend", 1.0, rng_for(0, k)), 2, None) for k in range(3)])
+        pids = [p.pid for p in pool._procs]
+    assert _alive(pids) == []
+
+
+def test_a_world_process_that_cannot_build_its_world_is_one_error(world) -> None:
+    class Broken:
+        scene, cfg, condition_name, seed = world.scene, world.cfg, "no-such-condition", 0
+
+    with pytest.raises(WorldProcessError, match="no-such-condition"):
+        WorldPool(Broken(), Autopilot(), 1)  # type: ignore[arg-type]
+
+
+def test_world_processes_die_with_a_killed_parent() -> None:
+    code = (
+        "from imitcli.sim import SimWorld, Autopilot\n"
+        "from imitcli.parallel import WorldPool\n"
+        "import os, time\n"
+        "pool = WorldPool(SimWorld('lane_keep'), Autopilot(), 3)\n"
+        "print(' '.join(str(p.pid) for p in pool._procs), flush=True)\n"
+        "time.sleep(120)\n"
+    )
+    proc = subprocess.Popen([sys.executable, "-c", code], cwd=REPO, stdout=subprocess.PIPE, text=True)
+    assert proc.stdout is not None
+    pids = [int(p) for p in proc.stdout.readline().split()]
+    assert len(_alive(pids)) == 3
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    deadline = time.time() + 5
+    while _alive(pids) and time.time() < deadline:
+        time.sleep(0.05)
+    assert _alive(pids) == []
