@@ -8,6 +8,7 @@ import platform
 import statistics
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
@@ -92,7 +93,7 @@ class Sizes:
             retrain_rows=(1_000, 10_000, 100_000),
             real_rows=500,
             finetune_frames=128,
-            deploy_frames=200,
+            deploy_frames=1000,  # p99 is then the 10th-slowest of 1000, not the 2nd of 200
             sustained_seconds=10.0,
             # The default run (128 px camera, MobileNet at 96 px, 300 frames per iteration) with fewer iterations.
             train_overrides=("dagger.iterations=2", "dagger.eval_episodes=1", "dagger.eval_frames=100"),
@@ -228,8 +229,24 @@ def random_perception_checkpoint(path: Path, backbone: str, input_size: int) -> 
     return save_perception(perception, path)
 
 
+def peak_rss(pid: int) -> int:
+    """The peak RSS in bytes of process ``pid`` so far (VmHWM), or 0 once it is gone."""
+    try:
+        with open(f"/proc/{pid}/status") as fh:
+            for line in fh:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) * 1024
+    except (FileNotFoundError, ProcessLookupError):
+        pass
+    return 0
+
+
 def run_measured(cmd: list[str], env: dict[str, str] | None = None, cwd: Path = ROOT) -> tuple[float, int, str]:
     """Run ``cmd`` to completion; (wall seconds, peak RSS in bytes of that process, combined output).
+
+    The peak is the child's VmHWM, polled while it runs: ``ru_maxrss`` from ``wait4`` would not
+    do, because Linux carries the parent's high-water mark into a child across fork and exec
+    (a 2 GB benchmark process made every child look 2 GB).
 
     Raises:
         RuntimeError: the command failed (its last output lines are in the message).
@@ -239,14 +256,25 @@ def run_measured(cmd: list[str], env: dict[str, str] | None = None, cwd: Path = 
         cmd, cwd=cwd, env={**os.environ, **(env or {})}, stdout=subprocess.PIPE, stderr=subprocess.STDOUT
     )
     assert proc.stdout is not None
-    output = proc.stdout.read().decode(errors="replace")
-    _, status, usage = os.wait4(proc.pid, 0)
-    proc.returncode = os.waitstatus_to_exitcode(status)
+    peak = [0]
+    done = threading.Event()
+
+    def poll() -> None:
+        while not done.wait(0.02):
+            peak[0] = max(peak[0], peak_rss(proc.pid))
+
+    poller = threading.Thread(target=poll, daemon=True)
+    poller.start()
+    output = proc.stdout.read().decode(errors="replace")  # until the child closes its output
+    peak[0] = max(peak[0], peak_rss(proc.pid))
+    proc.wait()
+    done.set()
+    poller.join()
     seconds = time.perf_counter() - t0
     if proc.returncode != 0:
         tail = "\n".join(output.splitlines()[-15:])
         raise RuntimeError(f"{' '.join(cmd)} exited with {proc.returncode}:\n{tail}")
-    return seconds, int(usage.ru_maxrss) * 1024, output
+    return seconds, peak[0], output
 
 
 def write_json(path: Path, payload: dict[str, Any]) -> Path:

@@ -1,11 +1,12 @@
 """Deploy loop latency: camera frame -> agent -> DRIVE bytes written to a serial port, against the CNN forward.
 
-The board is the Python board emulator (``imitcli.deploy.emulator.BoardEmulator``) on a
-pseudo-terminal, and the host side is ``imitcli.deploy.link.BoardLink`` over pyserial, as on a
-robot; a loop step ends when ``BoardLink.drive`` has written the DRIVE frame. Loop and CNN
-are timed alternately, frame by frame, so both see the same load; the target holds the loop's p99
-to 1.25x the CNN's p99. The sustained loop rate is measured in a child process pinned to one core
-with ``taskset -c 0`` and one torch thread.
+The board is the Python board emulator (``python -m imitcli.deploy.emulator``) in its own process
+on a pseudo-terminal, as a real board is its own machine; the host side is
+``imitcli.deploy.link.BoardLink`` over pyserial, as on a robot. A loop step ends when
+``BoardLink.drive`` has written the DRIVE frame. Loop and CNN are timed alternately, frame by
+frame, so both see the same load; the target holds the loop's p99 to 1.25x the CNN's p99. The
+sustained loop rate is measured in a child process pinned to one core with ``taskset -c 0`` and
+one torch thread.
 
 Usage: python -m benchmarks.deploy_latency [--quick] | --sustained SECONDS --size PX --input PX
 """
@@ -16,9 +17,12 @@ import argparse
 import contextlib
 import json
 import shutil
+import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Iterator
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -30,12 +34,22 @@ TARGET = 1.25
 
 @contextlib.contextmanager
 def board_link() -> Iterator[Any]:
-    """A BoardLink connected to a fresh board emulator on a pty (HELLO received)."""
-    from imitcli.deploy.emulator import BoardEmulator
+    """A BoardLink connected to a board emulator process on a pty (HELLO received)."""
     from imitcli.deploy.link import BoardLink
 
-    with BoardEmulator() as board, BoardLink(board.port, boot_wait=0.2, reconnect=False) as link:
-        yield link
+    with tempfile.TemporaryDirectory(prefix="imitcli_board_") as tmp:
+        port = str(Path(tmp) / "board")
+        board = subprocess.Popen(
+            [sys.executable, "-m", "imitcli.deploy.emulator", "--link", port], stdout=subprocess.PIPE, text=True
+        )
+        try:
+            assert board.stdout is not None
+            board.stdout.readline()  # "pty: ..." once the board is up
+            with BoardLink(port, boot_wait=0.2, reconnect=False) as link:
+                yield link
+        finally:
+            board.terminate()
+            board.wait(timeout=10)
 
 
 def make_agent(input_size: int, frame_shape: tuple[int, int]) -> Any:
