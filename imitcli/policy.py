@@ -148,10 +148,12 @@ def _objective(
     return loss_s, loss_t
 
 
-def _fit(heads: Heads, x: torch.Tensor, s01: torch.Tensor, u: torch.Tensor, l2: float, max_iter: int) -> int:
-    """Minimise the sum of both (independent) head losses; returns the number of evaluations."""
-    opt = torch.optim.LBFGS(
-        heads.parameters(),
+PRECONDITIONER_ROWS = 1024  # rows of D (evenly spaced) that estimate the whitening of the linear pair
+
+
+def _lbfgs(params: list[torch.Tensor], max_iter: int) -> torch.optim.LBFGS:
+    return torch.optim.LBFGS(
+        params,
         lr=1.0,
         max_iter=max_iter,
         history_size=20,
@@ -159,6 +161,78 @@ def _fit(heads: Heads, x: torch.Tensor, s01: torch.Tensor, u: torch.Tensor, l2: 
         tolerance_change=1e-7,
         line_search_fn="strong_wolfe",
     )
+
+
+def _fit_linear(heads: Heads, x: torch.Tensor, s01: torch.Tensor, u: torch.Tensor, l2: float, max_iter: int) -> int:
+    """L-BFGS on the linear pair in whitened weights: the same objective and optimum, a shorter path.
+
+    The data term's Hessian in a head's weights is about c * Cov(z), with z the normalised
+    hypervectors and c the head's mean logistic curvature (4 p (1 - p) for steering's 2a, p (1 - p)
+    for throttle). CNN features are strongly correlated, so Cov(z) is ill-conditioned, and plain
+    L-BFGS ends at ``max_iter`` short of the optimum (measured at |D| = 10k: 100 iterations, 0.04
+    off in steering). With w = L^-T v / sqrt(c), where L L^T = Cov(z) + (2 l2 / c) I is estimated
+    on at most PRECONDITIONER_ROWS evenly spaced rows, the Hessian in v is about the identity and a
+    warm start converges in a few evaluations. L depends only on this call's D, so a resumed run
+    repeats an uninterrupted one exactly.
+    """
+    steer, throttle = _linears(heads.steer)[0], _linears(heads.throttle)[0]
+    with torch.no_grad():
+        sample = x[:: max(1, len(x) // PRECONDITIONER_ROWS)]
+        z = heads.normalise(sample)
+        z = z - z.mean(dim=0)
+        a, b = _pre_activations(heads, sample)
+        ps, pt = torch.sigmoid(2.0 * a), torch.sigmoid(b)
+        curvature = torch.stack([(4.0 * ps * (1.0 - ps)).mean(), (pt * (1.0 - pt)).mean()]).clamp_min(1e-3)
+        eye = torch.eye(z.shape[1])
+        cov = z.T @ z / len(z) + (2.0 * l2 / float(curvature.mean()) + 1e-6) * eye
+        lower_t = torch.linalg.cholesky(cov).T.contiguous()  # L^T, upper triangular
+        root = curvature.sqrt()[None, :]  # (1, 2)
+        w0 = torch.cat([steer.weight, throttle.weight]).T  # (D, 2): one column per head
+        v = (lower_t @ w0 * root).contiguous()
+    v.requires_grad_(True)
+    bias = torch.cat([steer.bias, throttle.bias]).detach().clone().requires_grad_(True)
+
+    def weights() -> torch.Tensor:
+        """The heads' weights (2, D) from v."""
+        return torch.linalg.solve_triangular(lower_t, v / root, upper=True).T
+
+    opt = _lbfgs([v, bias], max_iter)
+    calls = [0]
+
+    def closure() -> torch.Tensor:
+        opt.zero_grad()
+        w = weights()
+        raw = w / heads.x_scale
+        out = F.linear(x, raw, bias - raw @ heads.x_mean)
+        loss = (
+            F.binary_cross_entropy_with_logits(2.0 * out[:, 0], s01)
+            + F.binary_cross_entropy_with_logits(out[:, 1], u)
+            + l2 * w.pow(2).sum()
+        )
+        loss.backward()
+        calls[0] += 1
+        return loss
+
+    opt.step(closure)
+    with torch.no_grad():
+        w = weights()
+        steer.weight.copy_(w[:1])
+        throttle.weight.copy_(w[1:])
+        steer.bias.copy_(bias[:1])
+        throttle.bias.copy_(bias[1:])
+    return calls[0]
+
+
+def _fit(heads: Heads, x: torch.Tensor, s01: torch.Tensor, u: torch.Tensor, l2: float, max_iter: int) -> int:
+    """Minimise the sum of both (independent) head losses; returns the number of evaluations."""
+    if len(heads.steer) == 1 and len(heads.throttle) == 1:
+        return _fit_linear(heads, x, s01, u, l2, max_iter)
+    return _fit_plain(heads, x, s01, u, l2, max_iter)
+
+
+def _fit_plain(heads: Heads, x: torch.Tensor, s01: torch.Tensor, u: torch.Tensor, l2: float, max_iter: int) -> int:
+    """L-BFGS on the heads' own parameters (any layout)."""
+    opt = _lbfgs(list(heads.parameters()), max_iter)
     calls = [0]
 
     def closure() -> torch.Tensor:

@@ -144,3 +144,49 @@ def test_a_file_that_is_not_a_policy_is_refused(tmp_path) -> None:
         Agent.load(path)
     with pytest.raises(UserError, match="not found"):
         Agent.load(tmp_path / "missing.pt")
+
+
+def test_the_whitened_linear_fit_reaches_the_optimum_plain_lbfgs_approaches() -> None:
+    import imitcli.policy as policy
+
+    # Correlated features, as a CNN's are: a power-law spectrum (the k-th direction has scale 1/k),
+    # and labels that depend on every direction.
+    rng = np.random.default_rng(3)
+    n, d = 3000, 1024
+    rotation, _ = np.linalg.qr(rng.normal(size=(d, d)))
+    X = ((rng.normal(size=(n, d)) / np.arange(1, d + 1)) @ rotation.T + 1.0).astype(np.float32)
+    centred = X - X.mean(axis=0)
+    a = centred @ rng.normal(size=d)
+    steer = np.tanh(a / a.std()).astype(np.float32)
+    throttle = (1 / (1 + np.exp(-(centred @ rng.normal(size=d)) / 3))).astype(np.float32)
+    x, s01, u = torch.as_tensor(X), torch.as_tensor((steer + 1) / 2), torch.as_tensor(throttle)
+    l2 = HeadConfig().l2
+
+    def loss(heads: Heads) -> float:
+        with torch.no_grad():
+            a, b = policy._pre_activations(heads, x)
+            penalty = sum(float(h[0].weight.pow(2).sum()) for h in (heads.steer, heads.throttle))
+            return float(
+                torch.nn.functional.binary_cross_entropy_with_logits(2 * a, s01)
+                + torch.nn.functional.binary_cross_entropy_with_logits(b, u)
+                + l2 * penalty
+            )
+
+    whitened = Heads(1024, HeadConfig(), seed=0)
+    fit = train_heads(whitened, X, steer, throttle)  # max_iter 100, the default
+    plain, reference = Heads(1024, HeadConfig(), seed=0), Heads(1024, HeadConfig(), seed=0)
+    for heads in (plain, reference):  # the same input scaling and the same start
+        for name in ("x_mean", "x_scale", "fitted"):
+            getattr(heads, name).copy_(getattr(whitened, name))
+    with torch.enable_grad():
+        plain_calls = policy._fit_plain(plain, x, s01, u, l2, 100)
+        policy._fit_plain(reference, x, s01, u, l2, 5000)
+    gap_whitened, gap_plain = loss(whitened) - loss(reference), loss(plain) - loss(reference)
+    # Within the same 100 iterations the whitened fit is at the optimum; plain L-BFGS is still on its way.
+    assert gap_whitened < 1e-5
+    assert gap_plain > 1e-4
+    assert fit.iterations * 5 < plain_calls
+    # Warm, after 300 new rows, it converges in a few evaluations.
+    more = np.concatenate([X, X[:300] + 0.01])
+    warm = train_heads(whitened, more, np.concatenate([steer, steer[:300]]), np.concatenate([throttle, throttle[:300]]))
+    assert warm.iterations <= 15
