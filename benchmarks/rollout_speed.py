@@ -15,7 +15,6 @@ Usage: python -m benchmarks.rollout_speed [--quick]
 
 from __future__ import annotations
 
-import os
 import time
 from typing import Any
 
@@ -86,11 +85,11 @@ def _iteration(section: Section, world: Any, expert: Any, agent: Any, starts: li
 
     from imitcli.dagger import drive, rng_for
     from imitcli.mixed_policy import Mixer
-    from imitcli.parallel import EpisodeSpec, WorldPool
+    from imitcli.parallel import EpisodeSpec, WorldPool, free_cores
 
     train_frames, eval_frames = sizes.iteration_frames
     default_threads = torch.get_num_threads()
-    threads = max(1, (os.cpu_count() or 1) - (len(starts) + 1))  # imitcli.learner.run_threads
+    threads = free_cores(len(starts) + 1)  # as imitcli.learner.run_threads
 
     def episodes(keep: bool) -> list[EpisodeSpec]:
         evaluation = [EpisodeSpec(Mixer("blend", 0.0, rng_for(0, 4)), eval_frames, s, keep_frames=keep) for s in starts]

@@ -8,7 +8,6 @@ heads on D. The CNN runs once per visited frame; retraining never re-runs it.
 from __future__ import annotations
 
 import math
-import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -18,6 +17,7 @@ import numpy as np
 import torch
 
 from imitcli.mixed_policy import Action
+from imitcli.parallel import free_cores
 from imitcli.perception import parameter_counts
 from imitcli.plots import plot_aef, plot_head_images
 from imitcli.policy import Agent, Heads, head_weight_image, train_heads
@@ -123,7 +123,7 @@ def run_threads(cfg: Any) -> int:
         return int(cfg.threads)
     if not cfg.dagger.world_processes:
         return torch.get_num_threads()
-    return max(1, (os.cpu_count() or 1) - (cfg.dagger.eval_episodes + 1))
+    return free_cores(cfg.dagger.eval_episodes + 1)
 
 
 def _hypervector_fps(agent: Agent, frame: np.ndarray, n: int = 20) -> float:

@@ -18,6 +18,7 @@ from __future__ import annotations
 import contextlib
 import ctypes
 import multiprocessing as mp
+import os
 import signal
 import sys
 from collections.abc import Sequence
@@ -45,6 +46,11 @@ class EpisodeSpec:
     start: Pose | None
     constant_throttle: float | None = None
     keep_frames: bool = False
+
+
+def free_cores(processes: int) -> int:
+    """torch threads for the CNN beside ``processes`` world processes: the cores they leave, at least 1."""
+    return max(1, (os.cpu_count() or 1) - processes)
 
 
 class WorldProcessError(RuntimeError):

@@ -131,21 +131,27 @@ def _pre_activations(heads: Heads, x: torch.Tensor) -> tuple[torch.Tensor, torch
         # Linear pair: fold the input scaling into the weights and read D once for both heads;
         # the fit is memory-bound, so not materialising normalised rows halves its time.
         steer, throttle = _linears(heads.steer)[0], _linears(heads.throttle)[0]
-        w = torch.cat([steer.weight, throttle.weight]) / heads.x_scale
-        b = torch.cat([steer.bias, throttle.bias]) - w @ heads.x_mean
-        out = F.linear(x, w, b)
+        w = torch.cat([steer.weight, throttle.weight])
+        out = F.linear(x, *_folded(heads, w, torch.cat([steer.bias, throttle.bias])))
         return out[:, 0], out[:, 1]
     z = heads.normalise(x)
     return heads.steer(z).squeeze(-1), heads.throttle(z).squeeze(-1)
 
 
+def _folded(heads: Heads, w: torch.Tensor, bias: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """The linear pair's weights ``(2, D)`` and biases ``(2,)`` on normalised inputs, folded onto raw hypervectors."""
+    raw = w / heads.x_scale
+    return raw, bias - raw @ heads.x_mean
+
+
 def _objective(
     heads: Heads, x: torch.Tensor, s01: torch.Tensor, u: torch.Tensor, l2: float
-) -> tuple[torch.Tensor, torch.Tensor]:
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """(steering loss, throttle loss, steering pre-activation a, throttle pre-activation b)."""
     a, b = _pre_activations(heads, x)
     loss_s = F.binary_cross_entropy_with_logits(2.0 * a, s01) + l2 * _penalty(heads.steer)
     loss_t = F.binary_cross_entropy_with_logits(b, u) + l2 * _penalty(heads.throttle)
-    return loss_s, loss_t
+    return loss_s, loss_t, a, b
 
 
 PRECONDITIONER_ROWS = 1024  # rows of D (evenly spaced) that estimate the whitening of the linear pair
@@ -202,8 +208,7 @@ def _fit_linear(heads: Heads, x: torch.Tensor, s01: torch.Tensor, u: torch.Tenso
     def closure() -> torch.Tensor:
         opt.zero_grad()
         w = weights()
-        raw = w / heads.x_scale
-        out = F.linear(x, raw, bias - raw @ heads.x_mean)
+        out = F.linear(x, *_folded(heads, w, bias))
         loss = (
             F.binary_cross_entropy_with_logits(2.0 * out[:, 0], s01)
             + F.binary_cross_entropy_with_logits(out[:, 1], u)
@@ -237,7 +242,7 @@ def _fit_plain(heads: Heads, x: torch.Tensor, s01: torch.Tensor, u: torch.Tensor
 
     def closure() -> torch.Tensor:
         opt.zero_grad()
-        loss_s, loss_t = _objective(heads, x, s01, u, l2)
+        loss_s, loss_t, _, _ = _objective(heads, x, s01, u, l2)
         loss = loss_s + loss_t
         loss.backward()
         calls[0] += 1
@@ -308,9 +313,7 @@ def train_heads(
     with torch.enable_grad():
         calls = _fit(heads, x, s01, u, penalty, iters)
     with torch.no_grad():
-        a, b = _pre_activations(heads, x)
-        loss_s = F.binary_cross_entropy_with_logits(2.0 * a, s01) + penalty * _penalty(heads.steer)
-        loss_t = F.binary_cross_entropy_with_logits(b, u) + penalty * _penalty(heads.throttle)
+        loss_s, loss_t, a, b = _objective(heads, x, s01, u, penalty)
         ps, pt = torch.tanh(a), torch.sigmoid(b)
     return HeadTrainStats(
         rows=len(x),
