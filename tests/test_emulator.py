@@ -50,8 +50,11 @@ def test_encoder_ticks_follow_the_pwm(link: BoardLink) -> None:
         link.drive(0.5, 1.0)
         time.sleep(0.05)
     end = bc.settle(link)
+    # The wheels turn from the first DRIVE (just after `start`) until `end`, however long this
+    # thread overslept: the span comes from the board's own clock, as in the simavr test.
+    seconds = (end.uptime_ms - start.uptime_ms) / 1000
     left, right = end.ticks_left - start.ticks_left, end.ticks_right - start.ticks_right
-    assert left == pytest.approx(600 * 0.6, rel=0.15)
+    assert left == pytest.approx(600 * seconds, rel=0.15)
     assert left / right == pytest.approx(255 / 85, rel=0.05)
 
 
