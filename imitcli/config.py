@@ -168,6 +168,12 @@ class BackboneConfig:
         factory=lambda: list(MOBILENET_MEAN_STD), doc="per-channel mean of [0, 1] pixels"
     )
     std: list[float] = spec(factory=lambda: list(MOBILENET_MEAN_STD), doc="per-channel std of [0, 1] pixels")
+    normalisation: str = spec(
+        "fixed",
+        choices=("fixed", "per_frame"),
+        doc="fixed: (x - mean) / std; per_frame: each frame's own channel mean and std (brightness and "
+        "colour-cast invariant; see the README for what it does to training)",
+    )
 
     def check(self, prefix: str) -> None:
         """Three channels, positive std, an input large enough for the backbone."""

@@ -58,6 +58,35 @@ def test_preprocessing_resizes_and_normalises() -> None:
         preprocess_frames(np.zeros((32, 32, 3), np.float32), 32, [0, 0, 0], [1, 1, 1])
 
 
+def test_per_frame_normalisation_removes_gain_and_offset_per_channel() -> None:
+    rng = np.random.default_rng(0)
+    frame = rng.integers(20, 100, (40, 40, 3), dtype=np.uint8)
+    # Twice the red, twice the green plus 30, the blue plus 50: exact in uint8 (no clipping).
+    changed = frame.astype(np.int32) * np.array([2, 2, 1]) + np.array([0, 30, 50])
+    a = preprocess_frames(frame, 32, [0.5] * 3, [0.5] * 3, "per_frame")
+    b = preprocess_frames(changed.astype(np.uint8), 32, [0.5] * 3, [0.5] * 3, "per_frame")
+    assert torch.allclose(a, b, atol=1e-5)
+    assert a.mean(dim=(2, 3)).abs().max().item() < 1e-5
+    assert torch.allclose(a.std(dim=(2, 3)), torch.ones(1, 3), atol=1e-5)
+    fixed_a = preprocess_frames(frame, 32, [0.5] * 3, [0.5] * 3)
+    fixed_b = preprocess_frames(changed.astype(np.uint8), 32, [0.5] * 3, [0.5] * 3)
+    assert (fixed_a - fixed_b).abs().max().item() > 0.3
+    # A flat frame stays finite: its std is floored.
+    flat = preprocess_frames(np.full((8, 8, 3), 77, np.uint8), 8, [0.5] * 3, [0.5] * 3, "per_frame")
+    assert torch.equal(flat, torch.zeros_like(flat))
+
+
+def test_normalisation_is_in_the_manifest() -> None:
+    fixed = build_perception(BackboneConfig(input_size=32), PoolingConfig())
+    per_frame = build_perception(BackboneConfig(input_size=32, normalisation="per_frame"), PoolingConfig())
+    assert fixed.manifest()["normalisation"] == "fixed"
+    assert per_frame.manifest()["normalisation"] == "per_frame"
+    frames = np.random.default_rng(1).integers(0, 128, (2, 40, 40, 3), dtype=np.uint8)
+    # The Perception's own preprocessing follows its normalisation.
+    assert torch.allclose(per_frame.preprocess(frames), per_frame.preprocess(frames * 2), atol=1e-5)
+    assert (fixed.preprocess(frames * 2) - fixed.preprocess(frames)).abs().max().item() > 0.9
+
+
 def test_random_weights_are_seeded() -> None:
     a = build_trunk("mobilenet", seed=3).body.state_dict()
     b = build_trunk("mobilenet", seed=3).body.state_dict()

@@ -119,7 +119,11 @@ def test_save_load_gives_identical_actions(tmp_path) -> None:
 
 @pytest.mark.parametrize(
     ("other", "needle"),
-    [({"input_size": 64}, "input_size=32"), ({"backbone": "vgg19"}, "backbone='mobilenet'")],
+    [
+        ({"input_size": 64}, "input_size=32"),
+        ({"backbone": "vgg19"}, "backbone='mobilenet'"),
+        ({"normalisation": "per_frame"}, "normalisation='fixed'"),
+    ],
 )
 def test_manifest_mismatch_is_refused(tmp_path, other: dict, needle: str) -> None:
     agent = _agent()

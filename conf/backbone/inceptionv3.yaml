@@ -7,3 +7,4 @@ download: true
 input_size: 96
 mean: [0.5, 0.5, 0.5]
 std: [0.5, 0.5, 0.5]
+normalisation: fixed   # fixed (mean/std above) | per_frame (each frame by its own channel mean/std)

@@ -6,3 +6,4 @@ download: true
 input_size: 96
 mean: [0.485, 0.456, 0.406]
 std: [0.229, 0.224, 0.225]
+normalisation: fixed   # fixed (mean/std above) | per_frame (each frame by its own channel mean/std)

@@ -28,7 +28,16 @@ CHECKPOINT_FORMAT = "imitcli-perception/1"
 # Bump when a change to the pretraining code changes what the same config produces.
 PRETRAIN_VERSION = 1
 # The manifest keys a consumer of hypervectors depends on; a mismatch on any of them is refused.
-CONTRACT_KEYS = ("backbone", "pooling", "input_size", "mean", "std", "hypervector_size", "perception_key")
+CONTRACT_KEYS = (
+    "backbone",
+    "pooling",
+    "input_size",
+    "mean",
+    "std",
+    "normalisation",
+    "hypervector_size",
+    "perception_key",
+)
 
 
 def check_manifest(found: dict[str, Any], expected: dict[str, Any], source: str) -> None:
@@ -58,6 +67,7 @@ def config_manifest(backbone: BackboneConfig, pooling: PoolingConfig, hypervecto
         "input_size": backbone.input_size,
         "mean": [float(v) for v in backbone.mean],
         "std": [float(v) for v in backbone.std],
+        "normalisation": backbone.normalisation,
         "hypervector_size": hypervector_size,
     }
 

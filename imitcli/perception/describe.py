@@ -32,7 +32,11 @@ def describe_model(cfg: Any) -> dict[str, Any]:
         "pooling": cfg.pooling.kind,
         "hypervector_size": trunk.out_channels,
         "input_size": [cfg.backbone.input_size, cfg.backbone.input_size],
-        "normalisation": {"mean": list(cfg.backbone.mean), "std": list(cfg.backbone.std)},
+        "normalisation": {
+            "kind": cfg.backbone.normalisation,
+            "mean": list(cfg.backbone.mean),
+            "std": list(cfg.backbone.std),
+        },
         "head": {
             "layout": cfg.head.layout,
             "sizes": [trunk.out_channels, *heads.hidden, 1],

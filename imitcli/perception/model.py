@@ -26,6 +26,7 @@ class Perception(nn.Module):
         input_size: side of the square network input.
         mean: per-channel normalisation mean.
         std: per-channel normalisation std.
+        normalisation: ``fixed`` (mean and std) or ``per_frame`` (see :func:`preprocess_frames`).
         weights: where the trunk's weights came from (``random``, a file).
         key: content key of the perception checkpoint (empty when not from a checkpoint).
     """
@@ -38,6 +39,7 @@ class Perception(nn.Module):
         mean: Sequence[float],
         std: Sequence[float],
         weights: str = "random",
+        normalisation: str = "fixed",
     ) -> None:
         super().__init__()
         self.trunk = trunk
@@ -46,6 +48,7 @@ class Perception(nn.Module):
         self.mean = [float(v) for v in mean]
         self.std = [float(v) for v in std]
         self.weights = weights
+        self.normalisation = normalisation
         self.key = ""
         self.report: dict[str, Any] = {}
 
@@ -61,7 +64,7 @@ class Perception(nn.Module):
 
     def preprocess(self, frames: np.ndarray | torch.Tensor) -> torch.Tensor:
         """uint8 frames ``(N, H, W, 3)`` or ``(H, W, 3)`` -> network input ``(N, 3, S, S)``."""
-        return preprocess_frames(frames, self.input_size, self.mean, self.std)
+        return preprocess_frames(frames, self.input_size, self.mean, self.std, self.normalisation)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """Preprocessed input -> hypervectors."""
@@ -99,6 +102,7 @@ class Perception(nn.Module):
             "input_size": self.input_size,
             "mean": list(self.mean),
             "std": list(self.std),
+            "normalisation": self.normalisation,
             "hypervector_size": self.hypervector_size,
             "weights": self.weights,
             "perception_key": self.key,
@@ -115,7 +119,15 @@ def build_perception(backbone: BackboneConfig, pooling: PoolingConfig, seed: int
     source = load_weights(trunk, backbone.weights, backbone.download)
     if source == "random" and backbone.init == "delta_orthogonal":
         delta_orthogonal_(trunk.body, seed)
-    return Perception(trunk, pooling.kind, backbone.input_size, backbone.mean, backbone.std, source)
+    return Perception(
+        trunk,
+        pooling.kind,
+        backbone.input_size,
+        backbone.mean,
+        backbone.std,
+        source,
+        backbone.normalisation,
+    )
 
 
 def perception_from_manifest(manifest: dict[str, Any]) -> Perception:
@@ -128,6 +140,7 @@ def perception_from_manifest(manifest: dict[str, Any]) -> Perception:
         manifest["mean"],
         manifest["std"],
         str(manifest.get("weights", "random")),
+        str(manifest.get("normalisation", "fixed")),  # files from before the option: fixed
     )
     perception.key = str(manifest.get("perception_key", ""))
     return perception
