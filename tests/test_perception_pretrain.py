@@ -64,6 +64,8 @@ def test_pretrain_changes_only_the_last_layers(tmp_path) -> None:
         "obstacle_side",
         "wall_distance",
     }
+    assert set(report["r2_within"]) == set(report["r2_heldout"])
+    assert all(np.isfinite(v) and v <= 1.0 for v in report["r2_within"].values())
     assert not any(p.requires_grad for p in result.perception.parameters())
 
 
@@ -111,6 +113,20 @@ def test_ridge_r2_is_exact_on_linear_data() -> None:
     r2 = heldout_r2(X[:150], Y[:150], X[150:], Y[150:], penalty=1e-6)
     np.testing.assert_allclose(r2, [1.0, 1.0], atol=1e-6)
     assert r2_scores(Y, np.repeat(Y.mean(axis=0, keepdims=True), len(Y), axis=0)) == pytest.approx([0.0, 0.0])
+
+
+def test_r2_within_scores_whole_unseen_drives() -> None:
+    rng = np.random.default_rng(0)
+    X = rng.normal(size=(200, 5))
+    drives = np.arange(200) // 4
+    train = np.arange(200) < 160
+    # Linear targets: exact on unseen drives; a target that is only each drive's own constant
+    # (which no read-out of X can know for a drive it never saw) scores R^2 <= 0 there.
+    Y = np.stack([X @ rng.normal(size=5), rng.normal(size=50)[drives]], axis=1)
+    r2 = transfer_module._r2_unseen_drives(X, Y, train, drives, penalty=1e-6, seed=0)
+    assert r2[0] == pytest.approx(1.0, abs=1e-4)
+    assert r2[1] < 0.05
+    assert np.isnan(transfer_module._r2_unseen_drives(X, Y, train, np.zeros(200, int), 1.0, 0)).all()
 
 
 @pytest.mark.parametrize(

@@ -19,10 +19,17 @@ from imitcli.perception.describe import describe_model
 def format_r2(report: dict[str, Any]) -> str:
     """The held-out R^2 table of a pretrain report, one target a line."""
     before = report.get("r2_heldout_before", {})
-    lines = [f"held-out conditions: {', '.join(report.get('heldout_conditions', []))}"]
-    lines.append(f"{'target':<20}{'R2 before':>10}{'R2 after':>10}")
+    within = report.get("r2_within", {})
+    lines = [
+        f"R^2 of a ridge read-out of the hypervector on the held-out conditions "
+        f"({', '.join(report.get('heldout_conditions', []))}) before and after training, "
+        "and on unseen drives of the training conditions"
+    ]
+    lines.append(f"{'target':<20}{'before':>10}{'after':>10}{'known':>10}")
     for name, value in report.get("r2_heldout", {}).items():
-        lines.append(f"{name:<20}{before.get(name, float('nan')):>10.3f}{value:>10.3f}")
+        lines.append(
+            f"{name:<20}{before.get(name, float('nan')):>10.3f}{value:>10.3f}{within.get(name, float('nan')):>10.3f}"
+        )
     return "\n".join(lines)
 
 

@@ -26,11 +26,17 @@ class SceneImages:
     condition: np.ndarray  # (N,) int, index into ``conditions``
     conditions: list[str]
     target_names: tuple[str, ...]
+    drive: np.ndarray  # (N,) int, the perturbed start an image's short drive began from
 
     def subset(self, mask: np.ndarray) -> SceneImages:
         """The images where ``mask`` holds."""
         return SceneImages(
-            self.frames[mask], self.targets[mask], self.condition[mask], self.conditions, self.target_names
+            self.frames[mask],
+            self.targets[mask],
+            self.condition[mask],
+            self.conditions,
+            self.target_names,
+            self.drive[mask],
         )
 
 
@@ -83,6 +89,7 @@ def generate_scene_images(
     frames: list[np.ndarray] = []
     targets: list[np.ndarray] = []
     labels: list[int] = []
+    drives: list[int] = []
     worlds = [SimWorld(name, camera, condition=conditions[0], seed=seed) for name in cfg.scenes]
     try:
         for index, condition in enumerate(conditions):
@@ -102,6 +109,7 @@ def generate_scene_images(
                 frames.append(frame)
                 targets.append(world.scene_targets())
                 labels.append(index)
+                drives.append(index * per_condition + j // (cfg.drive_steps + 1))
         names = tuple(worlds[0].TARGET_NAMES)
     finally:
         for w in worlds:
@@ -112,4 +120,5 @@ def generate_scene_images(
         np.asarray(labels, dtype=np.int64),
         list(conditions),
         names,
+        np.asarray(drives, dtype=np.int64),
     )

@@ -158,7 +158,9 @@ def transfer_learn(
     seconds_train = time.perf_counter() - t1
     perception.freeze()
     H = hypervectors_from_cache(part, cache, cfg.batch_size)
-    r2_after = _r2(H, Y_np, train_mask, images.condition, cfg.ridge)
+    penalty = _penalty(H, Y_np, train_mask, images.condition, cfg.ridge)
+    r2_after = _r2(H, Y_np, train_mask, images.condition, penalty)
+    r2_within = _r2_unseen_drives(H, Y_np, train_mask, images.drive, penalty, cfg.seed)
     after = _parameters(perception)
     changed = sorted(k for k in before if not torch.equal(before[k], after[k]))
     frozen_identical = all(torch.equal(before[k], after[k]) for k in before if k not in trained_names)
@@ -171,6 +173,8 @@ def transfer_learn(
         "targets": list(images.target_names),
         "r2_heldout_before": dict(zip(images.target_names, r2_before, strict=True)),
         "r2_heldout": dict(zip(images.target_names, r2_after, strict=True)),
+        "r2_within": dict(zip(images.target_names, r2_within, strict=True)),
+        "ridge_penalty": penalty,
         "seconds_cache": seconds_cache,
         "seconds_train": seconds_train,
         "cache_shape": list(cache.shape),
@@ -180,13 +184,41 @@ def transfer_learn(
 RIDGE_GRID = (1.0, 10.0, 100.0, 1000.0, 10000.0)
 
 
+def _penalty(H: np.ndarray, Y: np.ndarray, train_mask: np.ndarray, groups: np.ndarray, penalty: float | None) -> float:
+    """``penalty``, or when None the one picked by leave-one-condition-out on the training rows."""
+    if penalty is not None:
+        return float(penalty)
+    if not train_mask.any():
+        return float(RIDGE_GRID[len(RIDGE_GRID) // 2])
+    return select_penalty(H[train_mask], Y[train_mask], groups[train_mask], RIDGE_GRID)
+
+
 def _r2(H: np.ndarray, Y: np.ndarray, train_mask: np.ndarray, groups: np.ndarray, penalty: float | None) -> list[float]:
-    """Held-out R^2 of a ridge read-out; ``penalty=None`` picks it by leave-one-condition-out on training rows."""
+    """Held-out R^2 of a ridge read-out fitted on the training conditions' rows."""
     if train_mask.all() or not train_mask.any():
         return [float("nan")] * Y.shape[1]
-    if penalty is None:
-        penalty = select_penalty(H[train_mask], Y[train_mask], groups[train_mask], RIDGE_GRID)
+    penalty = _penalty(H, Y, train_mask, groups, penalty)
     r2 = heldout_r2(H[train_mask], Y[train_mask], H[~train_mask], Y[~train_mask], penalty)
+    return [round(float(v), 4) for v in r2]
+
+
+def _r2_unseen_drives(
+    H: np.ndarray, Y: np.ndarray, train_mask: np.ndarray, drives: np.ndarray, penalty: float, seed: int
+) -> list[float]:
+    """R^2 within the training conditions: fitted on four fifths of their drives, scored on the rest.
+
+    Whole drives (a perturbed start and the frames that follow it) go to one side, so no test
+    frame has a near-copy among the fitted ones; this is the read-out's quality in conditions it
+    knows, beside the held-out conditions' R^2 for those it does not.
+    """
+    rows = np.flatnonzero(train_mask)
+    ids = np.unique(drives[rows])
+    if len(ids) < 2:
+        return [float("nan")] * Y.shape[1]
+    test_ids = np.random.default_rng(seed).choice(ids, size=max(1, len(ids) // 5), replace=False)
+    test = np.isin(drives[rows], test_ids)
+    fit, score = rows[~test], rows[test]
+    r2 = heldout_r2(H[fit], Y[fit], H[score], Y[score], penalty)
     return [round(float(v), 4) for v in r2]
 
 
