@@ -246,7 +246,11 @@ def pretrain(
         rows = np.flatnonzero(train_mask)
         rows = np.sort(rng.choice(rows, size=min(cfg.bn_images, len(rows)), replace=False))
         bn_frames = reestimate_batchnorm(perception, perception.input_batches(images.frames[rows], cfg.batch_size))
-        log(f"re-estimated BatchNorm statistics on {bn_frames} scene frames")
+        log(
+            f"re-estimated BatchNorm statistics on {bn_frames} scene frames"
+            if bn_frames
+            else f"{backbone.name} has no BatchNorm layers: nothing to re-estimate"
+        )
     report = transfer_learn(perception, images, train_mask, cfg, log)
     report.update(
         {
