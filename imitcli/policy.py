@@ -169,6 +169,28 @@ def _lbfgs(params: list[torch.Tensor], max_iter: int) -> torch.optim.LBFGS:
     )
 
 
+def _whitening(z: torch.Tensor, ridge: float) -> torch.Tensor:
+    """L^T with L L^T = Cov(z) + ridge I, the whitening of :func:`_fit_linear`.
+
+    The covariance of a few hundred rows of a 2048-wide hypervector has rank far below its size,
+    so with a small ``ridge`` (``head.l2`` near 0) float32 round-off can make it indefinite.
+    Then the factorisation is redone in float64, with the ridge raised tenfold until it succeeds.
+    Where float32 succeeds, nothing else runs, so those fits are unchanged to the bit.
+    """
+    eye = torch.eye(z.shape[1])
+    lower, info = torch.linalg.cholesky_ex(z.T @ z / len(z) + ridge * eye)
+    if int(info) == 0:
+        return lower.T.contiguous()
+    z64, eye64 = z.double(), eye.double()
+    cov64 = z64.T @ z64 / len(z)
+    for _ in range(12):
+        lower, info = torch.linalg.cholesky_ex(cov64 + ridge * eye64)
+        if int(info) == 0:
+            return lower.T.to(z.dtype).contiguous()
+        ridge *= 10.0
+    raise ValueError("the hypervectors' covariance cannot be factorised: are they finite?")
+
+
 def _fit_linear(heads: Heads, x: torch.Tensor, s01: torch.Tensor, u: torch.Tensor, l2: float, max_iter: int) -> int:
     """L-BFGS on the linear pair in whitened weights: the same objective and optimum, a shorter path.
 
@@ -189,9 +211,7 @@ def _fit_linear(heads: Heads, x: torch.Tensor, s01: torch.Tensor, u: torch.Tenso
         a, b = _pre_activations(heads, sample)
         ps, pt = torch.sigmoid(2.0 * a), torch.sigmoid(b)
         curvature = torch.stack([(4.0 * ps * (1.0 - ps)).mean(), (pt * (1.0 - pt)).mean()]).clamp_min(1e-3)
-        eye = torch.eye(z.shape[1])
-        cov = z.T @ z / len(z) + (2.0 * l2 / float(curvature.mean()) + 1e-6) * eye
-        lower_t = torch.linalg.cholesky(cov).T.contiguous()  # L^T, upper triangular
+        lower_t = _whitening(z, 2.0 * l2 / float(curvature.mean()) + 1e-6)  # L^T, upper triangular
         root = curvature.sqrt()[None, :]  # (1, 2)
         w0 = torch.cat([steer.weight, throttle.weight]).T  # (D, 2): one column per head
         v = (lower_t @ w0 * root).contiguous()

@@ -95,6 +95,19 @@ def test_head_weights_as_a_32x32_image() -> None:
     assert head_weight_image(Heads(512), "throttle").shape == (16, 32)
 
 
+def test_wide_low_rank_hypervectors_without_l2_still_train() -> None:
+    # 200 rows of a 2048-wide hypervector of rank 50 (InceptionV3-like): with l2 = 0 the float32
+    # covariance of the whitening is indefinite by round-off, and the fit falls back to float64.
+    rng = np.random.default_rng(0)
+    base = rng.normal(size=(200, 50)) @ rng.normal(size=(50, 2048))
+    X = (np.maximum(base, 0) + 1e-3 * rng.random((200, 2048))).astype(np.float32)
+    steer, throttle = np.tanh(base[:, 0] / 10), 1 / (1 + np.exp(-base[:, 1] / 10))
+    heads = Heads(2048, seed=0)
+    stats = train_heads(heads, X, steer, throttle, l2=0.0)
+    assert all(torch.isfinite(p).all() for p in heads.parameters())
+    assert stats.mae_steer < 0.01 and stats.mae_throttle < 0.01
+
+
 def _agent(input_size: int = 32, name: str = "mobilenet") -> Agent:
     perception = build_perception(BackboneConfig(name=name, input_size=input_size), PoolingConfig())
     heads = Heads(perception.hypervector_size, seed=2)
