@@ -36,8 +36,14 @@ def deterministic_rows(run: Path) -> list[dict[str, str]]:
         return [{k: v for k, v in row.items() if k not in TIMING_COLUMNS} for row in csv.DictReader(fh)]
 
 
+def _ctrl_c_as_at_a_terminal() -> None:
+    # A shell starts background jobs with SIGINT ignored, and children inherit that (so does
+    # Python, which then installs no KeyboardInterrupt handler): restore the terminal's default.
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def start_smoke_run(cache: Path, out: Path, stderr: int) -> subprocess.Popen[str]:
-    """`imitcli train +experiment=smoke` in the background."""
+    """`imitcli train +experiment=smoke` in the background, taking Ctrl-C as a terminal's job would."""
     return subprocess.Popen(
         [sys.executable, "-m", "imitcli", "train", *smoke_args(cache, out)],
         cwd=REPO,
@@ -45,6 +51,7 @@ def start_smoke_run(cache: Path, out: Path, stderr: int) -> subprocess.Popen[str
         stderr=stderr,
         text=True,
         env=dict(os.environ),
+        preexec_fn=_ctrl_c_as_at_a_terminal,
     )
 
 
