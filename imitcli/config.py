@@ -146,6 +146,8 @@ class DaggerConfig:
 
 # ---------------------------------------------------- perception and learning module (issue 3)
 MOBILENET_MEAN_STD = [0.5, 0.5, 0.5]
+# How a frame is standardised before the CNN (imitcli.perception.preprocess_frames).
+NORMALISATIONS = ("fixed", "per_frame")
 
 
 @dataclass
@@ -170,7 +172,7 @@ class BackboneConfig:
     std: list[float] = spec(factory=lambda: list(MOBILENET_MEAN_STD), doc="per-channel std of [0, 1] pixels")
     normalisation: str = spec(
         "fixed",
-        choices=("fixed", "per_frame"),
+        choices=NORMALISATIONS,
         doc="fixed: (x - mean) / std; per_frame: each frame's own channel mean and std (brightness and "
         "colour-cast invariant; see the README for what it does to training)",
     )

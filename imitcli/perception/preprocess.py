@@ -8,7 +8,8 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-NORMALISATIONS = ("fixed", "per_frame")
+from imitcli.config import NORMALISATIONS
+
 # Floor of a frame's channel std (in [0, 1] pixel units) for ``per_frame``: a flat frame stays finite.
 PER_FRAME_STD_FLOOR = 0.02
 
