@@ -55,8 +55,8 @@ def board_link() -> Iterator[Any]:
 def make_agent(input_size: int, frame_shape: tuple[int, int]) -> Any:
     """A MobileNet + linear heads Agent (random weights: the timing does not depend on them)."""
     from imitcli.config import BackboneConfig, HeadConfig, PoolingConfig
+    from imitcli.learn.policy import Agent, Heads
     from imitcli.perception import build_perception
-    from imitcli.policy import Agent, Heads
 
     perception = build_perception(BackboneConfig(input_size=input_size), PoolingConfig("avg"), seed=0)
     return Agent(

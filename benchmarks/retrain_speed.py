@@ -3,7 +3,7 @@
 The rows of D are real hypervectors and expert labels of autopilot frames, tiled to each size with
 a little noise so no two rows are equal. The target is DAgger's own retraining after one
 iteration's f = 300 new rows, warm: with the default L-BFGS and with the closed-form incremental
-solver (`head.solver=ridge`, `imitcli/ridge_heads.py`); L-BFGS from fresh weights is shown beside.
+solver (`head.solver=ridge`, `imitcli/learn/ridge_heads.py`); L-BFGS from fresh weights is shown beside.
 The baseline, as in Duckietown's and jetbot's imitation examples, fine-tunes every CNN layer plus
 the heads for one epoch (Adam, batch 32); it is timed on a few batches of the same frames and
 scaled to |D| rows.
@@ -55,7 +55,7 @@ def tiled(X: np.ndarray, y: np.ndarray, rows: int, rng: np.random.Generator) -> 
 def head_seconds(X: np.ndarray, y: np.ndarray, repeats: int) -> dict[str, Any]:
     """Median wall seconds of a cold ``train_heads`` on (X, y), and its L-BFGS evaluations."""
     from imitcli.config import HeadConfig
-    from imitcli.policy import Heads, train_heads
+    from imitcli.learn.policy import Heads, train_heads
 
     times, calls = [], 0
     for _ in range(repeats):
@@ -70,8 +70,8 @@ def dagger_retrain_seconds(X: np.ndarray, y: np.ndarray, new_rows: int, solver: 
     """Median wall seconds of DAgger's retraining (warm, with ``solver``) after ``new_rows`` rows joined a D
     of ``len(X) - new_rows`` rows the heads were already trained on."""
     from imitcli.config import HeadConfig
-    from imitcli.policy import Heads, train_heads
-    from imitcli.ridge_heads import RidgeHeads
+    from imitcli.learn.policy import Heads, train_heads
+    from imitcli.learn.ridge_heads import RidgeHeads
 
     times = []
     old = len(X) - new_rows
@@ -91,7 +91,7 @@ def finetune_seconds_per_row(perception: Any, frames: np.ndarray, y: np.ndarray)
     import torch
 
     from imitcli.config import HeadConfig
-    from imitcli.policy import Heads
+    from imitcli.learn.policy import Heads
 
     model = perception.train().requires_grad_(True)
     heads = Heads(perception.hypervector_size, HeadConfig(), seed=0)

@@ -8,7 +8,7 @@ Two loops are measured. One training episode alone is a closed loop in which ren
 CNN take turns, so it cannot pass CNN / (CNN + render). One DAgger iteration's driving (the E
 evaluation episodes of pi_i and the training rollout of iteration i + 1, as `imitcli train` runs
 it) overlaps them: world processes render while this process runs the CNN
-(:mod:`imitcli.parallel`), on the torch threads `imitcli train` gives it (``run_threads``).
+(:mod:`imitcli.learn.parallel`), on the torch threads `imitcli train` gives it (``run_threads``).
 
 Usage: python -m benchmarks.rollout_speed [--quick]
 """
@@ -28,10 +28,10 @@ TARGET = 0.8
 def _parts(sizes: Sizes, worlds: int) -> tuple[list[Any], Any, Any, list[Any]]:
     """Worlds, expert, online agent and evaluation start poses at the benchmark's sizes."""
     from imitcli.config import BackboneConfig, CameraConfig, HeadConfig, PoolingConfig
-    from imitcli.dagger import evaluation_poses
-    from imitcli.learner import OnlineAgent, StartPoseSampler
+    from imitcli.learn.dagger import evaluation_poses
+    from imitcli.learn.parts import OnlineAgent, StartPoseSampler
+    from imitcli.learn.policy import Agent, Heads
     from imitcli.perception import build_perception
-    from imitcli.policy import Agent, Heads
     from imitcli.sim import Autopilot, SimWorld
 
     camera = CameraConfig(width=sizes.camera, height=sizes.camera)
@@ -52,9 +52,9 @@ def cnn_only_fps(agent: Any, frames: np.ndarray) -> float:
 
 def run(sizes: Sizes) -> Section:
     """Measurement 2 of issue 8: one sequential episode, and one iteration's driving in world processes."""
-    from imitcli.dagger import rng_for
-    from imitcli.mixed_policy import Mixer
-    from imitcli.rollout import rollout
+    from imitcli.learn.dagger import rng_for
+    from imitcli.learn.mixed_policy import Mixer
+    from imitcli.learn.rollout import rollout
 
     section = Section("rollout")
     worlds, expert, agent, starts = _parts(sizes, 1)
@@ -83,13 +83,13 @@ def _iteration(section: Section, world: Any, expert: Any, agent: Any, starts: li
     """One iteration's driving (E evaluation episodes + the next training rollout): sequential vs world processes."""
     import torch
 
-    from imitcli.dagger import drive, rng_for
-    from imitcli.mixed_policy import Mixer
-    from imitcli.parallel import EpisodeSpec, WorldPool, free_cores
+    from imitcli.learn.dagger import drive, rng_for
+    from imitcli.learn.mixed_policy import Mixer
+    from imitcli.learn.parallel import EpisodeSpec, WorldPool, free_cores
 
     train_frames, eval_frames = sizes.iteration_frames
     default_threads = torch.get_num_threads()
-    threads = free_cores(len(starts) + 1)  # as imitcli.learner.run_threads
+    threads = free_cores(len(starts) + 1)  # as imitcli.learn.parts.run_threads
 
     def episodes(keep: bool) -> list[EpisodeSpec]:
         evaluation = [EpisodeSpec(Mixer("blend", 0.0, rng_for(0, 4)), eval_frames, s, keep_frames=keep) for s in starts]

@@ -37,7 +37,7 @@ def _guard(call: Callable[[], Any]) -> Any:
 @app.command(context_settings=HYDRA)
 def drive(overrides: list[str] = OVERRIDES) -> None:
     """Drive a scene with the autopilot (or policy=RUN/policies/pi_N.pt) and write video, CSV, plot."""
-    from imitcli import hydra_app
+    from imitcli.commands import hydra_app
 
     _guard(lambda: hydra_app.run("drive", overrides or []))
 
@@ -45,7 +45,7 @@ def drive(overrides: list[str] = OVERRIDES) -> None:
 @app.command(context_settings=HYDRA)
 def train(overrides: list[str] = OVERRIDES) -> None:
     """Run DAgger (Algorithm 1) and log AEF per iteration; `train resume=RUN_DIR` continues a run."""
-    from imitcli import hydra_app
+    from imitcli.commands import hydra_app
 
     _guard(lambda: hydra_app.train(overrides or []))
 
@@ -53,7 +53,7 @@ def train(overrides: list[str] = OVERRIDES) -> None:
 @app.command(context_settings=HYDRA)
 def pretrain(overrides: list[str] = OVERRIDES) -> None:
     """Transfer-learn the perception on scene-state targets (cached by content key); print held-out R^2."""
-    from imitcli import hydra_app
+    from imitcli.commands import hydra_app
 
     _guard(lambda: hydra_app.run("pretrain", overrides or []))
 
@@ -61,7 +61,7 @@ def pretrain(overrides: list[str] = OVERRIDES) -> None:
 @app.command(context_settings=HYDRA)
 def describe(overrides: list[str] = OVERRIDES) -> None:
     """Print the composed model as JSON: backbone, parameter counts, hypervector, head, checkpoint."""
-    from imitcli import hydra_app
+    from imitcli.commands import hydra_app
 
     print(_guard(lambda: hydra_app.describe(overrides or [])))
 
@@ -72,7 +72,7 @@ def sweep(
     resume: Path | None = typer.Option(None, help="re-run a sweep folder in place: done runs skipped"),
 ) -> None:
     """Hydra multirun of train over a grid (seed=0,1,2 +experiment=fig9_beta0), each point checked first."""
-    from imitcli import sweep as sweeps
+    from imitcli.commands import sweep as sweeps
 
     _guard(lambda: sweeps.run_sweep(overrides or [], resume))
 
@@ -83,7 +83,7 @@ def report(
     out: Path | None = typer.Option(None, help="where to write (default: <sweep dir>/report)"),
 ) -> None:
     """AEF curves with 95% bands over seeds, a summary table and the unfinished runs of a sweep."""
-    from imitcli import report as reports
+    from imitcli.report import summary as reports
 
     print(_guard(lambda: reports.describe(reports.write_report(paths, out))))
 

@@ -1,4 +1,4 @@
-"""OmegaConf resolvers the shipped configs use; registered when :mod:`imitcli.hydra_app` is imported.
+"""OmegaConf resolvers the shipped configs use; registered when :mod:`imitcli.commands.hydra_app` is imported.
 
 ``${imitcli.dirname:...}`` turns Hydra's ``job.override_dirname`` into one safe folder name for a
 sweep job (``conf/train.yaml``'s ``hydra.sweep.subdir``): an override whose value is a path

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import pytest
 
+from imitcli.commands.hydra_app import split_flags
 from imitcli.config import DriveApp, compose
 from imitcli.errors import ConfigError
-from imitcli.hydra_app import split_flags
 
 
 def test_default_drive_config_composes() -> None:

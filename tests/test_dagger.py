@@ -6,12 +6,12 @@ import numpy as np
 import pytest
 
 from imitcli.config import BackboneConfig, CameraConfig, HeadConfig, PoolingConfig
-from imitcli.dagger import DaggerSettings, Dataset, IterationResult, dagger, rng_for
-from imitcli.learner import OnlineAgent, StartPoseSampler
-from imitcli.mixed_policy import Envelope, Mixer
+from imitcli.learn.dagger import DaggerSettings, Dataset, IterationResult, dagger, rng_for
+from imitcli.learn.mixed_policy import Envelope, Mixer
+from imitcli.learn.parts import OnlineAgent, StartPoseSampler
+from imitcli.learn.policy import Agent, Heads
+from imitcli.learn.rollout import rollout
 from imitcli.perception import build_perception
-from imitcli.policy import Agent, Heads
-from imitcli.rollout import rollout
 from imitcli.sim import Autopilot, SimWorld, load_scene
 
 F = 12  # frames per iteration

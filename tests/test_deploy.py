@@ -19,8 +19,8 @@ from imitcli.deploy import protocol as p
 from imitcli.deploy.emulator import BoardEmulator, pwm_of
 from imitcli.deploy.loop import DeployOptions, run_deploy
 from imitcli.errors import UserError
+from imitcli.learn.policy import Agent, Heads
 from imitcli.perception import build_perception
-from imitcli.policy import Agent, Heads
 
 from .conftest import REPO, run_cli
 

@@ -246,8 +246,8 @@ def test_deploy_drives_the_simulated_firmware_through_a_whole_video(
     from imitcli.config import BackboneConfig, HeadConfig, PoolingConfig
     from imitcli.deploy.emulator import pwm_of
     from imitcli.deploy.loop import DeployOptions, run_deploy
+    from imitcli.learn.policy import Agent, Heads
     from imitcli.perception import build_perception
-    from imitcli.policy import Agent, Heads
     from tests.conftest import run_cli
 
     out = tmp_path_factory.mktemp("deploy")

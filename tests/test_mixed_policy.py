@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from imitcli.mixed_policy import Envelope, Mixer, beta_schedule, check_beta0
+from imitcli.learn.mixed_policy import Envelope, Mixer, beta_schedule, check_beta0
 
 EXPERT = (0.5, 0.6)
 AGENT = (-0.5, 0.2)

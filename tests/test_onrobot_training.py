@@ -18,6 +18,7 @@ import cv2
 import numpy as np
 import pytest
 
+from imitcli.commands.train import load_block
 from imitcli.config import BackboneConfig, PoolingConfig, compose
 from imitcli.deploy import protocol as p
 from imitcli.deploy.emulator import BoardEmulator, pwm_of
@@ -27,7 +28,6 @@ from imitcli.deploy.virtual_pad import VirtualGamepad
 from imitcli.perception import build_perception
 from imitcli.perception.checkpoint import save_perception
 from imitcli.sim import SimWorld
-from imitcli.training import load_block
 
 from .conftest import REPO, run_cli
 
@@ -175,7 +175,7 @@ def test_robot_world_with_a_video_camera_and_aef_against_a_reference(
             writer.write(cv2.cvtColor(frame, cv2.COLOR_RGB2BGR))
             frame = sim.step(0.1, 0.5)
     writer.release()
-    from imitcli.policy import Agent, Heads
+    from imitcli.learn.policy import Agent, Heads
 
     reference = tmp_path / "reference.pt"
     built = build_perception(BackboneConfig(input_size=32), PoolingConfig("avg"), seed=0)

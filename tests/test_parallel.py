@@ -10,9 +10,9 @@ import time
 
 import pytest
 
-from imitcli.dagger import rng_for
-from imitcli.mixed_policy import Mixer
-from imitcli.parallel import EpisodeSpec, WorldPool, WorldProcessError
+from imitcli.learn.dagger import rng_for
+from imitcli.learn.mixed_policy import Mixer
+from imitcli.learn.parallel import EpisodeSpec, WorldPool, WorldProcessError
 from imitcli.sim import Autopilot, SimWorld
 
 from .conftest import REPO
@@ -59,7 +59,7 @@ def test_a_world_process_that_cannot_build_its_world_is_one_error(world) -> None
 def test_world_processes_die_with_a_killed_parent() -> None:
     code = (
         "from imitcli.sim import SimWorld, Autopilot\n"
-        "from imitcli.parallel import WorldPool\n"
+        "from imitcli.learn.parallel import WorldPool\n"
         "import os, time\n"
         "pool = WorldPool(SimWorld('lane_keep'), Autopilot(), 3)\n"
         "print(' '.join(str(p.pid) for p in pool._procs), flush=True)\n"

@@ -8,8 +8,8 @@ import torch
 
 from imitcli.config import BackboneConfig, HeadConfig, PoolingConfig, compose
 from imitcli.errors import UserError
+from imitcli.learn.policy import Agent, Heads, head_weight_image, hidden_sizes, train_heads
 from imitcli.perception import build_perception
-from imitcli.policy import Agent, Heads, head_weight_image, hidden_sizes, train_heads
 
 torch.set_num_threads(1)
 
@@ -164,7 +164,7 @@ def test_a_file_that_is_not_a_policy_is_refused(tmp_path) -> None:
 
 
 def test_the_whitened_linear_fit_reaches_the_optimum_plain_lbfgs_approaches() -> None:
-    import imitcli.policy as policy
+    import imitcli.learn.policy as policy
 
     # Correlated features, as a CNN's are: a power-law spectrum (the k-th direction has scale 1/k),
     # and labels that depend on every direction.

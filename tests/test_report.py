@@ -16,7 +16,7 @@ from typer.testing import CliRunner
 
 from imitcli.cli import app
 from imitcli.errors import UserError
-from imitcli.report import load_runs, mixed_perception, t975, varying_keys, write_report
+from imitcli.report.summary import load_runs, mixed_perception, t975, varying_keys, write_report
 from imitcli.runs import DONE, FAILED, METRIC_COLUMNS, RunDir
 
 EXPERT = 0.1

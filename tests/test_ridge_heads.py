@@ -8,8 +8,8 @@ import torch
 
 from imitcli.config import HeadConfig, compose
 from imitcli.errors import ConfigError
-from imitcli.policy import Heads
-from imitcli.ridge_heads import CHUNK, RidgeHeads
+from imitcli.learn.policy import Heads
+from imitcli.learn.ridge_heads import CHUNK, RidgeHeads
 
 
 def _data(n: int, d: int = 64, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -6,13 +6,13 @@ import numpy as np
 import pytest
 
 from imitcli.config import BackboneConfig, CameraConfig, HeadConfig, PoolingConfig
-from imitcli.dagger import DaggerSettings, evaluate, evaluation_poses, rng_for
-from imitcli.learner import OnlineAgent, StartPoseSampler
-from imitcli.mixed_policy import Mixer
-from imitcli.parallel import EpisodeSpec, WorldPool
+from imitcli.learn.dagger import DaggerSettings, evaluate, evaluation_poses, rng_for
+from imitcli.learn.mixed_policy import Mixer
+from imitcli.learn.parallel import EpisodeSpec, WorldPool
+from imitcli.learn.parts import OnlineAgent, StartPoseSampler
+from imitcli.learn.policy import Agent, Heads, train_heads
+from imitcli.learn.rollout import Rollout, rollout
 from imitcli.perception import build_perception
-from imitcli.policy import Agent, Heads, train_heads
-from imitcli.rollout import Rollout, rollout
 from imitcli.sim import Autopilot, SimWorld, load_scene
 
 FRAMES = 15

@@ -17,11 +17,11 @@ import pytest
 from typer.testing import CliRunner
 
 from imitcli.cli import app
+from imitcli.commands.sweep import Outcome, plan, resume_args, run_sweep
 from imitcli.errors import ConfigError, UserError
-from imitcli.report import write_report
+from imitcli.report.summary import write_report
 from imitcli.resolvers import MAX_DIRNAME, job_dirname
 from imitcli.runs import DONE, FAILED, TIMING_COLUMNS, RunDir
-from imitcli.sweep import Outcome, plan, resume_args, run_sweep
 
 GRID = ["+experiment=smoke", "dagger.beta0=0.5,0.7", "seed=0,1"]
 

@@ -107,7 +107,7 @@ def run(a: DeployArgs) -> str:
 def _train(a: DeployArgs) -> str:
     if a.record is not None or a.frames:
         raise UserError("--record and --frames are for the plain loop; a training run's frames go to its dataset")
-    from imitcli import hydra_app
+    from imitcli.commands import hydra_app
 
     if a.resume is not None:
         cfg = resume_config(a.resume, train_overrides(a, hardware_only=True))

@@ -26,7 +26,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from imitcli.config import GamepadConfig
-from imitcli.mixed_policy import Action
+from imitcli.learn.mixed_policy import Action
 
 ACTIONS = ("estop", "arm", "end", "pause")
 

@@ -23,7 +23,7 @@ from imitcli.deploy import protocol as p
 from imitcli.deploy.camera import Camera
 from imitcli.deploy.link import BoardLink, LinkLost
 from imitcli.errors import UserError
-from imitcli.policy import Agent
+from imitcli.learn.policy import Agent
 
 PARTS = ("camera", "cnn", "heads", "serial")
 

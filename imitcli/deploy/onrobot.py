@@ -1,6 +1,6 @@
 """`imitcli deploy --train`: Algorithm 1 on the robot, a person on a gamepad as the expert.
 
-The same :func:`imitcli.dagger.dagger` as a simulated run drives a :class:`LoopWorld` (camera
+The same :func:`imitcli.learn.dagger.dagger` as a simulated run drives a :class:`LoopWorld` (camera
 and board, or the simulator for the sim-in-the-loop rehearsal) with the :class:`GamepadExpert`.
 Each frame executes the mix of the person's (filtered) command and the agent's; the heads
 retrain on all of D between iterations while the robot stands. There are no evaluation episodes:
@@ -27,16 +27,16 @@ from typing import Any
 import numpy as np
 import torch
 
+from imitcli.commands.train import dagger_settings, load_block, save_block
 from imitcli.config import DeployTrainApp
-from imitcli.dagger import Dataset, IterationResult, dagger
 from imitcli.deploy.gamepad import Gamepad, GamepadExpert
 from imitcli.deploy.robot_world import CameraSource, LoopWorld, Operator, StandStill
 from imitcli.errors import UserError
-from imitcli.learner import OnlineAgent, StartPoseSampler
-from imitcli.policy import Agent, Heads
-from imitcli.rollout import Rollout, World
+from imitcli.learn.dagger import Dataset, IterationResult, dagger
+from imitcli.learn.parts import OnlineAgent, StartPoseSampler
+from imitcli.learn.policy import Agent, Heads
+from imitcli.learn.rollout import Rollout, World
 from imitcli.runs import METRIC_COLUMNS, RUNNING, RunDir, supervise
-from imitcli.training import dagger_settings, load_block, save_block
 
 EXTRA_COLUMNS = ("aef_against", "iteration_frames", "ended_early", "estops", "label_lag_s")
 COLUMNS = (*METRIC_COLUMNS, *EXTRA_COLUMNS)

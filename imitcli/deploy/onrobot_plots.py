@@ -16,8 +16,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from imitcli.plots import _save, plot_head_images  # noqa: E402
-from imitcli.policy import Agent, head_weight_image  # noqa: E402
+from imitcli.learn.policy import Agent, head_weight_image  # noqa: E402
+from imitcli.report.run_plots import _save, plot_head_images  # noqa: E402
 from imitcli.runs import RunDir  # noqa: E402
 
 
@@ -67,8 +67,8 @@ def plot_run(run: RunDir, rows: Sequence[dict[str, Any]], sim: Any | None) -> No
         plots / "head_weights.png",
     )
     if sim is not None:
+        from imitcli.commands.train import load_block
         from imitcli.sim.topdown import plot_trajectories
-        from imitcli.training import load_block
 
         chosen = sorted({1, max(1, last // 2), last})
         lines = [(f"iteration {i}", load_block(run.dataset_path(i)).poses[:, :2]) for i in chosen]

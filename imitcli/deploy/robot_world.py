@@ -1,7 +1,7 @@
 """The World of on-robot training: frames from a camera (or the simulator), commands to the board.
 
 :class:`LoopWorld` satisfies the same ``World`` protocol as ``SimWorld`` (``reset``, ``step``,
-``pose``, ``errors``, ``scene_targets``), so :func:`imitcli.dagger.dagger` drives it unchanged.
+``pose``, ``errors``, ``scene_targets``), so :func:`imitcli.learn.dagger.dagger` drives it unchanged.
 Each ``step`` polls the :class:`Operator` (the gamepad's buttons act before anything is sent),
 holds while paused or e-stopped, sends DRIVE with the executed command, advances the frame
 source, paces to the loop rate, and logs the frame: time, command sent, DRIVE seq and the board's
@@ -28,7 +28,7 @@ from imitcli.deploy.camera import Camera
 from imitcli.deploy.gamepad import Gamepad, Sticks
 from imitcli.deploy.link import BoardLink, LinkLost
 from imitcli.errors import UserError
-from imitcli.rollout import World
+from imitcli.learn.rollout import World
 from imitcli.sim import FrameErrors, Pose
 
 Log = Callable[[str], None]

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 from typing import Any
 
+from imitcli.learn.policy import Heads
 from imitcli.perception.backbones import build_trunk, parameter_counts
 from imitcli.perception.cache import find_checkpoint
-from imitcli.policy import Heads
 
 
 def describe_model(cfg: Any) -> dict[str, Any]:

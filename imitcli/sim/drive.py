@@ -35,13 +35,13 @@ _FOURCC = {"avi": "MJPG", "mp4": "mp4v"}
 
 
 def policy_actor(path: str) -> Actor:
-    """An actor that drives a saved policy file (``imitcli.policy.Agent``)."""
-    if importlib.util.find_spec("imitcli.policy") is None:
+    """An actor that drives a saved policy file (``imitcli.learn.policy.Agent``)."""
+    if importlib.util.find_spec("imitcli.learn.policy") is None:
         raise UserError(
-            "drive.policy: driving a saved policy needs the policy module (imitcli.policy); "
+            "drive.policy: driving a saved policy needs the policy module (imitcli.learn.policy); "
             "drive the autopilot with drive.policy=null"
         )
-    from imitcli.policy import Agent
+    from imitcli.learn.policy import Agent
 
     try:
         agent = Agent.load(path)

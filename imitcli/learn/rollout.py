@@ -14,7 +14,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from imitcli.mixed_policy import Action, Mixer
+from imitcli.learn.mixed_policy import Action, Mixer
 from imitcli.sim import FrameErrors, Pose
 
 

@@ -16,7 +16,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 from matplotlib.ticker import MaxNLocator  # noqa: E402
 
-from imitcli.report import Run, curve  # noqa: E402
+from imitcli.report.summary import Run, curve  # noqa: E402
 from imitcli.runs import atomic_path  # noqa: E402
 
 YLABEL = {

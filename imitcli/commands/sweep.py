@@ -164,7 +164,7 @@ def plan(args: list[str]) -> SweepPlan:
     """
     from hydra.core.hydra_config import HydraConfig
 
-    from imitcli.hydra_app import split_flags
+    from imitcli.commands.hydra_app import split_flags
 
     flags, overrides = split_flags(args)
     if flags:
@@ -197,7 +197,7 @@ def outcome(job: Job) -> Outcome:
 
 def launch(sweep: SweepPlan) -> list[Outcome]:
     """Run the planned sweep through the training app's Hydra multirun and read every job's outcome."""
-    from imitcli import hydra_app
+    from imitcli.commands import hydra_app
 
     try:
         hydra_app.run_app(COMMAND, list(sweep.args), multirun=True)

@@ -8,7 +8,7 @@ scale, 1]. Retraining both heads is then one (D+1) x (D+1) solve, whatever |D| i
 
 with the targets in pre-activation space, y = (atanh(steer), logit(throttle)), the labels clipped
 to (-1 + e, 1 - e) and (e, 1 - e) so both are finite. This is ridge regression on the heads'
-pre-activations, an approximation of the soft-label cross-entropy that :func:`imitcli.policy.
+pre-activations, an approximation of the soft-label cross-entropy that :func:`imitcli.learn.policy.
 train_heads` minimises by L-BFGS; it costs O(f D^2 + D^3) per iteration instead of O(|D| D) per
 L-BFGS step times ~100 steps.
 
@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
-from imitcli.policy import Heads, HeadTrainStats
+from imitcli.learn.policy import Heads, HeadTrainStats
 
 CHUNK = 256
 MAE_ROWS = 1024

@@ -353,7 +353,7 @@ def write_report(paths: Sequence[Path], out: Path | None = None) -> Report:
     Raises:
         UserError: a path is not a run or sweep directory, or no run has finished.
     """
-    from imitcli.report_plots import plot_metric
+    from imitcli.report.figures import plot_metric
 
     missing = [p for p in paths if not p.exists()]
     if missing:

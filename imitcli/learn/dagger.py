@@ -27,9 +27,9 @@ from typing import Protocol
 
 import numpy as np
 
-from imitcli.mixed_policy import Envelope, Mixer, beta_schedule
-from imitcli.parallel import EpisodeSpec, WorldPool
-from imitcli.rollout import ExpertLike, Learner, Rollout, World, rollout
+from imitcli.learn.mixed_policy import Envelope, Mixer, beta_schedule
+from imitcli.learn.parallel import EpisodeSpec, WorldPool
+from imitcli.learn.rollout import ExpertLike, Learner, Rollout, World, rollout
 from imitcli.sim import Pose, SimWorld
 
 # Stream names of the per-iteration generators: distinct streams for distinct uses.
@@ -167,7 +167,7 @@ def evaluate(
 ) -> Evaluation:
     """Drive one episode per start pose with the pure agent (beta = 0), or the expert if no agent.
 
-    With ``pool`` (:mod:`imitcli.parallel`) the episodes run in lock-step in world processes:
+    With ``pool`` (:mod:`imitcli.learn.parallel`) the episodes run in lock-step in world processes:
     the same episodes, faster.
     """
     return Evaluation(drive(world, expert, learner, evaluation_episodes(learner, starts, settings), pool))

@@ -8,8 +8,8 @@ episodes have the expert label their state, mix, step and render. pybullet holds
 renders, so threads cannot overlap it with the CNN (measured: no gain); processes can.
 
 Each world process owns a :class:`~imitcli.sim.SimWorld` of the same scene, camera, condition and
-seed, and the expert, and runs :class:`~imitcli.rollout.Episode` (the code of
-:func:`~imitcli.rollout.rollout`) on the actions this process sends, so frames, actions and AEF
+seed, and the expert, and runs :class:`~imitcli.learn.rollout.Episode` (the code of
+:func:`~imitcli.learn.rollout.rollout`) on the actions this process sends, so frames, actions and AEF
 equal the sequential rollouts bit for bit (``tests/test_speed_equivalence.py``).
 """
 
@@ -29,8 +29,8 @@ from typing import Any
 
 import numpy as np
 
-from imitcli.mixed_policy import Mixer
-from imitcli.rollout import Episode, ExpertLike, Learner, Rollout
+from imitcli.learn.mixed_policy import Mixer
+from imitcli.learn.rollout import Episode, ExpertLike, Learner, Rollout
 from imitcli.sim import Pose, SimWorld
 
 START_TIMEOUT_S = 60.0

@@ -1,6 +1,6 @@
 """`imitcli train`: one DAgger run in its run directory, with progress, plots and resume.
 
-The algorithm itself is in :mod:`imitcli.dagger`; this module builds its parts from the config,
+The algorithm itself is in :mod:`imitcli.learn.dagger`; this module builds its parts from the config,
 saves every iteration atomically (dataset block, policy, metrics row, then status as the commit
 point), and picks up after the last completed iteration when the run directory already holds one.
 """
@@ -16,7 +16,8 @@ from typing import Any
 import numpy as np
 from omegaconf import OmegaConf
 
-from imitcli.dagger import (
+from imitcli.errors import UserError
+from imitcli.learn.dagger import (
     DaggerSettings,
     Dataset,
     Evaluation,
@@ -25,10 +26,9 @@ from imitcli.dagger import (
     evaluate,
     evaluation_poses,
 )
-from imitcli.errors import UserError
-from imitcli.mixed_policy import Envelope
-from imitcli.parallel import WorldPool
-from imitcli.rollout import Rollout
+from imitcli.learn.mixed_policy import Envelope
+from imitcli.learn.parallel import WorldPool
+from imitcli.learn.rollout import Rollout
 from imitcli.runs import RUNNING, RunDir, supervise, write_npz
 
 _BLOCK_KEYS = ("hypervectors", "expert", "agent", "executed", "errors", "poses", "expert_in_control")
@@ -112,7 +112,7 @@ class Progress:
 
 def train_run(cfg: Any, out: Path) -> None:
     """Run (or resume, or skip when done) the DAgger run of ``cfg`` in ``out``."""
-    from imitcli.learner import build_parts
+    from imitcli.learn.parts import build_parts
 
     run = RunDir(out)
     supervise(run, lambda first: _train(cfg, run, build_parts(cfg, out), first), f"imitcli train resume={out}")

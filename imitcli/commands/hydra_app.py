@@ -55,7 +55,7 @@ def drive_app(cfg: DictConfig) -> None:
 @hydra.main(config_path=CONF, config_name="train", version_base="1.3")
 def train_app(cfg: DictConfig) -> None:
     """`imitcli train` and every job of `imitcli sweep`: one DAgger run."""
-    from imitcli.training import train_run
+    from imitcli.commands.train import train_run
 
     _guarded("train", train_run, cfg)
 
@@ -136,7 +136,7 @@ def train(args: list[str]) -> None:
     if not resume:
         run("train", args)
         return
-    from imitcli.training import resume_config, train_run
+    from imitcli.commands.train import resume_config, train_run
 
     run_dir = Path(resume[0])
     cfg = validate(resume_config(run_dir), SCHEMAS["train"])

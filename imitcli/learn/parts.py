@@ -1,6 +1,6 @@
 """The parts of a simulated DAgger run, built from its config: world, expert, agent, plots.
 
-:class:`OnlineAgent` adapts the :class:`imitcli.policy.Agent` (frozen perception + heads) to what
+:class:`OnlineAgent` adapts the :class:`imitcli.learn.policy.Agent` (frozen perception + heads) to what
 Algorithm 1 needs: a hypervector per frame, an action per hypervector, and retraining of the
 heads on D. The CNN runs once per visited frame; retraining never re-runs it.
 """
@@ -16,12 +16,12 @@ from typing import Any
 import numpy as np
 import torch
 
-from imitcli.mixed_policy import Action
-from imitcli.parallel import free_cores
+from imitcli.learn.mixed_policy import Action
+from imitcli.learn.parallel import free_cores
+from imitcli.learn.policy import Agent, Heads, head_weight_image, train_heads
+from imitcli.learn.ridge_heads import RidgeHeads, is_linear
 from imitcli.perception import parameter_counts
-from imitcli.plots import plot_aef, plot_head_images
-from imitcli.policy import Agent, Heads, head_weight_image, train_heads
-from imitcli.ridge_heads import RidgeHeads, is_linear
+from imitcli.report.run_plots import plot_aef, plot_head_images
 from imitcli.sim import Autopilot, Pose, SimWorld, load_scene
 from imitcli.sim.topdown import plot_trajectories
 
@@ -86,7 +86,7 @@ class Parts:
 
     def plot(self, run: Any, rows: list[dict[str, Any]], expert_eval: Any, starts: list[Any], settings: Any) -> None:
         """aef.png, trajectories.png and head_weights.png of the run."""
-        from imitcli.dagger import evaluate
+        from imitcli.learn.dagger import evaluate
 
         plots = run.plots_dir()
         if rows:

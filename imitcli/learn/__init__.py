@@ -1,0 +1,1 @@
+"""The imitation loop: Algorithm 1 (dagger), rollouts, world processes, mixing, heads and the agent."""

@@ -1,0 +1,1 @@
+"""Comparison reports across runs and the plots of one run."""
