@@ -41,6 +41,7 @@ onrobot:
   start_policy: null
   start_paused: false
   gamepad_wait_s: 30.0
+  adapt_frames: 0      # --adapt-frames N: AdaBN on N camera frames before DAgger
 
 hydra:
   run:

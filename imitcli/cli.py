@@ -22,7 +22,7 @@ OVERRIDES = typer.Argument(None, help="Hydra overrides, e.g. scene=lane_keep cam
 
 @app.callback()
 def _root() -> None:
-    """imitcli: train, sweep, report, drive, pretrain, describe, deploy, bench."""
+    """imitcli: train, sweep, report, drive, pretrain, describe, adapt, deploy, bench."""
 
 
 def _guard(call: Callable[[], Any]) -> Any:
@@ -64,6 +64,19 @@ def describe(overrides: list[str] = OVERRIDES) -> None:
     from imitcli.commands import hydra_app
 
     print(_guard(lambda: hydra_app.describe(overrides or [])))
+
+
+@app.command(context_settings=HYDRA)
+def adapt(
+    source_model: str = typer.Argument(..., help="a policy (runs/<run>/policies/pi_N.pt) or a perception checkpoint"),
+    overrides: list[str] = typer.Argument(
+        None, help="one frame source: adapt.video=FILE, adapt.folder=DIR or adapt.scene=S adapt.condition=C"
+    ),
+) -> None:
+    """AdaBN: re-estimate the perception's BatchNorm statistics on unlabelled frames of a new look."""
+    from imitcli.commands import hydra_app
+
+    _guard(lambda: hydra_app.adapt(source_model, overrides or []))
 
 
 @app.command(context_settings=HYDRA)
@@ -134,13 +147,16 @@ def deploy(
     sim: bool = typer.Option(False, "--sim", help="with --train: the simulator instead of the robot (rehearsal)"),
     scripted: bool = typer.Option(False, "--scripted", help="with --sim: a scripted person drives the virtual gamepad"),
     resume: Path = typer.Option(None, "--resume", help="with --train: continue this run directory"),
+    adapt_frames: int = typer.Option(
+        0, "--adapt-frames", help="with --train: first adapt the perception (AdaBN) on N frames of the camera"
+    ),
 ) -> None:
     """Drive the robot: camera -> policy -> DRIVE over serial; ESTOP at the end. --train: DAgger on the robot."""
     from imitcli.deploy.command import DeployArgs, run
 
     args = DeployArgs(
         policy, camera, port, rate, max_throttle, dry_run, record, frames, arm, boot_wait,
-        train, reference_policy, sim, scripted, resume, list(overrides or []),
+        train, reference_policy, sim, scripted, resume, list(overrides or []), adapt_frames,
     )  # fmt: skip
     line = _guard(lambda: run(args))
     if line:

@@ -281,6 +281,59 @@ class DescribeApp:
     expert: ExpertConfig = spec(factory=ExpertConfig)
 
 
+@dataclass
+class AdaptConfig:
+    """`imitcli adapt`: AdaBN, the perception's BatchNorm statistics re-estimated on unlabelled frames."""
+
+    video: str | None = spec(None, doc="a video file (read with OpenCV) whose frames show the new look")
+    folder: str | None = spec(
+        None, doc="a folder of frames: frames.npz of `imitcli deploy --record DIR`, or .png/.jpg files"
+    )
+    scene: str | None = spec(None, doc="render the frames in the simulator: a shipped scene name or a scene file")
+    condition: str | None = spec(None, doc="with adapt.scene: the scene's condition the frames are rendered under")
+    frames: int = spec(500, low=1, doc="at most this many frames are used (the first ones of a video or folder)")
+    batch_size: int = spec(
+        64, low=2, doc="frames per batch of the statistics (near-equal batches; their average is kept)"
+    )
+    out: str | None = spec(None, doc="the adapted file; null: <source stem>_adapted.pt next to the source")
+
+    def sources(self) -> list[str]:
+        """The frame sources that were given, as ``adapt.<key>=<value>``."""
+        given = (("video", self.video), ("folder", self.folder), ("scene", self.scene))
+        return [f"adapt.{key}={value}" for key, value in given if value]
+
+    def check(self, prefix: str) -> None:
+        """Exactly one frame source; a condition goes with a scene and a scene needs one."""
+        sources = self.sources()
+        if not sources:
+            raise ConfigError(
+                f"config error: {prefix.rstrip('.')}: no frame source; give one of {prefix}video=FILE, "
+                f"{prefix}folder=DIR or {prefix}scene=NAME {prefix}condition=NAME"
+            )
+        if len(sources) > 1:
+            raise ConfigError(
+                f"config error: {prefix.rstrip('.')}: {' and '.join(sources)} are {len(sources)} frame sources; "
+                "give one"
+            )
+        if self.condition and not self.scene:
+            raise ConfigError(f"config error: {prefix}condition belongs to {prefix}scene=NAME; add it or drop it")
+        if self.scene and not self.condition:
+            raise ConfigError(
+                f"config error: {prefix}scene={self.scene} needs {prefix}condition=NAME, the look to adapt to"
+            )
+
+
+@dataclass
+class AdaptApp:
+    """Top-level config of `imitcli adapt SOURCE_MODEL`."""
+
+    seed: int = spec(0, low=0, doc="seed of the simulator's poses (adapt.scene)")
+    threads: int = spec(0, low=0, doc="torch threads; 0 = torch's default")
+    camera: CameraConfig = spec(factory=CameraConfig)
+    expert: ExpertConfig = spec(factory=ExpertConfig)
+    adapt: AdaptConfig = spec(factory=AdaptConfig)
+
+
 # ------------------------------------------------------------- end of perception and learning module
 
 
@@ -378,6 +431,9 @@ class OnRobotConfig:
     start_policy: str | None = spec(None, doc="a saved policy whose heads are pi_1 (null: untrained heads)")
     start_paused: bool = spec(False, doc="each iteration waits for the pause button before it drives")
     gamepad_wait_s: float = spec(30.0, low=0.0, doc="how long to wait for a gamepad to be plugged in")
+    adapt_frames: int = spec(
+        0, low=0, doc="before DAgger, re-estimate the perception's BatchNorm statistics on this many camera frames"
+    )
 
 
 @dataclass
@@ -423,6 +479,7 @@ SCHEMAS: dict[str, type] = {
     "drive": DriveApp,
     "pretrain": PretrainApp,
     "describe": DescribeApp,
+    "adapt": AdaptApp,
     "train": TrainApp,
     "deploy_train": DeployTrainApp,
 }

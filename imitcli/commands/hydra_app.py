@@ -84,6 +84,14 @@ def describe(args: list[str]) -> str:
     return run_describe(compose("describe", overrides))
 
 
+def adapt(source_model: str, args: list[str]) -> None:
+    """`imitcli adapt SOURCE_MODEL`: compose and validate (no Hydra app, no run directory), then AdaBN."""
+    from imitcli.commands.adapt import run_adapt
+
+    _, overrides = split_flags(args)
+    run_adapt(source_model, compose("adapt", overrides))
+
+
 APPS: dict[str, Callable[[], Any]] = {
     "drive": drive_app,
     "train": train_app,

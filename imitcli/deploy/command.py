@@ -39,6 +39,7 @@ class DeployArgs:
     scripted: bool = False
     resume: Path | None = None
     overrides: list[str] = field(default_factory=list)
+    adapt_frames: int = 0
 
 
 def _quote(value: str) -> str:
@@ -73,6 +74,8 @@ def train_overrides(a: DeployArgs, hardware_only: bool = False) -> list[str]:
         out.append("onrobot.world=sim")
     if a.scripted:
         out.append("onrobot.person=scripted")
+    if a.adapt_frames:
+        out.append(f"onrobot.adapt_frames={a.adapt_frames}")
     return out
 
 
@@ -85,6 +88,11 @@ def run(a: DeployArgs) -> str:
             raise UserError(f"{flag} belongs to on-robot training; add --train")
     if a.sim or a.scripted or a.overrides:
         raise UserError("--sim, --scripted and config overrides belong to on-robot training; add --train")
+    if a.adapt_frames:
+        raise UserError(
+            "--adapt-frames belongs to on-robot training (add --train); "
+            "adapt a policy for the plain loop with `imitcli adapt POLICY adapt.video=FILE`"
+        )
     if a.policy is None:
         raise UserError("deploy needs --policy FILE (a saved policy, e.g. runs/<run>/policies/pi_15.pt)")
     from imitcli.deploy.loop import DeployOptions, run_deploy

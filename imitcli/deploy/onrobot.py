@@ -40,6 +40,8 @@ from imitcli.runs import METRIC_COLUMNS, RUNNING, RunDir, supervise
 
 EXTRA_COLUMNS = ("aef_against", "iteration_frames", "ended_early", "estops", "label_lag_s")
 COLUMNS = (*METRIC_COLUMNS, *EXTRA_COLUMNS)
+ADAPTED_PERCEPTION = "perception_adapted.pt"  # --adapt-frames: the run's AdaBN perception (and its .json)
+ADAPT_SEED = 0xADA  # the poses of the simulated camera's adaptation frames: (seed, ADAPT_SEED)
 Log = Callable[[str], None]
 
 
@@ -175,20 +177,71 @@ def _open_board(cfg: DeployTrainApp, stack: ExitStack, log: Log) -> Any:
     return link
 
 
-def _build_world(
-    cfg: DeployTrainApp, stack: ExitStack, link: Any, reference_needs_frames: bool, log: Log
-) -> tuple[LoopWorld, GamepadExpert, Operator, Any]:
-    o = cfg.onrobot
-    hands = None
-    sim_dt: float | None = None
-    source: World
-    if o.world == "sim":
-        from imitcli.sim import Autopilot, SimWorld, load_scene
+def _frame_source(cfg: DeployTrainApp, stack: ExitStack) -> tuple[World, Any]:
+    """Where the frames come from, and the start poses: the simulator, or the robot's camera (none)."""
+    if cfg.onrobot.world == "sim":
+        from imitcli.sim import SimWorld, load_scene
 
         sim = SimWorld(load_scene(cfg.scene.name), cfg.camera, condition=cfg.scene.condition, seed=cfg.seed)
         stack.callback(sim.close)
-        source, sim_dt = sim, sim.dt
-        poses: Any = StartPoseSampler(sim, cfg.dagger.start_lateral_m, math.radians(cfg.dagger.start_heading_deg))
+        return sim, StartPoseSampler(sim, cfg.dagger.start_lateral_m, math.radians(cfg.dagger.start_heading_deg))
+    from imitcli.deploy.camera import Camera
+
+    camera = Camera.open(cfg.onrobot.camera, (cfg.camera.height, cfg.camera.width))
+    stack.callback(camera.close)
+    return CameraSource(camera), StandStill()
+
+
+def _adapt_perception(cfg: DeployTrainApp, run: RunDir, model: Agent, source: World, log: Log) -> Agent:
+    """``onrobot.adapt_frames`` (``--adapt-frames N``): AdaBN on N frames of the run's own camera first.
+
+    The perception's BatchNorm statistics are re-estimated on frames read from the robot's camera
+    (the simulated camera, driven along the track by the autopilot, with ``--sim``), with the same
+    :func:`~imitcli.perception.adapt.adapt_perception` as `imitcli adapt`. It runs after the start
+    policy's heads were loaded (they are checked against the perception they were trained on).
+    The adapted perception is kept in the run directory, and a resumed run uses it again: its D
+    was made with it.
+    """
+    n = cfg.onrobot.adapt_frames
+    if not n:
+        return model
+    from imitcli.perception.adapt import FrameSource, adapt_from, adapted_agent, drive_frames, reader_source
+    from imitcli.perception.checkpoint import load_perception, save_perception
+
+    path = run.root / ADAPTED_PERCEPTION
+    if path.is_file():
+        expected = {k: v for k, v in model.perception.manifest().items() if k != "perception_key"}
+        perception = load_perception(path, expected)
+        log(f"perception: this run's adapted perception {path} (AdaBN, key {perception.key[:16]})")
+        return adapted_agent(model, perception)
+    if cfg.onrobot.world == "sim":
+        from imitcli.sim import Autopilot
+
+        poses = np.random.default_rng([cfg.seed, ADAPT_SEED])
+        frames = drive_frames(source, Autopilot(cfg.expert), poses)
+        name = f"the simulated camera (scene {cfg.scene.name}, condition {cfg.scene.condition})"
+        camera = FrameSource(name, frames, f"{name} gave no frame")
+    else:
+        assert isinstance(source, CameraSource)
+        camera = reader_source(source.camera.read, f"camera {cfg.onrobot.camera}")
+    adaptation = adapt_from(model.perception, camera, n, log=log)
+    log(adaptation.summary())
+    save_perception(model.perception, path)
+    log(f"adapted perception: {path} (key {model.perception.key[:16]}; per-layer figures in {path.stem}.json)")
+    return adapted_agent(model, model.perception)
+
+
+def _build_world(
+    cfg: DeployTrainApp, stack: ExitStack, source: World, link: Any, reference_needs_frames: bool, log: Log
+) -> tuple[LoopWorld, GamepadExpert, Operator]:
+    o = cfg.onrobot
+    hands = None
+    sim_dt: float | None = None
+    if o.world == "sim":
+        from imitcli.sim import Autopilot, SimWorld
+
+        assert isinstance(source, SimWorld)
+        sim_dt = source.dt
         if o.person == "scripted":
             from imitcli.deploy.person import ScriptedPerson
             from imitcli.deploy.virtual_pad import VirtualGamepad
@@ -199,13 +252,7 @@ def _build_world(
                 buttons=max(m.estop_button, m.arm_button, m.end_button, m.pause_button) + 1,
             ).attach()
             stack.callback(virtual.detach)
-            hands = ScriptedPerson(virtual, m, sim, Autopilot(cfg.expert), cfg.person)
-    else:
-        from imitcli.deploy.camera import Camera
-
-        camera = Camera.open(o.camera, (cfg.camera.height, cfg.camera.width))
-        stack.callback(camera.close)
-        source, poses = CameraSource(camera), StandStill()
+            hands = ScriptedPerson(virtual, m, source, Autopilot(cfg.expert), cfg.person)
     pad = Gamepad(cfg.gamepad)
     if not pad.connected:
         log(f"waiting up to {o.gamepad_wait_s:.0f} s for a gamepad ({cfg.gamepad.name} mapping) ...")
@@ -217,17 +264,19 @@ def _build_world(
     log(f"gamepad: {pad.name} ({cfg.gamepad.name} mapping)")
     operator = Operator(pad, link, hands, log)
     world = LoopWorld(source, operator, link, o.rate, o.max_throttle, sim_dt, o.start_paused, reference_needs_frames)
-    return world, GamepadExpert(operator, o.cutoff_hz), operator, poses
+    return world, GamepadExpert(operator, o.cutoff_hz), operator
 
 
 def _train(cfg: DeployTrainApp, run: RunDir, first: int, stack: ExitStack, log: Log) -> None:
     settings = dataclasses.replace(dagger_settings(cfg), eval_episodes=0)
     model = _build_agent(cfg, log)
+    source, poses = _frame_source(cfg, stack)
+    model = _adapt_perception(cfg, run, model, source, log)
     reference = Reference(Path(cfg.onrobot.reference_policy), model) if cfg.onrobot.reference_policy else None
     against = "reference_policy" if reference is not None else "filtered_labels"
     link = _open_board(cfg, stack, log)
-    world, expert, operator, poses = _build_world(
-        cfg, stack, link, reference is not None and not reference.shares_perception, log
+    world, expert, operator = _build_world(
+        cfg, stack, source, link, reference is not None and not reference.shares_perception, log
     )
     agent = RetrainingAgent(model, log, cfg.head.max_iter)
     D = Dataset([load_block(run.dataset_path(i)) for i in range(1, first)])
