@@ -215,7 +215,8 @@ def expert_frames(camera: int, n: int, scene: str = "overtake", seed: int = 0) -
             frame = world.reset(pose=world.random_pose(rng))
             for _ in range(min(25, n - len(out))):
                 out.append(frame)
-                frame = world.step(*expert.act(world))
+                stepped = world.step(*expert.act(world))
+                frame = stepped if stepped is not None else world.render()
     return np.stack(out)
 
 

@@ -33,7 +33,8 @@ def labelled_frames(sizes: Sizes) -> tuple[np.ndarray, np.ndarray]:
 
     rng = np.random.default_rng(1)
     expert = Autopilot()
-    frames, labels = [], []
+    frames: list[np.ndarray] = []
+    labels: list[tuple[float, float]] = []
     with SimWorld("overtake", CameraConfig(width=sizes.camera, height=sizes.camera), seed=1) as world:
         while len(frames) < sizes.real_rows:
             frame = world.reset(pose=world.random_pose(rng, 0.1, 0.3))
@@ -41,7 +42,8 @@ def labelled_frames(sizes: Sizes) -> tuple[np.ndarray, np.ndarray]:
                 action = expert.act(world)
                 frames.append(frame)
                 labels.append(action)
-                frame = world.step(*action)
+                stepped = world.step(*action)
+                frame = stepped if stepped is not None else world.render()
     return np.stack(frames[: sizes.real_rows]), np.asarray(labels[: sizes.real_rows], dtype=np.float32)
 
 

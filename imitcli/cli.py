@@ -22,7 +22,7 @@ OVERRIDES = typer.Argument(None, help="Hydra overrides, e.g. scene=lane_keep cam
 
 @app.callback()
 def _root() -> None:
-    """imitcli: train, sweep, report, drive, pretrain, describe, adapt, deploy, bench."""
+    """imitcli: train, sweep, report, evaluate, drive, pretrain, describe, adapt, deploy, bench."""
 
 
 def _guard(call: Callable[[], Any]) -> Any:
@@ -56,6 +56,18 @@ def pretrain(overrides: list[str] = OVERRIDES) -> None:
     from imitcli.commands import hydra_app
 
     _guard(lambda: hydra_app.run("pretrain", overrides or []))
+
+
+@app.command(context_settings=HYDRA)
+def evaluate(
+    target: Path = typer.Argument(..., help="a policy file (pi_N.pt), a run directory or a sweep folder"),
+    overrides: list[str] = OVERRIDES,
+    every: bool = typer.Option(False, "--all", help="with a run directory: every pi_i, not only the last"),
+) -> None:
+    """The robustness matrix: AEF, progress and the expert's floor for every scene x condition."""
+    from imitcli.commands import hydra_app
+
+    print(_guard(lambda: hydra_app.evaluate(target, overrides or [], every)))
 
 
 @app.command(context_settings=HYDRA)

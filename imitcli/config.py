@@ -142,6 +142,10 @@ class DaggerConfig:
     )
     start_lateral_m: float = spec(0.08, low=0.0, high=1.0, doc="sigma of the start poses' lateral offset")
     start_heading_deg: float = spec(10.0, low=0.0, high=90.0, doc="sigma of the start poses' heading")
+    conditions: Any = spec(
+        "random", doc="training rollouts' looks: random (a draw per rollout, never a held-out one), a name or a list"
+    )
+    eval_conditions: Any = spec(None, doc="evaluation episodes' looks: null (scene.condition), a name or a list")
 
 
 # ---------------------------------------------------- perception and learning module (issue 3)
@@ -163,12 +167,8 @@ class BackboneConfig:
         "delta_orthogonal", choices=("delta_orthogonal", "default"), doc="the random draw of weights=random"
     )
     download: bool = spec(True, doc="with weights=imagenet, try to fetch missing torchvision files")
-    input_size: int = spec(
-        96, low=32, high=512, doc="side of the square network input; frames are resized to it"
-    )
-    mean: list[float] = spec(
-        factory=lambda: list(MOBILENET_MEAN_STD), doc="per-channel mean of [0, 1] pixels"
-    )
+    input_size: int = spec(96, low=32, high=512, doc="side of the square network input; frames are resized to it")
+    mean: list[float] = spec(factory=lambda: list(MOBILENET_MEAN_STD), doc="per-channel mean of [0, 1] pixels")
     std: list[float] = spec(factory=lambda: list(MOBILENET_MEAN_STD), doc="per-channel std of [0, 1] pixels")
     normalisation: str = spec(
         "fixed",
@@ -221,15 +221,9 @@ class HeadConfig:
 class PerceptionConfig:
     """Transfer learning of the perception module (`imitcli pretrain`) and its checkpoint cache."""
 
-    checkpoint: str | None = spec(
-        None, doc="a perception checkpoint to use as is; null = cache lookup/pretrain"
-    )
-    scenes: list[str] = spec(
-        factory=lambda: ["lane_keep", "obstacle", "brake_wall", "overtake"], doc="scenes drawn"
-    )
-    conditions: list[str] | None = spec(
-        None, doc="conditions to draw; null = every condition of the first scene"
-    )
+    checkpoint: str | None = spec(None, doc="a perception checkpoint to use as is; null = cache lookup/pretrain")
+    scenes: list[str] = spec(factory=lambda: ["lane_keep", "obstacle", "brake_wall", "overtake"], doc="scenes drawn")
+    conditions: list[str] | None = spec(None, doc="conditions to draw; null = every condition of the first scene")
     holdout_conditions: int = spec(2, low=0, doc="conditions left out of training, for the R^2 report")
     images_per_condition: int = spec(500, low=1, doc="scene images per condition (the paper: 500 x 10)")
     trainable_layers: int = spec(6, low=0, doc="last layers (units) trained; every other layer stays frozen")
@@ -240,18 +234,25 @@ class PerceptionConfig:
     lr: float = spec(1e-3, low=0.0, open_low=True, doc="Adam learning rate of the trained layers")
     weight_decay: float = spec(1e-4, low=0.0, doc="AdamW weight decay of the trained layers")
     batch_size: int = spec(64, low=1, doc="batch size of feature extraction and training")
-    bn_reestimate: str = spec(
-        "auto", choices=("auto", "always", "never"), doc="auto: only with random weights"
-    )
+    bn_reestimate: str = spec("auto", choices=("auto", "always", "never"), doc="auto: only with random weights")
     bn_images: int = spec(1000, low=1, doc="scene images used to re-estimate BatchNorm statistics")
+    random_looks: float = spec(
+        0.75, low=0.0, high=1.0, doc="fraction of training drives rendered in a random look (imitcli.sim.looks)"
+    )
+    sensor_jitter: bool = spec(True, doc="a random camera response on every training image (perception.augment)")
+    random_scenes: int = spec(
+        16, low=0, high=256, doc="random track layouts drawn beside perception.scenes (imitcli.sim.procedural)"
+    )
+    holdout_scenes: list[str] = spec(
+        factory=lambda: ["chicane"], doc="scenes never rendered in training: the R^2 report's unseen layouts"
+    )
+    holdout_scene_images: int = spec(500, low=1, doc="images of the held-out scenes for the R^2 report")
     lateral_sigma: float = spec(0.08, low=0.0, doc="std of the lateral pose perturbation, metres")
     heading_sigma: float = spec(0.35, low=0.0, doc="std of the heading perturbation, radians")
     drive_steps: int = spec(3, low=0, doc="autopilot steps recorded after each perturbed pose")
     ridge: float | None = spec(None, low=0.0, doc="ridge penalty of the R^2 report; null: leave-one-condition-out")
     seed: int = spec(0, low=0, doc="seed of weight init, image sampling and training")
-    cache_dir: str = spec(
-        "runs/perception_cache", doc="where perception checkpoints are stored by content key"
-    )
+    cache_dir: str = spec("runs/perception_cache", doc="where perception checkpoints are stored by content key")
 
 
 @dataclass
@@ -356,6 +357,31 @@ class TrainApp:
     head: HeadConfig = spec(factory=HeadConfig)
     perception: PerceptionConfig = spec(factory=PerceptionConfig)
     dagger: DaggerConfig = spec(factory=DaggerConfig)
+
+
+@dataclass
+class EvaluateConfig:
+    """`imitcli evaluate`: the robustness matrix (policies x scenes x conditions)."""
+
+    scenes: list[str] = spec(factory=lambda: ["overtake"], doc="scene names or files to evaluate in")
+    conditions: Any = spec("all", doc="all (every condition of each scene), a name, or a list of names")
+    episodes: int = spec(6, low=1, high=64, doc="episodes per cell, one world process each")
+    frames: int = spec(300, low=1, doc="frames of each episode")
+    seed: int = spec(0, low=0, doc="seed of the fixed start poses (the same for every policy and condition)")
+    start_lateral_m: float = spec(0.08, low=0.0, high=1.0, doc="sigma of the start poses' lateral offset")
+    start_heading_deg: float = spec(10.0, low=0.0, high=90.0, doc="sigma of the start poses' heading")
+    world_processes: bool = spec(True, doc="drive a cell's episodes in lock-step, one world process each")
+    out: str | None = spec(None, doc="output folder; null: <run>/evaluation, <sweep>/evaluation or <policy>_evaluation")
+
+
+@dataclass
+class EvaluateApp:
+    """Top-level config of `imitcli evaluate`."""
+
+    threads: int = spec(0, low=0, doc="torch threads; 0 = the cores the world processes leave (at least 1)")
+    camera: CameraConfig = spec(factory=CameraConfig)
+    expert: ExpertConfig = spec(factory=ExpertConfig)
+    evaluate: EvaluateConfig = spec(factory=EvaluateConfig)
 
 
 # ------------------------------------------------------ on-robot training (issue 7): gamepad expert
@@ -482,6 +508,7 @@ SCHEMAS: dict[str, type] = {
     "adapt": AdaptApp,
     "train": TrainApp,
     "deploy_train": DeployTrainApp,
+    "evaluate": EvaluateApp,
 }
 
 

@@ -5,6 +5,11 @@ conditions: null
 holdout_conditions: 2
 images_per_condition: 500
 trainable_layers: 6
+random_looks: 0.75
+sensor_jitter: true
+random_scenes: 16
+holdout_scenes: [chicane]
+holdout_scene_images: 500
 dropout: 0.5
 epochs: 6
 lr: 0.001

@@ -92,6 +92,14 @@ def adapt(source_model: str, args: list[str]) -> None:
     run_adapt(source_model, compose("adapt", overrides))
 
 
+def evaluate(target: Path, args: list[str], every: bool) -> str:
+    """`imitcli evaluate`: compose and validate (no Hydra run directory), then the matrix."""
+    from imitcli.commands.evaluate import run_evaluate
+
+    _, overrides = split_flags(args)
+    return run_evaluate(compose("evaluate", overrides), target, every)
+
+
 APPS: dict[str, Callable[[], Any]] = {
     "drive": drive_app,
     "train": train_app,

@@ -49,7 +49,18 @@ def dagger_settings(cfg: Any) -> DaggerSettings:
         eval_frames=d.eval_frames,
         constant_throttle=d.constant_throttle if d.throttle == "constant" else None,
         keep_frames=d.keep_frames,
+        **_conditions(cfg),
     )
+
+
+def _conditions(cfg: Any) -> dict[str, Any]:
+    """``conditions`` and ``eval_conditions`` of a simulated run (none for the robot, which has one look)."""
+    if getattr(cfg, "scene", None) is None or getattr(cfg, "perception", None) is None:
+        return {}
+    from imitcli.learn.parts import run_conditions
+
+    conditions, eval_conditions = run_conditions(cfg)
+    return {"conditions": conditions, "eval_conditions": eval_conditions}
 
 
 def save_block(path: Path, D_i: Rollout) -> None:
@@ -84,6 +95,9 @@ def metrics_row(result: IterationResult, expert: Evaluation) -> dict[str, Any]:
         "aef_offroad": x3,
         "aef_steer": ev.aef_steer(),
         "expert_aef": expert.aef(),
+        "progress": ev.progress(),
+        "expert_progress": expert.progress(),
+        "train_condition": result.D_i.condition,
         "train_aef": result.D_i.aef(),
         "train_aef_steer": result.D_i.aef_steer(),
         "takeovers": result.D_i.takeovers,

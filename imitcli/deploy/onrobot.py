@@ -268,7 +268,7 @@ def _build_world(
 
 
 def _train(cfg: DeployTrainApp, run: RunDir, first: int, stack: ExitStack, log: Log) -> None:
-    settings = dataclasses.replace(dagger_settings(cfg), eval_episodes=0)
+    settings = dataclasses.replace(dagger_settings(cfg), eval_episodes=0, conditions=None, eval_conditions=None)
     model = _build_agent(cfg, log)
     source, poses = _frame_source(cfg, stack)
     model = _adapt_perception(cfg, run, model, source, log)

@@ -33,7 +33,7 @@ from imitcli.learn.rollout import ExpertLike, Learner, Rollout, World, rollout
 from imitcli.sim import Pose, SimWorld
 
 # Stream names of the per-iteration generators: distinct streams for distinct uses.
-_START, _MIX, _TRAIN, _EVAL = 1, 2, 3, 4
+_START, _MIX, _TRAIN, _EVAL, _CONDITION = 1, 2, 3, 4, 5
 
 
 def rng_for(seed: int, *stream: int) -> np.random.Generator:
@@ -67,6 +67,20 @@ class DaggerSettings:
     eval_frames: int = 200
     constant_throttle: float | None = None
     keep_frames: bool = False
+    conditions: list[str] | None = None  # the training rollouts' looks, one drawn per rollout; None: the world's
+    eval_conditions: list[str] | None = None  # evaluation episode k drives in [k % len]; None: the world's
+
+    def training_condition(self, seed: int, i: int) -> str | None:
+        """The condition of iteration i's training rollout: drawn from ``conditions`` on its own stream."""
+        if not self.conditions:
+            return None
+        if len(self.conditions) == 1:
+            return self.conditions[0]
+        return str(rng_for(seed, i, _CONDITION).choice(self.conditions))
+
+    def eval_condition(self, k: int) -> str | None:
+        """The condition of evaluation episode k."""
+        return self.eval_conditions[k % len(self.eval_conditions)] if self.eval_conditions else None
 
 
 @dataclass
@@ -109,6 +123,10 @@ class Evaluation:
         """Mean Eq. 2 steering gap over the episodes."""
         return float(np.mean([e.aef_steer() for e in self.episodes])) if self.episodes else float("nan")
 
+    def progress(self) -> float:
+        """Mean metres driven along the centreline per episode (standing still scores 0, not a perfect AEF)."""
+        return float(np.mean([e.progress for e in self.episodes])) if self.episodes else float("nan")
+
 
 @dataclass
 class IterationResult:
@@ -135,8 +153,14 @@ def evaluation_episodes(
     """One episode per evaluation start pose: the pure agent (beta = 0), or the expert if no agent."""
     beta = 1.0 if learner is None else 0.0
     return [
-        EpisodeSpec(Mixer("blend", beta, rng_for(0, _EVAL)), settings.eval_frames, start, settings.constant_throttle)
-        for start in starts
+        EpisodeSpec(
+            Mixer("blend", beta, rng_for(0, _EVAL)),
+            settings.eval_frames,
+            start,
+            settings.constant_throttle,
+            condition=settings.eval_condition(k),
+        )
+        for k, start in enumerate(starts)
     ]
 
 
@@ -152,7 +176,18 @@ def drive(
     if pool is not None and end_early is None:
         return pool.run(learner, episodes)
     return [
-        rollout(world, expert, learner, e.mixer, e.frames, e.start, e.constant_throttle, e.keep_frames, end_early)
+        rollout(
+            world,
+            expert,
+            learner,
+            e.mixer,
+            e.frames,
+            e.start,
+            e.constant_throttle,
+            e.keep_frames,
+            end_early,
+            e.condition,
+        )
         for e in episodes
     ]
 
@@ -202,7 +237,8 @@ def dagger(
     def training_episode(i: int) -> EpisodeSpec:
         pi_mix = Mixer(settings.mixing, beta_of(i), rng_for(seed, i, _MIX), settings.envelope)
         start = poses.random_pose(rng_for(seed, i, _START))
-        return EpisodeSpec(pi_mix, settings.frames, start, settings.constant_throttle, settings.keep_frames)
+        condition = settings.training_condition(seed, i)
+        return EpisodeSpec(pi_mix, settings.frames, start, settings.constant_throttle, settings.keep_frames, condition)
 
     D_next: Rollout | None = None  # D_i, driven beside the evaluation of pi_(i-1)
     for i in range(first, settings.iterations + 1):

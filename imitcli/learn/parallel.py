@@ -46,6 +46,7 @@ class EpisodeSpec:
     start: Pose | None
     constant_throttle: float | None = None
     keep_frames: bool = False
+    condition: str | None = None  # the named condition to drive in; None: the world's current one
 
 
 def free_cores(processes: int) -> int:
@@ -84,7 +85,8 @@ def _serve(conn: Connection, inherited: list[Connection], world_args: tuple[Any,
             break
         try:
             if command == "begin":
-                episode = Episode(world, expert, *arg)
+                mixer, frames, start, constant_throttle, keep_frames, condition = arg
+                episode = Episode(world, expert, mixer, frames, start, constant_throttle, keep_frames, None, condition)
                 reply: Any = None if episode.done else episode.frame
             elif command == "advance":
                 assert episode is not None
@@ -119,9 +121,7 @@ class WorldPool:
         for _ in range(n):
             parent, child = ctx.Pipe()
             inherited = [*self._conns, parent] if fork else []
-            proc = ctx.Process(
-                target=_serve, args=(child, inherited, args, expert), daemon=True, name="imitcli-world"
-            )
+            proc = ctx.Process(target=_serve, args=(child, inherited, args, expert), daemon=True, name="imitcli-world")
             proc.start()
             child.close()
             self._conns.append(parent)
@@ -177,7 +177,7 @@ class WorldPool:
             raise ValueError(f"{len(episodes)} episodes need {len(episodes)} world processes, the pool has {len(self)}")
         conns = self._conns[: len(episodes)]
         for conn, ep in zip(conns, episodes, strict=True):
-            conn.send(("begin", (ep.mixer, ep.frames, ep.start, ep.constant_throttle, ep.keep_frames)))
+            conn.send(("begin", (ep.mixer, ep.frames, ep.start, ep.constant_throttle, ep.keep_frames, ep.condition)))
         hyper: list[list[np.ndarray]] = [[] for _ in episodes]
         active = list(range(len(episodes)))
         while active:

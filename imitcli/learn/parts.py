@@ -68,10 +68,18 @@ class StartPoseSampler:
     world: SimWorld
     lateral_sigma: float
     heading_sigma: float
+    ahead_m: float = 0.0  # road left ahead on an open track (see SimWorld.random_pose)
 
     def random_pose(self, rng: np.random.Generator) -> Pose:
         """A collision-free perturbed pose near the right-lane centre."""
-        return self.world.random_pose(rng, self.lateral_sigma, self.heading_sigma)
+        return self.world.random_pose(rng, self.lateral_sigma, self.heading_sigma, ahead_m=self.ahead_m)
+
+
+def expert_distance(cfg: Any, frames: int) -> float:
+    """Metres the autopilot covers in ``frames`` control steps at its cruise throttle on a clear road."""
+    from imitcli.sim.robot import TOP_SPEED
+
+    return frames / cfg.camera.rate_hz * TOP_SPEED * cfg.expert.cruise_throttle
 
 
 @dataclass
@@ -91,16 +99,24 @@ class Parts:
         plots = run.plots_dir()
         if rows:
             plot_aef(rows, plots / "aef.png", f"{self.world.scene.name}: evaluation AEF per iteration")
-        # Trajectories of a few policies from the first evaluation start pose.
+        # Every evaluation episode: the expert's, pi_1's and the last policy's, from every start pose.
         current = {k: v.clone() for k, v in self.agent.agent.heads.state_dict().items()}
-        chosen = sorted({1, max(1, len(rows) // 2), len(rows)}) if rows else []
-        lines: list[tuple[str, np.ndarray]] = [("expert", expert_eval.episodes[0].poses[:, :2])]
-        for i in chosen:
+        lines: list[tuple[str, np.ndarray]] = []
+        colours: list[str] = []
+
+        def group(label: str, colour: str, episodes: list[Any]) -> None:
+            for k, ep in enumerate(episodes):
+                lines.append((label if k == 0 else f"_{label}", ep.poses[:, :2]))
+                colours.append(colour)
+
+        group("expert", "0.35", expert_eval.episodes)
+        for i, colour in sorted({1: "C1", len(rows): "C0"}.items()) if rows else []:
             self.agent.load_heads(run.policy_path(i))
-            ep = evaluate(self.world, self.expert, self.agent, starts[:1], settings).episodes[0]
-            lines.append((f"pi_{i} (AEF {ep.aef():.3f})", ep.poses[:, :2]))
+            ev = evaluate(self.world, self.expert, self.agent, starts, settings)
+            group(f"pi_{i} (AEF {ev.aef():.3f}, {ev.progress():.1f} m)", colour, ev.episodes)
         self.agent.agent.heads.load_state_dict(current)
-        plot_trajectories(self.world.scene, lines, plots / "trajectories.png", "Evaluation trajectories")
+        title = f"Evaluation trajectories ({len(starts)} episodes each, dots: start poses)"
+        plot_trajectories(self.world.scene, lines, plots / "trajectories.png", title, colours)
         before = Agent.load(run.policy_path(0)).heads
         heads = self.agent.agent.heads
         images = [
@@ -110,6 +126,51 @@ class Parts:
             (f"throttle head, pi_{len(rows)}", head_weight_image(heads, "throttle")),
         ]
         plot_head_images(images, plots / "head_weights.png")
+
+
+def run_conditions(cfg: Any) -> tuple[list[str], list[str]]:
+    """(training rollout conditions, evaluation conditions) of a train config.
+
+    ``dagger.conditions``: ``random`` (a fresh draw per rollout from the scene's conditions less the
+    perception's held-out ones), one condition name, or a list. ``dagger.eval_conditions``: null
+    (the scene's condition, ``scene.condition``), a name, or a list that evaluation episode k takes
+    in turn. A held-out condition named for training is refused: it must stay unseen.
+    """
+    from imitcli.errors import ConfigError
+    from imitcli.perception.scenedata import resolve_conditions
+
+    scene = load_scene(cfg.scene.name)
+    heldout = set(resolve_conditions(cfg.perception)[1])
+
+    def names(key: str, value: Any) -> list[str]:
+        listed = [value] if isinstance(value, str) else list(value)
+        if not listed or not all(isinstance(v, str) for v in listed):
+            raise ConfigError(f"config error: dagger.{key}={value}: give random, a condition name or a list of names")
+        for name in listed:
+            if name not in scene.conditions:
+                raise ConfigError(
+                    f"config error: dagger.{key}: scene {scene.name} has no condition {name!r}; "
+                    f"pick from {', '.join(scene.condition_names)}"
+                )
+        return listed
+
+    spec = cfg.dagger.conditions
+    if spec == "random":
+        training = [c for c in scene.condition_names if c not in heldout]
+    else:
+        training = names("conditions", spec)
+        leaked = [c for c in training if c in heldout]
+        if leaked:
+            raise ConfigError(
+                f"config error: dagger.conditions: {leaked[0]} is held out of training "
+                "(perception.holdout_conditions); it may only be evaluated"
+            )
+    evaluation = (
+        [cfg.scene.condition]
+        if cfg.dagger.eval_conditions is None
+        else names("eval_conditions", cfg.dagger.eval_conditions)
+    )
+    return training, evaluation
 
 
 def run_threads(cfg: Any) -> int:
@@ -156,5 +217,10 @@ def build_parts(cfg: Any, out: Path) -> Parts:
         "torch_threads": torch.get_num_threads(),
         "perception_key": perception.key,
     }
-    poses = StartPoseSampler(world, cfg.dagger.start_lateral_m, math.radians(cfg.dagger.start_heading_deg))
+    poses = StartPoseSampler(
+        world,
+        cfg.dagger.start_lateral_m,
+        math.radians(cfg.dagger.start_heading_deg),
+        expert_distance(cfg, cfg.dagger.eval_frames),
+    )
     return Parts(world, Autopilot(cfg.expert), OnlineAgent(agent), poses, describe)

@@ -16,6 +16,7 @@ import numpy as np
 
 from imitcli.learn.mixed_policy import Action, Mixer
 from imitcli.sim import FrameErrors, Pose
+from imitcli.sim.track import track_progress
 
 
 class World(Protocol):
@@ -62,6 +63,8 @@ class Rollout:
     takeovers: int = 0
     frames: np.ndarray | None = None  # (f, H, W, 3) uint8 when kept
     meta: dict[str, np.ndarray] = field(default_factory=dict)  # extra per-frame columns (on-robot log)
+    progress: float = float("nan")  # metres driven along the centreline (nan without a track: a robot)
+    condition: str = ""  # the look the episode was rendered in ("" where a world has none: a robot)
 
     @property
     def n(self) -> int:
@@ -104,9 +107,12 @@ class Episode:
         constant_throttle: float | None = None,
         keep_frames: bool = False,
         end_early: Callable[[], bool] | None = None,
+        condition: str | None = None,
     ) -> None:
         self.t0 = time.perf_counter()
         self.world, self.expert, self.mixer = world, expert, mixer
+        if condition is not None:
+            world.set_condition(condition)  # type: ignore[attr-defined]
         self.frames, self.constant_throttle, self.keep_frames = frames, constant_throttle, keep_frames
         self.end_early = end_early
         self.frame = world.reset(pose=start_pose)
@@ -171,7 +177,26 @@ class Episode:
             seconds=time.perf_counter() - self.t0,
             takeovers=self.mixer.takeovers,
             frames=np.stack(self.kept) if self.kept else None,
+            progress=progress(self.world, rows[:, 9:12], frames == self.frames),
+            condition=str(getattr(self.world, "condition_name", "")),
         )
+
+
+def progress(world: World, poses: np.ndarray, complete: bool) -> float:
+    """Metres along the centreline from the first recorded pose to where the world stands now.
+
+    Summed over consecutive frames with the closed track's wrap undone, so laps add up and
+    driving backwards counts against. ``complete``: the episode ran all its frames, so the world
+    stands after its last step. nan for a world without a track (a robot).
+    """
+    track = getattr(world, "track", None)
+    if track is None or len(poses) == 0:
+        return float("nan")
+    points = [*(tuple(p[:2]) for p in poses)]
+    if complete:
+        here = world.pose
+        points.append((here.x, here.y))
+    return track_progress(track, np.asarray(points))
 
 
 def rollout(
@@ -184,6 +209,7 @@ def rollout(
     constant_throttle: float | None = None,
     keep_frames: bool = False,
     end_early: Callable[[], bool] | None = None,
+    condition: str | None = None,
 ) -> Rollout:
     """Drive ``frames`` control steps from ``start_pose`` with the mixed policy.
 
@@ -198,8 +224,9 @@ def rollout(
             held speed constant); otherwise it comes from the mix of the safety heads.
         keep_frames: keep the RGB frames in the result.
         end_early: polled before each frame after the first; True ends the episode there.
+        condition: the named condition to drive in (None: the world's current one).
     """
-    episode = Episode(world, expert, mixer, frames, start_pose, constant_throttle, keep_frames, end_early)
+    episode = Episode(world, expert, mixer, frames, start_pose, constant_throttle, keep_frames, end_early, condition)
     while not episode.done:
         if learner is not None:
             h = learner.hypervector(episode.frame)

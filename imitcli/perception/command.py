@@ -20,15 +20,18 @@ def format_r2(report: dict[str, Any]) -> str:
     """The held-out R^2 table of a pretrain report, one target a line."""
     before = report.get("r2_heldout_before", {})
     within = report.get("r2_within", {})
+    scene = report.get("r2_heldout_scene", {})
+    nan = float("nan")
     lines = [
-        f"R^2 of a ridge read-out of the hypervector on the held-out conditions "
-        f"({', '.join(report.get('heldout_conditions', []))}) before and after training, "
-        "and on unseen drives of the training conditions"
+        f"R^2 of a ridge read-out of the hypervector (fitted on the training looks) on (b) the held-out conditions "
+        f"({', '.join(report.get('heldout_conditions', []))}) before and after training, (a) unseen drives of "
+        f"the training looks, and (c) the held-out scenes ({', '.join(report.get('heldout_scenes', [])) or 'none'})"
     ]
-    lines.append(f"{'target':<20}{'before':>10}{'after':>10}{'known':>10}")
+    lines.append(f"{'target':<20}{'(b) before':>12}{'(b) after':>12}{'(a) known':>12}{'(c) new scene':>15}")
     for name, value in report.get("r2_heldout", {}).items():
         lines.append(
-            f"{name:<20}{before.get(name, float('nan')):>10.3f}{value:>10.3f}{within.get(name, float('nan')):>10.3f}"
+            f"{name:<20}{before.get(name, nan):>12.3f}{value:>12.3f}{within.get(name, nan):>12.3f}"
+            f"{scene.get(name, nan):>15.3f}"
         )
     return "\n".join(lines)
 

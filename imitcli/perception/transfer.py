@@ -11,6 +11,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -222,6 +223,35 @@ def _r2_unseen_drives(
     return [round(float(v), 4) for v in r2]
 
 
+def heldout_scene_images(cfg: PerceptionConfig, camera: CameraConfig, expert: ExpertConfig, conditions: list[str]):
+    """Images of ``cfg.holdout_scenes`` in their own colours under the training conditions (None: none held out).
+
+    No random look, no sensor jitter and no random layout: these are the unseen scenes as a user's
+    scene files would show them.
+    """
+    if not cfg.holdout_scenes:
+        return None
+    plain = dataclasses.replace(
+        cfg,
+        scenes=list(cfg.holdout_scenes),
+        random_looks=0.0,
+        sensor_jitter=False,
+        random_scenes=0,
+        holdout_conditions=0,
+    )
+    per_condition = max(1, cfg.holdout_scene_images // len(conditions))
+    return generate_scene_images(plain, camera, expert, conditions, per_condition, cfg.seed + 1)
+
+
+def _scene_r2(perception: Perception, images: SceneImages, scene_images: Any, train_mask: np.ndarray, penalty: float):
+    if scene_images is None:
+        return {}
+    H = perception.features(images.frames[train_mask])
+    Hs = perception.features(scene_images.frames)
+    r2 = heldout_r2(H, images.targets[train_mask], Hs, scene_images.targets, penalty)
+    return {name: round(float(v), 4) for name, v in zip(images.target_names, r2, strict=True)}
+
+
 def pretrain(
     backbone: BackboneConfig,
     pooling: PoolingConfig,
@@ -252,6 +282,15 @@ def pretrain(
             else f"{backbone.name} has no BatchNorm layers: nothing to re-estimate"
         )
     report = transfer_learn(perception, images, train_mask, cfg, log)
+    t1 = time.perf_counter()
+    scene_images = heldout_scene_images(cfg, camera, expert or ExpertConfig(), train_conditions)
+    report["r2_heldout_scene"] = _scene_r2(perception, images, scene_images, train_mask, report["ridge_penalty"])
+    report["heldout_scenes"] = list(cfg.holdout_scenes)
+    if scene_images is not None:
+        log(
+            f"held-out scenes {', '.join(cfg.holdout_scenes)}: {len(scene_images.frames)} images scored in "
+            f"{time.perf_counter() - t1:.1f} s"
+        )
     report.update(
         {
             "backbone": backbone.name,

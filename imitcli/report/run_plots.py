@@ -24,7 +24,8 @@ def _save(fig: Any, path: Path) -> None:
 def plot_aef(rows: Sequence[dict[str, Any]], path: Path, title: str) -> None:
     """AEF (Eq. 1) of the evaluation per iteration, its components, the expert floor and Eq. 2."""
     it = np.array([int(r["iteration"]) for r in rows])
-    col = {k: np.array([float(r[k]) for r in rows]) for k in rows[0] if k != "iteration"}
+    text = ("iteration", "train_condition")
+    col = {k: np.array([float(r[k]) for r in rows]) for k in rows[0] if k not in text}
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4))
     ax1.plot(it, col["aef"], "o-", color="C0", label="agent (evaluation)")
     ax1.plot(it, col["train_aef"], ".--", color="C1", alpha=0.7, label="pi_mix (training rollout)")

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pybullet as p
 
-from imitcli.sim.scene import SURFACES, Scene
+from imitcli.sim.scene import SURFACES, TEXTURES, Scene
 from imitcli.sim.textures import write_texture
 from imitcli.sim.track import Track
 
@@ -59,13 +59,10 @@ def build_scene(cid: int, scene: Scene, folder: Path) -> Built:
             _box(cid, built, "objects", (x, y, h), (obj.size[0] / 2, obj.size[1] / 2, obj.size[2] / 2))
         else:
             _cylinder(cid, built, (x, y), obj.size[0] / 2, obj.size[2])
-    for kind in {"plain", *scene.textures.values(), *_condition_textures(scene)}:
+    # Every kind, so that any condition or random look (imitcli.sim.looks) can use any of them.
+    for kind in TEXTURES:
         built.textures[kind] = p.loadTexture(str(write_texture(folder, kind)), physicsClientId=cid)
     return built
-
-
-def _condition_textures(scene: Scene) -> set[str]:
-    return {kind for cond in scene.conditions.values() for kind in cond.textures.values()}
 
 
 Mesh = tuple[list[list[float]], list[int], list[list[float]]]

@@ -25,6 +25,7 @@ from imitcli.sim.aef import EpisodeAEF
 from imitcli.sim.autopilot import Autopilot
 from imitcli.sim.scene_file import load_scene
 from imitcli.sim.topdown import plot_trajectories
+from imitcli.sim.track import track_progress
 from imitcli.sim.world import SimWorld
 
 Actor = Callable[[np.ndarray, SimWorld], tuple[float, float]]
@@ -127,16 +128,38 @@ def run_drive(cfg: DriveApp, out: Path, actor: Actor | None = None) -> EpisodeAE
         acc = drive_episode(
             world, Autopilot(cfg.expert), cfg.drive.frames, out, actor, cfg.drive.video_format, cfg.drive.video
         )
+        xy = np.loadtxt(out / "frames.csv", delimiter=",", skiprows=1, usecols=(2, 3), ndmin=2)
+        xy = np.vstack([[start.x, start.y], xy])
+        extra: dict[str, Any] = {"progress": track_progress(world.track, xy)}
+        if actor is not None:
+            # The expert from the same start (no frames needed): the floor and the distance to compare with.
+            world.reset(pose=start)
+            expert_aef, expert_xy = expert_episode(world, Autopilot(cfg.expert), cfg.drive.frames)
+            extra["expert_aef"] = expert_aef
+            extra["expert_progress"] = track_progress(world.track, expert_xy)
+            extra["progress_ratio"] = (
+                extra["progress"] / extra["expert_progress"] if extra["expert_progress"] > 0 else float("nan")
+            )
     finally:
         world.close()
-    xy = np.loadtxt(out / "frames.csv", delimiter=",", skiprows=1, usecols=(2, 3), ndmin=2)
-    xy = np.vstack([[start.x, start.y], xy])
     who = "autopilot" if actor is None else "policy"
     plot_trajectories(scene, [(who, xy)], out / "trajectory.png", f"{scene.name} / {cfg.scene.condition}: {who}")
-    summary = {"scene": scene.name, "condition": cfg.scene.condition, "frames": acc.frames, **acc.as_dict()}
+    summary = {"scene": scene.name, "condition": cfg.scene.condition, "frames": acc.frames, **acc.as_dict(), **extra}
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     print_summary(summary, out)
     return acc
+
+
+def expert_episode(world: SimWorld, expert: Autopilot, frames: int) -> tuple[float, np.ndarray]:
+    """The autopilot from the world's current state, without rendering: (Eq. 1 AEF, path with the start)."""
+    acc = EpisodeAEF()
+    path = [(world.pose.x, world.pose.y)]
+    for _ in range(frames):
+        steer, throttle = expert.act(world)
+        world.step(steer, throttle, render=False)
+        acc.add(world.errors(), steer, steer)
+        path.append((world.pose.x, world.pose.y))
+    return float(acc.as_dict()["aef"]), np.asarray(path)
 
 
 def print_summary(summary: dict[str, Any], out: Path) -> None:
@@ -151,4 +174,11 @@ def print_summary(summary: dict[str, Any], out: Path) -> None:
     table.add_row(*(f"{summary[k]:.4f}" for k in keys))
     console = Console(width=110)
     console.print(table)
+    if "expert_progress" in summary:
+        console.print(
+            f"progress {summary['progress']:.2f} m along the centreline, {summary['progress_ratio']:.2f}x the "
+            f"autopilot's {summary['expert_progress']:.2f} m from the same start (its AEF {summary['expert_aef']:.4f})"
+        )
+    elif "progress" in summary:
+        console.print(f"progress {summary['progress']:.2f} m along the centreline")
     console.print(f"outputs in {out}")

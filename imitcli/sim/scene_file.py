@@ -144,6 +144,11 @@ def load_scene(name_or_path: str | Path) -> Scene:
     return _parse(_Reader(path), data, path)
 
 
+def scene_from_data(data: Any, path: Path) -> Scene:
+    """A scene from already-read scene-file data (``path`` names it in errors), with the file's checks."""
+    return _parse(_Reader(path), data, path)
+
+
 def _parse(r: _Reader, data: Any, path: Path) -> Scene:
     top = r.mapping(data, "", _TOP_KEYS, required=("track", "conditions", "starts"))
     track = _track(r, top["track"])

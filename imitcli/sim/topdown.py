@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from matplotlib.axes import Axes
@@ -56,14 +57,20 @@ def plot_trajectories(
     trajectories: Sequence[tuple[str, np.ndarray]],
     path: Path,
     title: str = "",
+    colours: Sequence[str] | None = None,
 ) -> Path:
-    """Write a top-down plot of ``scene`` with labelled (N, 2+) x, y trajectories to ``path``."""
+    """Write a top-down plot of ``scene`` with labelled (N, 2+) x, y trajectories to ``path``.
+
+    ``colours``: one matplotlib colour per trajectory (default: the colour cycle); a label that
+    starts with ``_`` stays out of the legend, so several episodes of one policy share an entry.
+    """
     # A bare Figure (no pyplot): no global backend state, safe in headless runs and threads.
     fig = Figure(figsize=(7, 5), dpi=120)
     ax = fig.add_subplot()
     draw_scene(ax, scene)
-    for label, xy in trajectories:
-        ax.plot(xy[:, 0], xy[:, 1], linewidth=1.2, label=label, zorder=4)
+    for k, (label, xy) in enumerate(trajectories):
+        style: dict[str, Any] = {"color": colours[k]} if colours is not None else {}
+        ax.plot(xy[:, 0], xy[:, 1], linewidth=1.2, label=label, zorder=4, **style)
         ax.plot(xy[0, 0], xy[0, 1], "o", markersize=4, color="black", zorder=5)
     if trajectories:
         ax.legend(loc="upper right", fontsize=8)

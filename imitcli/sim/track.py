@@ -186,3 +186,22 @@ def _advance(x: float, y: float, h: float, k: float, d: float) -> tuple[float, f
         return x + d * math.cos(h), y + d * math.sin(h), h
     h1 = h + k * d
     return x + (math.sin(h1) - math.sin(h)) / k, y - (math.cos(h1) - math.cos(h)) / k, h1
+
+
+def track_progress(track: Track, xy: np.ndarray) -> float:
+    """Metres along the centreline over a path of (x, y) points.
+
+    Summed over consecutive points with a closed track's wrap undone, so laps add up and driving
+    backwards counts against; on an open track the ends clamp it. A step never counts more than
+    the distance actually moved: off the road the nearest centreline point can jump between two
+    stretches of track, and such a jump is not progress.
+    """
+    if len(xy) < 2:
+        return 0.0
+    points = np.asarray(xy, dtype=np.float64)[:, :2]
+    s = np.array([track.project(float(x), float(y)).s for x, y in points])
+    ds = np.diff(s)
+    if track.closed:
+        ds = (ds + 0.5 * track.length) % track.length - 0.5 * track.length
+    moved = np.linalg.norm(np.diff(points, axis=0), axis=1)
+    return float(np.clip(ds, -moved, moved).sum())

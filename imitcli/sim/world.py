@@ -104,6 +104,12 @@ class SimWorld:
         self.condition_name = name
         apply_condition(self.cid, self.built, self.scene, self._condition)
 
+    def set_look(self, look: Condition, name: str = "random") -> None:
+        """Switch to a condition that is not one of the scene's (a random look for pretraining)."""
+        self._condition = look
+        self.condition_name = name
+        apply_condition(self.cid, self.built, self.scene, look)
+
     def _place(self, pose: Pose) -> None:
         orn = p.getQuaternionFromEuler([0.0, 0.0, pose.yaw])
         p.resetBasePositionAndOrientation(self.robot, [pose.x, pose.y, 0.0], orn, physicsClientId=self.cid)
@@ -172,16 +178,22 @@ class SimWorld:
         lateral_sigma: float = 0.08,
         heading_sigma: float = 0.25,
         tries: int = 100,
+        ahead_m: float = 0.0,
     ) -> Pose:
         """A collision-free pose along the track near the right-lane centre, perturbed by Gaussians.
 
         The lateral offset is kept on the road; on an open track the pose stays clear of the
-        ends. The robot is left where it was (the pose is only returned).
+        ends and, with ``ahead_m``, leaves that much road before the first wall or the end (at
+        most 60% of the road, so a short road still has a span of starts; there the stop at
+        the wall is the episode's end for the expert too). The robot is left where it was.
         """
         rng = rng if rng is not None else self.rng
         old = self._pose
         w = self.track.lane_width
         lo, hi = (0.0, self.track.length) if self.track.closed else (LENGTH, self.track.length - 2 * LENGTH)
+        if not self.track.closed and ahead_m > 0.0:
+            stop = min([wall.s for wall in self.scene.walls if wall.s > lo] + [self.track.length])
+            hi = min(hi, max(lo, stop - min(ahead_m, 0.6 * (stop - lo))))
         try:
             for _ in range(tries):
                 s = float(rng.uniform(lo, hi))

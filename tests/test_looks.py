@@ -1,0 +1,110 @@
+"""Random looks, sensor jitter, and which conditions pretraining and DAgger may render."""
+
+from __future__ import annotations
+
+import csv
+
+import numpy as np
+import pytest
+
+from imitcli.config import compose
+from imitcli.errors import ConfigError
+from imitcli.learn.parts import run_conditions
+from imitcli.perception.augment import sensor_jitter
+from imitcli.perception.scenedata import generate_scene_images, resolve_conditions
+from imitcli.sim import SimWorld
+from imitcli.sim.looks import random_look
+from imitcli.sim.scene import SURFACES, TEXTURES
+
+
+def test_random_looks_are_seeded_varied_and_keep_paint_lighter_than_road() -> None:
+    a = [random_look(np.random.default_rng([5, k])) for k in range(50)]
+    b = [random_look(np.random.default_rng([5, k])) for k in range(50)]
+    assert a == b
+    assert len({look.colours["road"] for look in a}) == 50
+    assert {look.textures["road"] for look in a} == set(TEXTURES)
+    for look in a:
+        assert set(look.colours) <= set(SURFACES)
+        assert max(look.colours["markings"]) > max(look.colours["road"])
+        assert abs(np.linalg.norm(look.light_direction) - 1.0) < 1e-3
+        assert 0.5 <= look.brightness <= 1.4
+
+
+def test_a_look_changes_the_frame_but_not_the_state() -> None:
+    with SimWorld("overtake") as world:
+        noon = world.reset(start=0)
+        targets = world.scene_targets()
+        world.set_look(random_look(np.random.default_rng(1)))
+        frame = world.reset(start=0)
+        assert world.condition_name == "random"
+        assert np.abs(frame.astype(int) - noon.astype(int)).mean() > 10
+        assert np.array_equal(world.scene_targets(), targets)
+
+
+def test_sensor_jitter_is_seeded_and_stays_a_frame() -> None:
+    frame = np.random.default_rng(0).integers(0, 256, (32, 32, 3), dtype=np.uint8)
+    one = sensor_jitter(frame, np.random.default_rng(3))
+    assert one.dtype == np.uint8 and one.shape == frame.shape
+    assert np.array_equal(one, sensor_jitter(frame, np.random.default_rng(3)))
+    assert not np.array_equal(one, frame)
+
+
+def test_pretraining_never_renders_a_held_out_condition_in_training_rows() -> None:
+    cfg = compose(
+        "pretrain",
+        [
+            "camera=small",
+            "perception.scenes=[lane_keep,overtake]",
+            "perception.conditions=[noon,dusk,bright_haze]",
+            "perception.holdout_conditions=1",
+            "perception.images_per_condition=24",
+            "perception.random_looks=0.5",
+        ],
+    ).perception
+    train, heldout = resolve_conditions(cfg)
+    images = generate_scene_images(cfg, compose("pretrain", ["camera=small"]).camera, None, train + heldout, 24, 0)
+    training_rows = images.condition < len(train)
+    rendered = set(images.look[training_rows])
+    assert "random" in rendered and rendered <= {"random", "noon", "dusk"}
+    assert set(images.look[~training_rows]) == {"bright_haze"}
+
+
+def _train_cfg(*extra: str):
+    return compose("train", ["perception.holdout_conditions=2", *extra])
+
+
+def test_random_training_conditions_leave_out_the_held_out_ones() -> None:
+    training, evaluation = run_conditions(_train_cfg())
+    assert "bright_haze" not in training and "worn_paint" not in training
+    assert len(training) == 10 and evaluation == ["noon"]
+    assert run_conditions(_train_cfg("dagger.conditions=[noon]"))[0] == ["noon"]
+    assert run_conditions(_train_cfg("dagger.conditions=dusk", "dagger.eval_conditions=[dusk,noon]")) == (
+        ["dusk"],
+        ["dusk", "noon"],
+    )
+
+
+@pytest.mark.parametrize(
+    ("override", "message"),
+    [
+        ("dagger.conditions=[noon,bright_haze]", "bright_haze is held out"),
+        ("dagger.conditions=[mars]", "has no condition 'mars'"),
+        ("dagger.eval_conditions=venus", "has no condition 'venus'"),
+        ("dagger.conditions=[]", "give random, a condition name or a list"),
+    ],
+)
+def test_bad_training_conditions_are_one_line_errors(override: str, message: str) -> None:
+    with pytest.raises(ConfigError, match=message):
+        run_conditions(_train_cfg(override))
+
+
+def test_dagger_draws_training_rollouts_from_the_training_conditions(cli, tmp_path) -> None:
+    out = tmp_path / "run"
+    result = cli("train", "+experiment=smoke", f"hydra.run.dir={out}", f"perception.cache_dir={tmp_path / 'cache'}")
+    assert result.returncode == 0, result.stderr
+    with open(out / "metrics.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    drawn = [r["train_condition"] for r in rows]
+    # smoke holds out the last condition (worn_paint); the draw is seeded per iteration.
+    assert "worn_paint" not in drawn and len(set(drawn)) > 1
+    assert all(float(r["progress"]) > 0.2 and float(r["expert_progress"]) > 0.2 for r in rows)
