@@ -8,6 +8,7 @@ Ranges and choices are declared next to each field with :func:`spec`.
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -513,10 +514,20 @@ SCHEMAS: dict[str, type] = {
 
 
 # -------------------------------------------------------------------------------------- validation
+def _check_finite(value: Any, key: str) -> None:
+    """Refuse NaN and +-inf (every comparison with NaN is false, so a range alone lets it through)."""
+    if isinstance(value, float) and not math.isfinite(value):
+        raise ConfigError(f"config error: {key}={value} is not a finite number")
+    if isinstance(value, list | tuple):
+        for i, item in enumerate(value):
+            _check_finite(item, f"{key}[{i}]")
+
+
 def _check_field(value: Any, f: dataclasses.Field[Any], key: str) -> None:
     meta = f.metadata
     if value is None:
         return
+    _check_finite(value, key)
     choices = meta.get("choices")
     if choices is not None and value not in choices:
         allowed = ", ".join(str(c) for c in choices)

@@ -33,6 +33,8 @@ def test_every_scene_option_composes(scene: str) -> None:
         ("camera.renderer=opengl", "camera.renderer"),
         ("drive.frames=0", "drive.frames=0 is out of range"),
         ("expert.cruise_throttle=1.5", "expert.cruise_throttle"),
+        ("camera.fov_deg=nan", "camera.fov_deg=nan is not a finite number"),
+        ("expert.lookahead_m=inf", "expert.lookahead_m=inf is not a finite number"),
     ],
 )
 def test_bad_values_are_one_line_errors(override: str, needle: str) -> None:
@@ -54,6 +56,8 @@ def test_bad_values_are_one_line_errors(override: str, needle: str) -> None:
         ("train", "backbone=resnet", "backbone/resnet"),
         ("train", "head.hidden=[0]", "head.hidden"),
         ("train", "dagger.iterations=0", "dagger.iterations"),
+        ("train", "dagger.beta0=nan", "dagger.beta0=nan is not a finite number"),
+        ("train", "backbone.mean=[0.5,inf,0.5]", "backbone.mean[1]=inf is not a finite number"),
     ],
 )
 def test_bad_value_on_command_line_is_one_line(cli, command: str, override: str, needle: str) -> None:
