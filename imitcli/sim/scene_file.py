@@ -28,6 +28,11 @@ from imitcli.sim.scene import (
 from imitcli.sim.track import Segment, Track
 
 MIN_CONDITIONS = 10
+# Physical bounds of the geometry: a typo such as a 1e9 m straight is refused before any sampling.
+MAX_SEGMENT_M = 100.0  # a straight's length and an arc's radius
+MAX_ARC_DEG = 360.0  # an arc's turn, in magnitude
+MAX_TRACK_M = 500.0  # the whole centreline
+MAX_SIZE_M = 5.0  # each of an obstacle's or a roadside object's length, width, height
 CLOSE_TOLERANCE_M = 0.01
 CLOSE_TOLERANCE_DEG = 1.0
 _MISSING: Any = object()
@@ -77,18 +82,23 @@ class _Reader:
         default: Any = _MISSING,
         low: float | None = None,
         positive: bool = False,
+        high: float | None = None,
     ) -> float:
-        """A float; ``positive`` requires > 0, ``low`` requires >= low."""
+        """A finite float; ``positive`` requires > 0, ``low`` requires >= low, ``high`` <= high."""
         where = f"{key}.{name}"
         value = m.get(name, default)
         if value is _MISSING:
             self.fail(where, "missing required key")
-        if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        if isinstance(value, bool) or not isinstance(value, int | float):
             self.fail(where, f"expected a number, got {value!r}")
+        if not math.isfinite(value):
+            self.fail(where, f"expected a finite number, got {value!r}")
         if positive and value <= 0:
             self.fail(where, f"must be > 0, got {value}")
         if low is not None and value < low:
             self.fail(where, f"must be >= {low:g}, got {value}")
+        if high is not None and value > high:
+            self.fail(where, f"must be <= {high:g}, got {value}")
         return float(value)
 
     def choice(self, m: dict, name: str, key: str, choices: tuple[str, ...], default: Any = _MISSING) -> str:
@@ -108,11 +118,11 @@ class _Reader:
         return value
 
     def triple(self, value: Any, key: str, unit: bool = False) -> tuple[float, float, float]:
-        """Three numbers (``unit``: each in [0, 1], as for a colour)."""
+        """Three finite numbers (``unit``: each in [0, 1], as for a colour)."""
         ok = isinstance(value, list) and len(value) == 3
-        ok = ok and all(isinstance(v, int | float) and not isinstance(v, bool) for v in value)
+        ok = ok and all(isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) for v in value)
         if not ok:
-            self.fail(key, f"expected a list of 3 numbers, got {value!r}")
+            self.fail(key, f"expected a list of 3 finite numbers, got {value!r}")
         if unit and not all(0.0 <= v <= 1.0 for v in value):
             self.fail(key, f"colour components must be in [0, 1], got {value!r}")
         return float(value[0]), float(value[1]), float(value[2])
@@ -123,6 +133,13 @@ class _Reader:
         if kind == "colour":
             return {name: self.triple(v, f"{key}.{name}", unit=True) for name, v in m.items()}
         return {name: self.choice(m, name, key, TEXTURES) for name in m}
+
+    def size(self, value: Any, key: str) -> tuple[float, float, float]:
+        """A box's length, width and height, each in (0, MAX_SIZE_M] metres."""
+        size = self.triple(value, key)
+        if not all(0.0 < v <= MAX_SIZE_M for v in size):
+            self.fail(key, f"each of length, width, height must be in (0, {MAX_SIZE_M:g}] m, got {list(size)}")
+        return size
 
 
 def load_scene(name_or_path: str | Path) -> Scene:
@@ -204,6 +221,9 @@ def _track(r: _Reader, value: Any) -> Track:
     ]
     if not segments:
         r.fail("track.segments", "at least one segment is needed")
+    total = sum(seg.length for seg in segments)
+    if total > MAX_TRACK_M:
+        r.fail("track.segments", f"the track is {total:g} m long; at most {MAX_TRACK_M:g} m are allowed")
     track = Track(segments, lane_width, (x0, y0), h0, closed=closed)
     if closed and (track.end_gap > CLOSE_TOLERANCE_M or math.degrees(track.end_heading_gap) > CLOSE_TOLERANCE_DEG):
         r.fail(
@@ -221,14 +241,17 @@ def _segment(r: _Reader, value: Any, key: str, lane_width: float) -> Segment:
     kind = r.choice(m, "type", key, ("straight", "arc"))
     if kind == "straight":
         r.mapping(m, key, {"type", "length"}, ("length",))
-        return Segment("straight", r.number(m, "length", key, positive=True))
+        return Segment("straight", r.number(m, "length", key, positive=True, high=MAX_SEGMENT_M))
     r.mapping(m, key, {"type", "radius", "angle_deg"}, ("radius", "angle_deg"))
-    radius = r.number(m, "radius", key, positive=True)
+    radius = r.number(m, "radius", key, positive=True, high=MAX_SEGMENT_M)
     if radius <= lane_width * 1.05:
         r.fail(f"{key}.radius", f"must exceed the road half width {lane_width:g} m, got {radius}")
-    angle = math.radians(r.number(m, "angle_deg", key))
-    if angle == 0.0:
+    degrees = r.number(m, "angle_deg", key)
+    if degrees == 0.0:
         r.fail(f"{key}.angle_deg", "must not be 0 (use a straight)")
+    if abs(degrees) > MAX_ARC_DEG:
+        r.fail(f"{key}.angle_deg", f"must be within +-{MAX_ARC_DEG:g} degrees, got {degrees}")
+    angle = math.radians(degrees)
     return Segment("arc", radius * abs(angle), radius, angle)
 
 
@@ -273,9 +296,7 @@ def _wall(r: _Reader, value: Any, key: str, track: Track) -> Wall:
 
 def _obstacle(r: _Reader, value: Any, key: str, track: Track) -> Obstacle:
     m = r.mapping(value, key, {"s", "lane", "size", "offset"}, ("s", "lane", "size"))
-    size = r.triple(m["size"], f"{key}.size")
-    if min(size) <= 0:
-        r.fail(f"{key}.size", f"each of length, width, height must be > 0, got {list(size)}")
+    size = r.size(m["size"], f"{key}.size")
     ob = Obstacle(
         s=_s_on_track(r, m, key, track),
         lane=r.choice(m, "lane", key, ("right", "left")),
@@ -292,9 +313,7 @@ def _obstacle(r: _Reader, value: Any, key: str, track: Track) -> Obstacle:
 
 def _object(r: _Reader, value: Any, key: str, track: Track) -> RoadsideObject:
     m = r.mapping(value, key, {"s", "side", "distance", "shape", "size", "colour"}, ("s", "side", "size"))
-    size = r.triple(m["size"], f"{key}.size")
-    if min(size) <= 0:
-        r.fail(f"{key}.size", f"each of length, width, height must be > 0, got {list(size)}")
+    size = r.size(m["size"], f"{key}.size")
     colour = r.triple(m["colour"], f"{key}.colour", unit=True) if "colour" in m else (0.55, 0.35, 0.20)
     return RoadsideObject(
         s=_s_on_track(r, m, key, track),
