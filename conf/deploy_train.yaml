@@ -48,4 +48,5 @@ hydra:
     dir: runs/${run_name}_${now:%Y%m%d-%H%M%S}
   job:
     chdir: false
-  output_subdir: .hydra
+  # .hydra for a new run; null for a folder that holds one: its saved config is never rewritten
+  output_subdir: ${imitcli.hydra_subdir:'.hydra'}

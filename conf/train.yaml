@@ -29,4 +29,5 @@ hydra:
     config:
       override_dirname:
         exclude_keys: [hydra.sweep.dir, hydra.run.dir, hydra/launcher]
-  output_subdir: .hydra
+  # .hydra for a new run; null for a folder that holds one: its saved config is never rewritten
+  output_subdir: ${imitcli.hydra_subdir:'.hydra'}

@@ -16,3 +16,15 @@ class ConfigError(UserError):
 
 class SceneError(UserError):
     """A scene file is malformed."""
+
+
+class RunBusy(UserError):
+    """Another live process holds the run directory's lock (it is writing that run)."""
+
+
+class RunMismatch(UserError):
+    """The run directory holds a run whose identity (its result-changing config) differs from the command's."""
+
+
+class RunDamaged(UserError):
+    """A bookkeeping file of a run directory (status.json, metrics.csv, identity.json) cannot be read."""

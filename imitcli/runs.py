@@ -9,18 +9,26 @@ Layout (see DESIGN.md)::
       policies/pi_<i>.pt       the policy trained after iteration i (pi_0: the untrained start)
       plots/                   aef.png, trajectories.png, head_weights.png
       status.json              running / done / failed / interrupted, last completed iteration
+      identity.json            the run's identity: its config less the keys that cannot change results
+      .lock                    pid and host of the process writing the run (only while it does)
 
 Every file is written to a temporary name in the same folder and renamed into place, so a run
-killed at any moment (even with kill -9) never leaves a half-written file behind.
+killed at any moment (even with kill -9) never leaves a half-written file behind. One process at a
+time writes a run directory (:func:`locked`), and a run is only ever continued with the config it
+was started with, up to the keys of :data:`FREE_KEYS` (:func:`check_identity`).
 """
 
 from __future__ import annotations
 
 import contextlib
 import csv
+import dataclasses
+import errno
+import fcntl
 import io
 import json
 import os
+import socket
 import sys
 import time
 from collections.abc import Callable, Iterator, Sequence
@@ -30,7 +38,7 @@ from typing import Any
 
 import numpy as np
 
-from imitcli.errors import UserError
+from imitcli.errors import RunBusy, RunDamaged, RunMismatch, UserError
 
 RUNNING, DONE, FAILED, INTERRUPTED = "running", "done", "failed", "interrupted"
 
@@ -55,6 +63,26 @@ METRIC_COLUMNS = (
 )
 # Wall-clock columns differ between two runs of the same seed; everything else must not.
 TIMING_COLUMNS = ("train_seconds", "rollout_fps")
+
+LOCK_FILE = ".lock"
+IDENTITY_FILE = "identity.json"
+# Config keys that cannot change a run's results (names, places, machine resources, hardware that
+# deploy --resume may re-apply): a run may be continued with other values of these. Every other
+# key is the run's identity. hydra.* is never part of the task config.
+FREE_KEYS = (
+    "run_name",
+    "resume",
+    "threads",
+    "perception.cache_dir",
+    "backbone.download",
+    "dagger.world_processes",
+    "onrobot.port",
+    "onrobot.camera",
+    "onrobot.boot_wait",
+    "onrobot.arm",
+    "onrobot.dry_run",
+    "onrobot.gamepad_wait_s",
+)
 
 
 @contextlib.contextmanager
@@ -122,12 +150,20 @@ class RunDir:
         path.mkdir(parents=True, exist_ok=True)
         return path
 
+    @property
+    def identity_path(self) -> Path:
+        return self.root / IDENTITY_FILE
+
     # ----------------------------------------------------------------------------------- status
     def status(self) -> dict[str, Any]:
-        """The current status, or an empty dict for a new run."""
+        """The current status, or an empty dict for a new run.
+
+        Raises:
+            RunDamaged: status.json is not a JSON object (truncated, overwritten, not ours).
+        """
         if not self.status_path.exists():
             return {}
-        return dict(json.loads(self.status_path.read_text()))
+        return _read_json_object(self.status_path, "status.json")
 
     def set_status(self, state: str, **fields: Any) -> None:
         """Record the run's state (and e.g. ``last_completed``, ``error``)."""
@@ -144,11 +180,25 @@ class RunDir:
 
     # ---------------------------------------------------------------------------------- metrics
     def read_metrics(self) -> list[dict[str, str]]:
-        """The metrics rows written so far, as strings."""
+        """The metrics rows written so far, as strings.
+
+        Raises:
+            RunDamaged: metrics.csv is not the table this module writes (no ``iteration`` column,
+                ragged rows, iterations that are not 1, 2, ..., undecodable bytes).
+        """
         if not self.metrics_path.exists():
             return []
-        with open(self.metrics_path, newline="") as fh:
-            return list(csv.DictReader(fh))
+        try:
+            with open(self.metrics_path, newline="") as fh:
+                reader = csv.DictReader(fh)
+                rows = list(reader)
+                header = list(reader.fieldnames or [])
+        except (UnicodeDecodeError, csv.Error) as exc:
+            raise RunDamaged(f"{self.metrics_path} is damaged ({type(exc).__name__}); {_DAMAGED_HINT}") from None
+        problem = _metrics_problem(header, rows)
+        if problem:
+            raise RunDamaged(f"{self.metrics_path} is damaged ({problem}); {_DAMAGED_HINT}")
+        return rows
 
     def write_metrics(self, rows: Sequence[dict[str, Any]], columns: Sequence[str] = METRIC_COLUMNS) -> None:
         """Rewrite ``metrics.csv`` atomically with ``rows`` (``columns``: METRIC_COLUMNS and any extra)."""
@@ -166,20 +216,298 @@ def _fmt(value: Any) -> str:
     return str(value)
 
 
-def supervise(run: RunDir, body: Callable[[int], None], resume_hint: str) -> bool:
+_DAMAGED_HINT = "this run cannot be continued; start a new one in another folder"
+
+
+def _read_json_object(path: Path, what: str) -> dict[str, Any]:
+    try:
+        data = json.loads(path.read_text())
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        reason = f"not JSON: {exc.msg if isinstance(exc, json.JSONDecodeError) else 'undecodable bytes'}"
+        raise RunDamaged(f"{path} is damaged ({reason}); {_DAMAGED_HINT}") from None
+    if not isinstance(data, dict):
+        raise RunDamaged(f"{path} is damaged (a JSON {type(data).__name__}, not the object of {what}); {_DAMAGED_HINT}")
+    return data
+
+
+def _metrics_problem(header: list[str], rows: list[dict[str, Any]]) -> str:
+    """Why ``metrics.csv`` is not a table this module wrote ('' when it is)."""
+    if not header:
+        return "empty"
+    if header[0] != "iteration":
+        return f"its first column is {header[0][:40]!r}, not 'iteration'"
+    for n, row in enumerate(rows, start=1):
+        if None in row or any(v is None for v in row.values()):
+            return f"row {n} has {'more' if None in row else 'fewer'} fields than the header"
+        if row["iteration"] != str(n):
+            return f"row {n} is iteration {row['iteration'][:20]!r}, expected {n}"
+    return ""
+
+
+# --------------------------------------------------------------------------------------- the lock
+# Locks this process holds: resolved run directory -> [file descriptor, depth]. Re-entrant, so
+# the preflight of a command and the `supervise` inside it share one lock.
+_HELD: dict[Path, list[int]] = {}
+
+
+def _holder(path: Path) -> dict[str, Any]:
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return {}
+    return data if isinstance(data, dict) else {}
+
+
+def _alive(holder: dict[str, Any]) -> bool:
+    """Whether the holder may still be running (a process on another host always may)."""
+    pid = holder.get("pid")
+    if holder.get("host") != socket.gethostname() or not isinstance(pid, int):
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def _busy_message(root: Path, holder: dict[str, Any]) -> str:
+    since = f", since {holder['since']}" if holder.get("since") else ""
+    return (
+        f"{root}: another process is writing this run (pid {holder.get('pid', '?')} on "
+        f"{holder.get('host', '?')}{since}); wait for it to end, or use another folder"
+    )
+
+
+def _acquire(root: Path) -> int:
+    """Take the lock file of ``root`` (made if needed) with flock; return its descriptor.
+
+    The kernel drops a flock when its holder dies (kill -9 included), so a lock left by a dead
+    process is simply taken. A lock still flocked although its recorded pid is dead on this host
+    (orphaned children of a killed writer keep the descriptor) is taken over too.
+    """
+    root.mkdir(parents=True, exist_ok=True)
+    path = root / LOCK_FILE
+    for _ in range(20):
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as exc:
+            os.close(fd)
+            if exc.errno not in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
+                raise
+            holder = _holder(path)
+            if _alive(holder):
+                raise RunBusy(_busy_message(root, holder)) from None
+            with contextlib.suppress(FileNotFoundError):
+                path.unlink()  # stale: its writer is dead; a fresh file (a new inode) is locked next
+            continue
+        try:
+            same = os.fstat(fd).st_ino == os.stat(path).st_ino
+        except FileNotFoundError:
+            same = False
+        if not same:  # the file was unlinked (released or taken over) between open and flock
+            os.close(fd)
+            continue
+        info = {"pid": os.getpid(), "host": socket.gethostname(), "since": time.strftime("%Y-%m-%dT%H:%M:%S")}
+        os.ftruncate(fd, 0)
+        os.write(fd, (json.dumps(info) + "\n").encode())
+        return fd
+    raise RunBusy(_busy_message(root, _holder(path)))
+
+
+@contextlib.contextmanager
+def locked(root: Path) -> Iterator[None]:
+    """Hold the run directory's lock (``root/.lock``: pid, host, since) while the body runs.
+
+    Re-entrant within a process. The lock file is removed on the way out.
+
+    Raises:
+        RunBusy: another live process holds it; one line naming its pid and host.
+    """
+    key = root.resolve()
+    if key in _HELD:
+        _HELD[key][1] += 1
+        try:
+            yield
+        finally:
+            _HELD[key][1] -= 1
+        return
+    fd = _acquire(root)
+    _HELD[key] = [fd, 1]
+    try:
+        yield
+    finally:
+        del _HELD[key]
+        path = root / LOCK_FILE
+        with contextlib.suppress(OSError):
+            if os.fstat(fd).st_ino == os.stat(path).st_ino:
+                path.unlink()
+        os.close(fd)
+
+
+def check_unlocked(root: Path) -> None:
+    """Refuse (RunBusy) when another live process holds ``root``'s lock; take and hold nothing."""
+    path = root / LOCK_FILE
+    if root.resolve() in _HELD or not path.exists():
+        return
+    try:
+        fd = os.open(path, os.O_RDWR)
+    except FileNotFoundError:
+        return
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        holder = _holder(path)
+        if _alive(holder):
+            raise RunBusy(_busy_message(root, holder)) from None
+    finally:
+        os.close(fd)  # closing drops a flock this probe took
+
+
+# ----------------------------------------------------------------------------------- identity
+def _flatten(data: Any, prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for key, value in data.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, dict) and value:
+            out.update(_flatten(value, name + "."))
+        else:
+            out[name] = value
+    return out
+
+
+def run_identity(cfg: Any) -> dict[str, Any]:
+    """A validated config (a schema dataclass) as flat ``key: value`` pairs, less :data:`FREE_KEYS`."""
+    flat = _flatten(json.loads(json.dumps(dataclasses.asdict(cfg))))
+    return {k: v for k, v in flat.items() if k not in FREE_KEYS and not k.startswith("hydra.")}
+
+
+def stored_identity(run: RunDir, schema: type) -> dict[str, Any] | None:
+    """The identity the run was started with: ``identity.json``, else (a run of an older version)
+    derived from its ``.hydra/config.yaml``; None for a folder that holds no run yet.
+
+    Raises:
+        RunDamaged: identity.json or .hydra/config.yaml cannot be read.
+        RunMismatch: the saved config is not one of ``schema`` (e.g. another command's run).
+    """
+    if run.identity_path.exists():
+        data = _read_json_object(run.identity_path, IDENTITY_FILE)
+        keys = data.get("keys")
+        if not isinstance(keys, dict):
+            raise RunDamaged(f"{run.identity_path} is damaged (no 'keys' object); {_DAMAGED_HINT}")
+        return keys
+    if not run.config_path.exists():
+        return None
+    from imitcli.config import validate
+    from imitcli.errors import ConfigError
+
+    saved = saved_config(run.root)
+    try:
+        return run_identity(validate(saved, schema))
+    except ConfigError as exc:
+        raise RunMismatch(
+            f"{run.root} holds a run whose saved config does not fit this command ({exc}); use another folder"
+        ) from None
+
+
+def saved_config(run_dir: Path, option: str = "") -> Any:
+    """The config Hydra saved for a run (``.hydra/config.yaml``), as a DictConfig.
+
+    Raises:
+        UserError: there is no run in ``run_dir`` (``option``, e.g. ``resume=``, names the flag).
+        RunDamaged: the file is not a YAML mapping.
+    """
+    import yaml
+    from omegaconf import DictConfig, OmegaConf
+    from omegaconf.errors import OmegaConfBaseException
+
+    path = RunDir(run_dir).config_path
+    if not path.exists():
+        raise UserError(f"{option}{run_dir}: no run there ({path} is missing); pass a run directory")
+    try:
+        saved = OmegaConf.load(path)
+    except (OSError, ValueError, yaml.YAMLError, OmegaConfBaseException) as exc:
+        raise RunDamaged(f"{path} is damaged ({type(exc).__name__}); {_DAMAGED_HINT}") from None
+    if not isinstance(saved, DictConfig):
+        raise RunDamaged(f"{path} is damaged (not a mapping); {_DAMAGED_HINT}")
+    return saved
+
+
+def _show(value: Any) -> str:
+    return value if isinstance(value, str) else json.dumps(value, separators=(",", ":"))
+
+
+def identity_difference(stored: dict[str, Any], asked: dict[str, Any], limit: int = 8) -> tuple[str, str]:
+    """The differing keys as ``key=value`` lists: (what the run has, what the command asks for)."""
+    keys = [k for k in asked if stored.get(k) != asked[k]]
+    shown = keys[:limit]
+    more = f" (and {len(keys) - limit} more keys)" if len(keys) > limit else ""
+    had = " ".join(f"{k}={_show(stored.get(k))}" for k in shown)
+    wants = " ".join(f"{k}={_show(asked[k])}" for k in shown)
+    return had + more, wants + more
+
+
+def check_identity(run: RunDir, cfg: Any, hint: str = "use another hydra.run.dir") -> None:
+    """Refuse to write ``run`` with ``cfg`` when the run was started with a different identity.
+
+    Raises:
+        RunMismatch: one line naming the differing keys, both ways, and ``hint``.
+        RunDamaged: the stored identity cannot be read.
+    """
+    stored = stored_identity(run, type(cfg))
+    if stored is None:
+        return
+    # Keys on one side only come from another version of the schema (a key added since the run
+    # started takes its default, which keeps the old behaviour): only shared keys are compared.
+    asked = {k: v for k, v in run_identity(cfg).items() if k in stored}
+    stored = {k: v for k, v in stored.items() if k in asked}
+    if stored != asked:
+        had, wants = identity_difference(stored, asked)
+        raise RunMismatch(f"{run.root}: this run was started with {had}; the command asks for {wants}; {hint}")
+
+
+def store_identity(run: RunDir, cfg: Any) -> None:
+    """Write ``identity.json`` at the run's first start (kept as it is afterwards)."""
+    if not run.identity_path.exists():
+        write_json(run.identity_path, {"schema": type(cfg).__name__, "keys": run_identity(cfg)})
+
+
+def skipped_line(run: RunDir) -> str:
+    """What a command says about a finished run it leaves alone."""
+    return f"{run.root}: already done, skipped (delete status.json to run it again)"
+
+
+def supervise(run: RunDir, body: Callable[[int], None], resume_hint: str, cfg: Any = None) -> bool:
     """Run ``body(first)`` from the first iteration not yet completed, with ``status.json`` kept true.
 
-    A finished run is skipped (returns False). While ``body`` runs the state is ``running``; Ctrl-C
-    marks it ``interrupted`` and exits 130 with ``resume_hint``; an error marks it ``failed`` with
-    the message and propagates; otherwise it ends ``done``. Each iteration's own saves update
-    ``last_completed``, so whatever stops the run, it resumes after the last completed iteration,
-    and the temporary files a killed writer left behind are removed.
+    The run directory's lock is held throughout (a second writer is refused with RunBusy). With
+    ``cfg`` (the validated config), a run started with another identity is refused (RunMismatch)
+    and a new run stores its identity. A damaged status.json is refused (RunDamaged). In each of
+    these cases nothing has been written. A finished run is skipped (returns False). While ``body``
+    runs the state is ``running``; Ctrl-C marks it ``interrupted`` and exits 130 with
+    ``resume_hint``; an error marks it ``failed`` with the message and propagates; otherwise it
+    ends ``done``. Each iteration's own saves update ``last_completed``, so whatever stops the run,
+    it resumes after the last completed iteration, and the temporary files a killed writer left
+    behind are removed.
     """
-    if run.status().get("state") == DONE:
-        print(f"{run.root}: already done, skipped (delete status.json to run it again)")
+    with locked(run.root):
+        return _supervise(run, body, resume_hint, cfg)
+
+
+def _supervise(run: RunDir, body: Callable[[int], None], resume_hint: str, cfg: Any) -> bool:
+    state = run.status().get("state")
+    if cfg is not None:
+        check_identity(run, cfg)
+    if state == DONE:
+        print(skipped_line(run))
         return False
+    if cfg is not None:
+        store_identity(run, cfg)
     first = run.last_completed() + 1
-    for stale in run.root.rglob(".*.tmp"):  # half-written by a process that was killed
+    # Half-written by a process that was killed: atomic_path's .<name>.<pid>.tmp, Agent.save's <name>.tmp.
+    for stale in {*run.root.rglob(".*.tmp"), *run.root.rglob("*.tmp")}:
         stale.unlink()
     started = time.time()
     run.set_status(RUNNING, last_completed=first - 1, pid=os.getpid())

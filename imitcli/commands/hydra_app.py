@@ -4,6 +4,12 @@ Typer owns the command line; Hydra owns composition, multirun, launchers and out
 Each command first composes and validates its config (a preflight that turns every mistake into
 one line), then calls its ``@hydra.main`` function with ``sys.argv`` rewritten to the overrides and
 restored afterwards (Hydra reads argv itself; see Hydra issues #1964 and #2459).
+
+The commands that write a run directory (``train``, ``deploy --train``) also resolve that folder in
+the preflight and, before Hydra writes anything into it, take its lock and check what it holds: a
+run of another identity, a damaged one or one another process is writing is refused in one line,
+and a finished one is skipped, so an existing run's files are never touched by a refused attempt.
+The folder is then pinned (``hydra.run.dir``) so that Hydra writes where the preflight looked.
 """
 
 from __future__ import annotations
@@ -19,9 +25,10 @@ from hydra.types import RunMode
 from omegaconf import DictConfig
 
 from imitcli.config import SCHEMAS, compose, validate
-from imitcli.errors import UserError
+from imitcli.errors import ConfigError, UserError
 from imitcli.paths import conf_dir
 from imitcli.resolvers import register as register_resolvers
+from imitcli.runs import DONE, RunDir, check_identity, locked, saved_config, skipped_line
 
 CONF = str(conf_dir())
 register_resolvers()
@@ -128,11 +135,66 @@ def split_flags(args: list[str]) -> tuple[list[str], list[str]]:
     return flags, overrides
 
 
+# The commands whose Hydra app writes one run directory (hydra.run.dir) through runs.supervise.
+RUN_DIR_COMMANDS = ("train", "deploy_train")
+
+
 def run(command: str, args: list[str], multirun: bool = False) -> None:
     """Preflight the overrides in ``args`` for ``command``, then run its Hydra app."""
-    _, overrides = split_flags(args)
-    compose(command, overrides)
-    run_app(command, args, multirun)
+    flags, overrides = split_flags(args)
+    if command not in RUN_DIR_COMMANDS or flags or multirun:
+        compose(command, overrides)
+        run_app(command, args, multirun)
+        return
+    cfg, run_dir = compose_run(command, overrides)
+    run = RunDir(run_dir)
+    with locked(run_dir):  # held by this process until the Hydra app returns; supervise re-enters it
+        if preflight_run(run, cfg, "use another hydra.run.dir"):
+            pinned = [a for a in args if not a.startswith("hydra.run.dir=")]
+            run_app(command, [*pinned, f"hydra.run.dir={_quote(str(run_dir))}"], multirun)
+
+
+def preflight_run(run: RunDir, cfg: Any, hint: str) -> bool:
+    """Check an existing run directory before anything is written to it (the caller holds its lock).
+
+    Returns False for a finished run (skipped, with the line saying so).
+
+    Raises:
+        RunDamaged: its status.json or metrics.csv cannot be read.
+        RunMismatch: it holds a run of another identity (``hint`` says what to do).
+    """
+    state = run.status().get("state")
+    run.read_metrics()
+    check_identity(run, cfg, hint)
+    if state == DONE:
+        print(skipped_line(run))
+        return False
+    return True
+
+
+def compose_run(command: str, overrides: list[str]) -> tuple[Any, Path]:
+    """The validated config of ``command`` and the run directory Hydra would make for it."""
+    from hydra import compose as hydra_compose
+    from hydra import initialize_config_dir
+    from hydra.errors import HydraException
+    from omegaconf import open_dict
+
+    from imitcli.config import _hydra_message
+
+    try:
+        with initialize_config_dir(config_dir=CONF, version_base="1.3", job_name=command):
+            full = hydra_compose(config_name=command, overrides=list(overrides), return_hydra_config=True)
+            run_dir = Path(str(full.hydra.run.dir))
+    except HydraException as exc:
+        raise ConfigError(f"config error: {_hydra_message(exc)}") from None
+    with open_dict(full):
+        del full["hydra"]
+    return validate(full, SCHEMAS[command]), run_dir
+
+
+def _quote(value: str) -> str:
+    # Hydra's override grammar: a path is quoted (the sweep pins its folder the same way).
+    return "'" + value.replace("\\", "\\\\").replace("'", "\\'") + "'"
 
 
 def run_app(command: str, args: list[str], multirun: bool = False) -> None:
@@ -146,14 +208,35 @@ def run_app(command: str, args: list[str], multirun: bool = False) -> None:
 
 
 def train(args: list[str]) -> None:
-    """`imitcli train [overrides]`, or `imitcli train resume=DIR` to continue a run where it stopped."""
+    """`imitcli train [overrides]`, or `imitcli train resume=DIR` to continue a run where it stopped.
+
+    With ``resume=DIR`` the run continues with its saved config; other ``key=value`` overrides are
+    applied to it, and refused if they change the run's identity (``threads=2`` does not).
+    """
     _, overrides = split_flags(args)
     resume = [o.split("=", 1)[1] for o in overrides if o.startswith("resume=")]
     if not resume:
         run("train", args)
         return
-    from imitcli.commands.train import resume_config, train_run
+    from omegaconf import OmegaConf
 
     run_dir = Path(resume[0])
-    cfg = validate(resume_config(run_dir), SCHEMAS["train"])
-    train_run(cfg, run_dir)
+    extra = [o for o in overrides if not o.startswith("resume=")]
+    saved = saved_config(run_dir, "resume=")
+    for override in extra:
+        key = override.split("=", 1)[0]
+        if "=" not in override or key.startswith(("+", "~", "hydra")) or (conf_dir() / key).is_dir():
+            raise UserError(
+                f"resume={run_dir} continues the run with its saved config: {override} cannot be applied to it "
+                "(only single values, such as threads=2)"
+            )
+    merged = OmegaConf.merge(saved, OmegaConf.from_dotlist(extra))
+    assert isinstance(merged, DictConfig)
+    cfg = validate(merged, SCHEMAS["train"])
+    run_ = RunDir(run_dir)
+    with locked(run_dir):
+        hint = "resume it without the overrides that differ, or start a new run in another hydra.run.dir"
+        if preflight_run(run_, cfg, hint):
+            from imitcli.commands.train import train_run  # after the checks: it imports torch and pybullet
+
+            train_run(cfg, run_dir)

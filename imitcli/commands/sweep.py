@@ -16,16 +16,16 @@ import copy
 import os
 from collections.abc import Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from omegaconf import DictConfig, OmegaConf, open_dict
 
 from imitcli.config import SCHEMAS, validate
-from imitcli.errors import ConfigError, UserError
+from imitcli.errors import ConfigError, RunDamaged, UserError
 from imitcli.paths import conf_dir
-from imitcli.runs import DONE, RunDir
+from imitcli.runs import DONE, RunDir, check_identity, check_unlocked
 
 COMMAND = "train"
 BASIC_SWEEPER = "hydra._internal.core_plugins.basic_sweeper.BasicSweeper"
@@ -44,6 +44,7 @@ class Job:
     num: int
     overrides: tuple[str, ...]
     run_dir: Path
+    config: Any = field(default=None, compare=False, repr=False)  # the validated config of the point
 
     @property
     def label(self) -> str:
@@ -143,10 +144,31 @@ def _job(hydra: Any, master: DictConfig, num: int, overrides: list[str], total: 
     with open_dict(task):
         del task["hydra"]
     try:
-        validate(task, SCHEMAS[COMMAND])
+        config = validate(task, SCHEMAS[COMMAND])
     except ConfigError as exc:
         raise ConfigError(f"{exc}; in {where}; nothing was launched") from None
-    return Job(num=num, overrides=tuple(overrides), run_dir=run_dir)
+    return Job(num=num, overrides=tuple(overrides), run_dir=run_dir, config=config)
+
+
+def check_existing(jobs: tuple[Job, ...]) -> None:
+    """Refuse the sweep up front when a job's folder holds a run of another identity or one that
+    another process is writing. A damaged run is left to its job (it is then listed as damaged).
+
+    Raises:
+        UserError: one line naming the job; nothing was launched.
+    """
+    for job in jobs:
+        if not job.run_dir.is_dir():
+            continue
+        where = f"sweep point {job.num + 1} of {len(jobs)} [{job.label}]; nothing was launched"
+        try:
+            check_unlocked(job.run_dir)
+            RunDir(job.run_dir).status()
+            check_identity(RunDir(job.run_dir), job.config, "use another hydra.sweep.dir")
+        except RunDamaged:
+            continue
+        except UserError as exc:
+            raise type(exc)(f"{exc}; in {where}") from None
 
 
 def _quote(value: str) -> str:
@@ -181,6 +203,7 @@ def plan(args: list[str]) -> SweepPlan:
             jobs = tuple(_job(hydra, master, i, p, len(points)) for i, p in enumerate(points))
     finally:
         HydraConfig.instance().cfg = saved  # type: ignore[assignment]
+    check_existing(jobs)
     return SweepPlan(sweep_dir=Path(sweep_dir), jobs=jobs, args=tuple(pinned))
 
 
@@ -189,7 +212,11 @@ def outcome(job: Job) -> Outcome:
     """Read back what ``job`` left in its run directory."""
     if not job.run_dir.is_dir():
         return Outcome(job, "missing", "the job never started (its run directory does not exist)")
-    status = RunDir(job.run_dir).status()
+    try:
+        status = RunDir(job.run_dir).status()
+        RunDir(job.run_dir).read_metrics()
+    except RunDamaged as exc:
+        return Outcome(job, "damaged", str(exc))
     if not status:
         return Outcome(job, "missing", "the job started but wrote no status.json (its error is printed above)")
     return Outcome(job, str(status.get("state", "?")), str(status.get("error", "")))

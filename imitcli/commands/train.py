@@ -9,14 +9,14 @@ from __future__ import annotations
 
 import contextlib
 import math
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from omegaconf import OmegaConf
 
-from imitcli.errors import UserError
+from imitcli.errors import RunDamaged
 from imitcli.learn.dagger import (
     DaggerSettings,
     Dataset,
@@ -29,7 +29,7 @@ from imitcli.learn.dagger import (
 from imitcli.learn.mixed_policy import Envelope
 from imitcli.learn.parallel import WorldPool
 from imitcli.learn.rollout import Rollout
-from imitcli.runs import RUNNING, RunDir, supervise, write_npz
+from imitcli.runs import RUNNING, RunDir, saved_config, supervise, write_npz
 
 _BLOCK_KEYS = ("hypervectors", "expert", "agent", "executed", "errors", "poses", "expert_in_control")
 _META = "meta_"  # prefix of the extra per-frame columns (the on-robot log) in a block
@@ -70,6 +70,17 @@ def save_block(path: Path, D_i: Rollout) -> None:
         arrays["frames"] = D_i.frames
     arrays.update({f"{_META}{k}": v for k, v in D_i.meta.items()})
     write_npz(path, **arrays)
+
+
+def _load_block(path: Path) -> Rollout:
+    """:func:`load_block` for a resume: a missing or unreadable block is one line."""
+    try:
+        return load_block(path)
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
+        raise RunDamaged(
+            f"{path} is damaged or missing ({type(exc).__name__}); this run cannot be continued; "
+            "start a new one in another folder"
+        ) from None
 
 
 def load_block(path: Path) -> Rollout:
@@ -129,18 +140,23 @@ def train_run(cfg: Any, out: Path) -> None:
     from imitcli.learn.parts import build_parts
 
     run = RunDir(out)
-    supervise(run, lambda first: _train(cfg, run, build_parts(cfg, out), first), f"imitcli train resume={out}")
+    supervise(run, lambda first: _train(cfg, run, build_parts(cfg, out), first), f"imitcli train resume={out}", cfg)
 
 
 def _train(cfg: Any, run: RunDir, parts: Any, first: int) -> None:
     settings = dagger_settings(cfg)
     world, agent = parts.world, parts.agent
-    D = Dataset([load_block(run.dataset_path(i)) for i in range(1, first)])
+    rows: list[dict[str, Any]] = list(run.read_metrics()[: first - 1])
+    if len(rows) < first - 1:
+        raise RunDamaged(
+            f"{run.metrics_path} is damaged ({len(rows)} rows, but status.json says iteration {first - 1} "
+            "was completed); this run cannot be continued; start a new one in another folder"
+        )
+    D = Dataset([_load_block(run.dataset_path(i)) for i in range(1, first)])
     if first > 1:
         agent.load_heads(run.policy_path(first - 1))
     else:
         agent.save(run.policy_path(0))
-    rows: list[dict[str, Any]] = list(run.read_metrics()[: first - 1])
     starts = evaluation_poses(parts.poses, cfg.seed, settings.eval_episodes)
     with contextlib.ExitStack() as stack:
         pool = None
@@ -164,7 +180,4 @@ def _train(cfg: Any, run: RunDir, parts: Any, first: int) -> None:
 
 def resume_config(run_dir: Path) -> Any:
     """The saved config of a run directory, for `imitcli train resume=DIR`."""
-    path = RunDir(run_dir).config_path
-    if not path.exists():
-        raise UserError(f"resume={run_dir}: no run there ({path} is missing); pass a run directory")
-    return OmegaConf.load(path)
+    return saved_config(run_dir, "resume=")

@@ -16,7 +16,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from imitcli.config import SCHEMAS, DeployTrainApp, validate
 from imitcli.errors import UserError
-from imitcli.runs import RunDir
+from imitcli.runs import saved_config
 
 
 @dataclass
@@ -129,10 +129,7 @@ def _train(a: DeployArgs) -> str:
 
 def resume_config(run_dir: Path, overrides: list[str]) -> DeployTrainApp:
     """The saved config of an on-robot run, with hardware overrides (a new port, camera) applied."""
-    path = RunDir(run_dir).config_path
-    if not path.exists():
-        raise UserError(f"--resume {run_dir}: no run there ({path} is missing); pass a run directory")
-    merged = OmegaConf.merge(OmegaConf.load(path), OmegaConf.from_dotlist(overrides))
+    merged = OmegaConf.merge(saved_config(run_dir, "--resume "), OmegaConf.from_dotlist(overrides))
     assert isinstance(merged, DictConfig)
     cfg = validate(merged, SCHEMAS["deploy_train"])
     assert isinstance(cfg, DeployTrainApp)

@@ -135,7 +135,7 @@ def train_onrobot(cfg: DeployTrainApp, out: Path, log: Log = _stderr) -> None:
         with ExitStack() as stack:  # closes the board link (ESTOP), the camera and the gamepad
             _train(cfg, run, first, stack, log)
 
-    supervise(run, body, f"imitcli deploy --train --resume {out}")
+    supervise(run, body, f"imitcli deploy --train --resume {out}", cfg)
 
 
 def _build_agent(cfg: DeployTrainApp, log: Log) -> Agent:

@@ -3,7 +3,8 @@ list of the runs that did not finish.
 
 Runs are grouped into *variants* by the overrides that differ between them (the swept values),
 leaving the seed out, so each variant's seeds give a mean and a 95% band. Only finished runs
-(``status.json`` state ``done``) enter the curves and the table; the others are listed.
+(``status.json`` state ``done``) enter the curves and the table; the others are listed, and so is
+a run whose files cannot be read (state ``damaged``, with what is wrong), beside the failed ones.
 """
 
 from __future__ import annotations
@@ -20,6 +21,10 @@ from omegaconf import DictConfig, OmegaConf
 
 from imitcli.errors import UserError
 from imitcli.runs import DONE, RunDir, write_text
+
+DAMAGED = "damaged"
+# The metrics columns the report reads; a metrics.csv without them is damaged.
+REPORT_COLUMNS = ("iteration", "aef", "aef_steer", "expert_aef")
 
 SEED_KEYS = frozenset({"seed"})
 # Two-sided 95% quantiles of Student's t for 1..30 degrees of freedom.
@@ -44,7 +49,7 @@ class Run:
 
     @property
     def state(self) -> str:
-        """``done``, ``failed``, ``interrupted``, ``running`` or ``missing`` (no status.json)."""
+        """``done``, ``failed``, ``interrupted``, ``running``, ``missing`` (no status.json) or ``damaged``."""
         return str(self.status.get("state", "missing"))
 
     @property
@@ -105,7 +110,48 @@ def _parse_overrides(lines: Iterable[str]) -> dict[str, str]:
 
 
 def load_run(path: Path) -> Run:
-    """Read one run's config, overrides, Hydra choices, status and metrics."""
+    """Read one run's config, overrides, Hydra choices, status and metrics.
+
+    A run whose files cannot be read (a damaged status.json, metrics.csv or saved config) is
+    returned with state ``damaged`` and the reason as its error, so the report lists it and goes on.
+    """
+    try:
+        return _load_run(path)
+    except _DAMAGE as exc:
+        reason = str(exc).splitlines()[0] if str(exc).strip() else type(exc).__name__
+        if not isinstance(exc, UserError):
+            reason = f"{type(exc).__name__}: {reason}"
+        status: dict[str, Any] = {"state": DAMAGED, "error": reason[:300]}
+        return Run(
+            path=path, overrides={}, choices={}, config=OmegaConf.create({}), status=status, metrics=pd.DataFrame()
+        )
+
+
+def _damage_types() -> tuple[type[BaseException], ...]:
+    import yaml
+    from hydra.errors import HydraException
+    from omegaconf.errors import OmegaConfBaseException
+
+    return (UserError, OSError, ValueError, KeyError, TypeError, yaml.YAMLError, OmegaConfBaseException, HydraException)
+
+
+_DAMAGE = _damage_types()
+
+
+def _read_metrics(run: RunDir) -> pd.DataFrame:
+    if not run.metrics_path.exists():
+        return pd.DataFrame()
+    try:
+        metrics = pd.read_csv(run.metrics_path)
+    except (ValueError, UnicodeDecodeError) as exc:  # pandas' ParserError and EmptyDataError are ValueErrors
+        raise UserError(f"{run.metrics_path} is damaged ({type(exc).__name__})") from None
+    for column in REPORT_COLUMNS:
+        if column not in metrics or not pd.api.types.is_numeric_dtype(metrics[column]):
+            raise UserError(f"{run.metrics_path} is damaged (no numeric column {column!r})")
+    return metrics
+
+
+def _load_run(path: Path) -> Run:
     hydra_dir = path / ".hydra"
     config = OmegaConf.load(hydra_dir / "config.yaml") if (hydra_dir / "config.yaml").exists() else None
     overrides: Any = []
@@ -116,14 +162,13 @@ def load_run(path: Path) -> Run:
         raw = OmegaConf.select(OmegaConf.load(hydra_dir / "hydra.yaml"), "hydra.runtime.choices", default={})
         choices = {str(k): str(v) for k, v in dict(raw).items() if not str(k).startswith("hydra/")}
     run = RunDir(path)
-    metrics = pd.read_csv(run.metrics_path) if run.metrics_path.exists() else pd.DataFrame()
     return Run(
         path=path,
         overrides=_parse_overrides(str(o) for o in overrides),
         choices=choices,
         config=config if isinstance(config, DictConfig) else OmegaConf.create({}),
         status=run.status(),
-        metrics=metrics,
+        metrics=_read_metrics(run),
     )
 
 
@@ -152,7 +197,7 @@ def varying_keys(runs: Sequence[Run]) -> list[str]:
 
 def name_variants(runs: Sequence[Run]) -> list[str]:
     """Set each run's variant name from its swept values; return the variants in first-seen order."""
-    keys = varying_keys(runs)
+    keys = varying_keys([r for r in runs if r.state != DAMAGED])  # a damaged run's overrides are unknown
     order: list[str] = []
     for run in runs:
         run.values = {k: run.value(k) for k in keys}
@@ -303,10 +348,13 @@ def markdown(summary: pd.DataFrame, unfinished: Sequence[Run], title: str, mixed
         lines.append("| " + " | ".join(cells) + " |")
     for variant, n in (mixed or {}).items():
         lines.append(f"\nWarning: the runs of `{variant}` used {n} different perception checkpoints.")
-    lines += ["", f"## Failed or incomplete runs ({len(unfinished)})", ""]
+    lines += ["", f"## Failed, damaged or incomplete runs ({len(unfinished)})", ""]
     for run in unfinished:
         last = run.status.get("last_completed", 0)
         error = run.status.get("error", "")
+        if run.state == DAMAGED:
+            lines.append(f"- `{run.path.name}`: damaged: {error}")
+            continue
         lines.append(
             f"- `{run.path.name}`: {run.state}, last completed iteration {last}" + (f": {error}" if error else "")
         )
