@@ -79,8 +79,28 @@ def train_overrides(a: DeployArgs, hardware_only: bool = False) -> list[str]:
     return out
 
 
+def check_options(a: DeployArgs) -> None:
+    """Refuse option values the loop cannot use (NaN, infinities, negative counts) in one line each."""
+    import math
+
+    def number(flag: str, value: float | None, low: float, high: float | None = None) -> None:
+        if value is None:
+            return
+        allowed = f"[{low:g}, {high:g}]" if high is not None else f">= {low:g}"
+        if not math.isfinite(value) or value < low or (high is not None and value > high):
+            raise UserError(f"{flag} {value}: must be a finite number {allowed}")
+
+    for flag, count in (("--frames", a.frames), ("--adapt-frames", a.adapt_frames)):
+        if count < 0:
+            raise UserError(f"{flag} {count}: must be >= 0")
+    number("--rate", a.rate, 0.0)
+    number("--max-throttle", a.max_throttle, 0.0, 1.0)
+    number("--boot-wait", a.boot_wait, 0.0)
+
+
 def run(a: DeployArgs) -> str:
     """Run what the options ask for; return the line to print (the loop's summary, or '')."""
+    check_options(a)
     if a.train:
         return _train(a)
     for flag, given in (("--reference-policy", a.reference_policy), ("--resume", a.resume)):
