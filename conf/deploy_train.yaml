@@ -5,7 +5,7 @@ defaults:
   - scene: overtake
   - camera: default
   - expert: autopilot      # the scripted person's autopilot (sim-in-the-loop)
-  - backbone: mobilenet
+  - backbone: nature_cnn
   - pooling: avg
   - head: linear
   - perception: default

@@ -1,6 +1,6 @@
 # `imitcli describe`: the composed model as JSON (no run directory).
 defaults:
-  - backbone: mobilenet
+  - backbone: nature_cnn
   - pooling: avg
   - head: linear
   - perception: default

@@ -1,6 +1,6 @@
 # `imitcli pretrain`: transfer learning of the perception module on simulator scene-state targets.
 defaults:
-  - backbone: mobilenet
+  - backbone: nature_cnn
   - pooling: avg
   - perception: default
   - camera: default

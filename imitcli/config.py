@@ -159,7 +159,9 @@ NORMALISATIONS = ("fixed", "per_frame")
 class BackboneConfig:
     """The frozen CNN of the perception module (the paper's Section 3.1)."""
 
-    name: str = spec("mobilenet", choices=("mobilenet", "vgg19", "inceptionv3"), doc="convolutional backbone")
+    name: str = spec(
+        "mobilenet", choices=("mobilenet", "vgg19", "inceptionv3", "nature_cnn"), doc="convolutional backbone"
+    )
     weights: str = spec(
         "random",
         doc="'random' (seeded by perception.seed), 'imagenet' (files under TORCH_HOME) or a checkpoint path",
@@ -227,11 +229,15 @@ class PerceptionConfig:
     conditions: list[str] | None = spec(None, doc="conditions to draw; null = every condition of the first scene")
     holdout_conditions: int = spec(2, low=0, doc="conditions left out of training, for the R^2 report")
     images_per_condition: int = spec(500, low=1, doc="scene images per condition (the paper: 500 x 10)")
-    trainable_layers: int = spec(6, low=0, doc="last layers (units) trained; every other layer stays frozen")
+    trainable_layers: int | None = spec(
+        None, low=0, doc="last layers (units) trained, the others frozen; null: the backbone's default (see describe)"
+    )
     dropout: float = spec(
         0.5, low=0.0, high=1.0, open_high=True, doc="dropout on the hypervector while the last layers train"
     )
-    epochs: int = spec(6, low=0, doc="epochs over the cached activations; 0 = BatchNorm re-estimation only")
+    epochs: int | None = spec(
+        None, low=0, doc="epochs over the cached activations; 0 = BatchNorm only; null: the backbone's default"
+    )
     lr: float = spec(1e-3, low=0.0, open_low=True, doc="Adam learning rate of the trained layers")
     weight_decay: float = spec(1e-4, low=0.0, doc="AdamW weight decay of the trained layers")
     batch_size: int = spec(64, low=1, doc="batch size of feature extraction and training")
@@ -250,7 +256,7 @@ class PerceptionConfig:
     holdout_scene_images: int = spec(500, low=1, doc="images of the held-out scenes for the R^2 report")
     lateral_sigma: float = spec(0.08, low=0.0, doc="std of the lateral pose perturbation, metres")
     heading_sigma: float = spec(0.35, low=0.0, doc="std of the heading perturbation, radians")
-    drive_steps: int = spec(3, low=0, doc="autopilot steps recorded after each perturbed pose")
+    drive_steps: int = spec(0, low=0, doc="autopilot steps recorded after each perturbed pose")
     ridge: float | None = spec(None, low=0.0, doc="ridge penalty of the R^2 report; null: leave-one-condition-out")
     seed: int = spec(0, low=0, doc="seed of weight init, image sampling and training")
     cache_dir: str = spec("runs/perception_cache", doc="where perception checkpoints are stored by content key")

@@ -30,6 +30,8 @@ def _tiny(tmp_path, *extra: str):
             "perception.bn_images=8",
             "perception.epochs=2",
             "perception.batch_size=4",
+            "perception.random_scenes=1",
+            "perception.holdout_scene_images=4",
             f"perception.cache_dir={tmp_path / 'cache'}",
             *extra,
         ],
@@ -42,7 +44,7 @@ def test_pretrain_changes_only_the_last_layers(tmp_path) -> None:
     before = {k: v.clone() for k, v in fresh.trunk.body.named_parameters()}
     result = transfer_module.pretrain(cfg.backbone, cfg.pooling, cfg.perception, cfg.camera, cfg.expert, log=str)
     after = dict(result.perception.trunk.body.named_parameters())
-    k = cfg.perception.trainable_layers
+    k = transfer_module.trainable_layers(cfg.perception, cfg.backbone.name)
     assert k == 6  # the default: the last three depthwise-separable blocks
     trained = {name for name in before if name.startswith(tuple(f"layers.{i}." for i in range(27 - k, 27)))}
     assert len(trained) == 3 * k  # conv + BN gamma/beta of each trained layer
@@ -123,10 +125,13 @@ def test_r2_within_scores_whole_unseen_drives() -> None:
     # Linear targets: exact on unseen drives; a target that is only each drive's own constant
     # (which no read-out of X can know for a drive it never saw) scores R^2 <= 0 there.
     Y = np.stack([X @ rng.normal(size=5), rng.normal(size=50)[drives]], axis=1)
-    r2 = transfer_module._r2_unseen_drives(X, Y, train, drives, penalty=1e-6, seed=0)
+    valid = transfer_module.validation_drives(drives, train, seed=0)
+    assert valid.sum() == 40 and not valid[~train].any()
+    assert set(drives[valid]).isdisjoint(drives[train & ~valid])  # whole drives on one side
+    r2 = transfer_module._scored(X, Y, train & ~valid, valid, penalty=1e-6)
     assert r2[0] == pytest.approx(1.0, abs=1e-4)
     assert r2[1] < 0.05
-    assert np.isnan(transfer_module._r2_unseen_drives(X, Y, train, np.zeros(200, int), 1.0, 0)).all()
+    assert not transfer_module.validation_drives(np.zeros(200, int), train, 0).any()
 
 
 @pytest.mark.parametrize(
@@ -135,6 +140,7 @@ def test_r2_within_scores_whole_unseen_drives() -> None:
         ("mobilenet", 3_206_976, 3_228_864, 1024),
         ("vgg19", 20_024_384, 20_024_384, 512),
         ("inceptionv3", 21_785_568, 21_820_000, 2048),
+        ("nature_cnn", 601_408, 602_752, 512),
     ],
 )
 @pytest.mark.parametrize("pooling", ["avg", "max"])
@@ -184,3 +190,13 @@ def test_pretrain_command_writes_a_checkpoint_and_reports_r2(cli, tmp_path) -> N
     assert len(list((tmp_path / "cache").glob("mobilenet-*.pt"))) == 1
     bad = cli("pretrain", "perception.trainable_layers=-1")
     assert bad.returncode == 2 and "perception.trainable_layers" in bad.stderr
+
+
+def test_nature_cnn_trains_every_layer_and_has_no_imagenet_weights(tmp_path) -> None:
+    cfg = _tiny(tmp_path, "backbone=nature_cnn", "backbone.input_size=40", "perception.epochs=1")
+    report = load_or_pretrain(cfg, log=lambda s: None).report
+    assert report["trainable_layers"] == 4 and report["epochs"] == 1
+    assert report["trained_parameters"] == 601_408  # every layer: nothing of it stays random
+    with pytest.raises(UserError, match="nature_cnn has no ImageNet weights"):
+        build_perception(compose("pretrain", ["backbone=nature_cnn", "backbone.weights=imagenet"]).backbone,
+                         compose("pretrain", []).pooling)  # fmt: skip

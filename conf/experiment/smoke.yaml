@@ -1,16 +1,18 @@
 # @package _global_
-# A tiny run (32x32 input, a few frames and iterations) that finishes in well under a minute.
+# A tiny run (40x40 input, a few frames and iterations) that finishes in well under a minute.
 # `imitcli train +experiment=smoke`; CI and the tests run it.
 defaults:
   - override /camera: small
 
 run_name: smoke
 backbone:
-  input_size: 32
+  input_size: 40
 perception:
   images_per_condition: 8
   bn_images: 64
   epochs: 2
+  random_scenes: 2
+  holdout_scene_images: 8
   holdout_conditions: 1
 dagger:
   iterations: 4

@@ -4,14 +4,14 @@ scenes: [lane_keep, obstacle, brake_wall, overtake]
 conditions: null
 holdout_conditions: 2
 images_per_condition: 500
-trainable_layers: 6
+trainable_layers: null   # null: the backbone's default (MobileNet 6, NatureCNN all 4)
 random_looks: 0.75
 sensor_jitter: true
 random_scenes: 16
 holdout_scenes: [chicane]
 holdout_scene_images: 500
 dropout: 0.5
-epochs: 6
+epochs: null             # null: the backbone's default (MobileNet 6, NatureCNN 20)
 lr: 0.001
 weight_decay: 0.0001
 batch_size: 64
@@ -19,7 +19,7 @@ bn_reestimate: auto
 bn_images: 1000
 lateral_sigma: 0.08
 heading_sigma: 0.35
-drive_steps: 3
+drive_steps: 0          # independent poses: a drive's frames are near-copies, fresh poses are not
 ridge: null
 seed: 0
 cache_dir: runs/perception_cache

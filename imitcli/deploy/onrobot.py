@@ -114,6 +114,9 @@ def metrics_row(result: IterationResult, aef: float, against: str, estops: int, 
         "aef_offroad": x3,
         "aef_steer": aef,
         "expert_aef": 0.0,  # Eq. 2 of the expert against itself
+        "progress": result.D_i.progress,  # metres along the track in the rehearsal; nan on a robot
+        "expert_progress": float("nan"),  # no expert episode on a robot
+        "train_condition": result.D_i.condition,
         "train_aef": x1 + x2 + x3,
         "train_aef_steer": D_i.aef_steer(),
         "takeovers": D_i.takeovers,

@@ -17,9 +17,14 @@ from torchvision import models
 
 from imitcli.perception.mobilenet import MobileNetV1
 
-BACKBONES: tuple[str, ...] = ("mobilenet", "vgg19", "inceptionv3")
-OUT_CHANNELS: dict[str, int] = {"mobilenet": 1024, "vgg19": 512, "inceptionv3": 2048}
-MIN_INPUT: dict[str, int] = {"mobilenet": 32, "vgg19": 32, "inceptionv3": 75}
+BACKBONES: tuple[str, ...] = ("mobilenet", "vgg19", "inceptionv3", "nature_cnn")
+OUT_CHANNELS: dict[str, int] = {"mobilenet": 1024, "vgg19": 512, "inceptionv3": 2048, "nature_cnn": 512}
+# perception.trainable_layers: null trains this many last units: the last three depthwise-separable
+# blocks of MobileNet (and as many units of VGG19/InceptionV3), every layer of the small NatureCNN.
+DEFAULT_TRAINABLE: dict[str, int] = {"mobilenet": 6, "vgg19": 6, "inceptionv3": 6, "nature_cnn": 4}
+# perception.epochs: null trains this many epochs (a whole NatureCNN from its random init needs more).
+DEFAULT_EPOCHS: dict[str, int] = {"mobilenet": 6, "vgg19": 6, "inceptionv3": 6, "nature_cnn": 20}
+MIN_INPUT: dict[str, int] = {"mobilenet": 32, "vgg19": 32, "inceptionv3": 75, "nature_cnn": 36}
 
 
 class Trunk(nn.Module):
@@ -97,9 +102,30 @@ def _mobilenet() -> Trunk:
     return Trunk("mobilenet", net, net.unit_list(), OUT_CHANNELS["mobilenet"])
 
 
+def _conv_bn_relu(c_in: int, c_out: int, kernel: int, stride: int) -> nn.Sequential:
+    return nn.Sequential(nn.Conv2d(c_in, c_out, kernel, stride, bias=False), nn.BatchNorm2d(c_out), nn.ReLU())
+
+
+def _nature_cnn() -> Trunk:
+    """The DQN/NatureCNN layout (Mnih et al. 2015; the pixel policy of SB3 and of the imitation
+    library) with BatchNorm, made a pooling trunk: 8x8/4 (32), 4x4/2 (64), 3x3/1 (64), then the
+    map is average-pooled to 4x4 and a 4x4 convolution (512) covers all of it, so the output is a
+    1x1 map and the hypervector keeps where things are in the frame (global pooling of a 1x1 map is
+    the identity, whichever pooling is set). Small enough to train every layer on a CPU in
+    pretraining (:mod:`imitcli.perception.transfer`), which the random MobileNet trunk is not.
+    """
+    units: list[nn.Module] = [
+        _conv_bn_relu(3, 32, 8, 4),
+        _conv_bn_relu(32, 64, 4, 2),
+        _conv_bn_relu(64, 64, 3, 1),
+        nn.Sequential(nn.AdaptiveAvgPool2d(4), _conv_bn_relu(64, OUT_CHANNELS["nature_cnn"], 4, 1)),
+    ]
+    return Trunk("nature_cnn", nn.Sequential(*units), units, OUT_CHANNELS["nature_cnn"])
+
+
 def build_trunk(name: str, seed: int = 0) -> Trunk:
     """A randomly initialised trunk, reproducible for ``seed``, without touching the global RNG."""
-    builders = {"mobilenet": _mobilenet, "vgg19": _vgg19, "inceptionv3": _inceptionv3}
+    builders = {"mobilenet": _mobilenet, "vgg19": _vgg19, "inceptionv3": _inceptionv3, "nature_cnn": _nature_cnn}
     if name not in builders:
         raise ValueError(f"unknown backbone {name!r}; one of {', '.join(BACKBONES)}")
     with torch.random.fork_rng(devices=[]):

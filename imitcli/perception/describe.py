@@ -7,6 +7,7 @@ from typing import Any
 from imitcli.learn.policy import Heads
 from imitcli.perception.backbones import build_trunk, parameter_counts
 from imitcli.perception.cache import find_checkpoint
+from imitcli.perception.transfer import trainable_layers
 
 
 def describe_model(cfg: Any) -> dict[str, Any]:
@@ -19,7 +20,8 @@ def describe_model(cfg: Any) -> dict[str, Any]:
     counts = parameter_counts(trunk)
     heads = Heads(trunk.out_channels, cfg.head)
     path, exists = find_checkpoint(cfg)
-    start = trunk.split_index(min(cfg.perception.trainable_layers, len(trunk.units)))
+    layers = trainable_layers(cfg.perception, cfg.backbone.name)
+    start = trunk.split_index(min(layers, len(trunk.units)))
     return {
         "backbone": cfg.backbone.name,
         "weights": cfg.backbone.weights,
@@ -27,7 +29,7 @@ def describe_model(cfg: Any) -> dict[str, Any]:
         "conv_parameters_with_bn_statistics": counts["parameters_with_bn_statistics"],
         "bn_statistics": counts["bn_statistics"],
         "layers": len(trunk.units),
-        "pretrain_trainable_layers": cfg.perception.trainable_layers,
+        "pretrain_trainable_layers": layers,
         "pretrain_trainable_parameters": sum(p.numel() for u in trunk.units[start:] for p in u.parameters()),
         "pooling": cfg.pooling.kind,
         "hypervector_size": trunk.out_channels,

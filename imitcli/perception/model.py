@@ -10,7 +10,8 @@ import torch
 from torch import nn
 
 from imitcli.config import BackboneConfig, PoolingConfig
-from imitcli.perception.backbones import Trunk, build_trunk
+from imitcli.errors import ConfigError
+from imitcli.perception.backbones import MIN_INPUT, Trunk, build_trunk
 from imitcli.perception.init import delta_orthogonal_
 from imitcli.perception.pooling import GlobalPool
 from imitcli.perception.preprocess import preprocess_frames
@@ -115,6 +116,11 @@ def build_perception(backbone: BackboneConfig, pooling: PoolingConfig, seed: int
     BatchNorm statistics are those of the weights; :func:`imitcli.perception.load_or_pretrain`
     re-estimates them on scene frames and applies transfer learning.
     """
+    if backbone.input_size < MIN_INPUT[backbone.name]:
+        raise ConfigError(
+            f"config error: backbone.input_size={backbone.input_size}: {backbone.name} needs at least "
+            f"{MIN_INPUT[backbone.name]} pixels"
+        )
     trunk = build_trunk(backbone.name, seed)
     source = load_weights(trunk, backbone.weights, backbone.download)
     if source == "random" and backbone.init == "delta_orthogonal":

@@ -23,6 +23,7 @@ from torch import nn
 
 from imitcli.config import BackboneConfig, CameraConfig, ExpertConfig, PerceptionConfig, PoolingConfig
 from imitcli.errors import ConfigError
+from imitcli.perception.backbones import DEFAULT_EPOCHS, DEFAULT_TRAINABLE
 from imitcli.perception.batchnorm import batchnorm_layers, reestimate_batchnorm
 from imitcli.perception.model import Perception, build_perception
 from imitcli.perception.ridge import heldout_r2, select_penalty
@@ -60,6 +61,11 @@ class _TrainedPart(nn.Module):
         return self.readout(self.drop(self.hypervector(a)))
 
 
+def trainable_layers(cfg: PerceptionConfig, backbone: str) -> int:
+    """``perception.trainable_layers``, or the backbone's default when it is null."""
+    return DEFAULT_TRAINABLE[backbone] if cfg.trainable_layers is None else int(cfg.trainable_layers)
+
+
 def _batches(n: int, size: int) -> list[slice]:
     return [slice(i, min(i + size, n)) for i in range(0, n, size)]
 
@@ -79,12 +85,14 @@ def hypervectors_from_cache(part: _TrainedPart, cache: torch.Tensor, batch_size:
     return torch.cat([part.hypervector(cache[b]) for b in _batches(len(cache), batch_size)]).numpy()
 
 
-def _train(part: _TrainedPart, cache: torch.Tensor, Y: torch.Tensor, cfg: PerceptionConfig, log: Log) -> list[float]:
+def _train(
+    part: _TrainedPart, cache: torch.Tensor, Y: torch.Tensor, cfg: PerceptionConfig, epochs: int, log: Log
+) -> list[float]:
     params = [p for p in part.parameters() if p.requires_grad]
     opt = torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
     generator = torch.Generator().manual_seed(cfg.seed)
     losses: list[float] = []
-    for epoch in range(cfg.epochs):
+    for epoch in range(epochs):
         part.train()
         order = torch.randperm(len(cache), generator=generator)
         total = 0.0
@@ -96,7 +104,7 @@ def _train(part: _TrainedPart, cache: torch.Tensor, Y: torch.Tensor, cfg: Percep
             opt.step()
             total += loss.item() * len(idx)
         losses.append(total / len(cache))
-        log(f"  epoch {epoch + 1}/{cfg.epochs}: train MSE {losses[-1]:.4f} (standardised targets)")
+        log(f"  epoch {epoch + 1}/{epochs}: train MSE {losses[-1]:.4f} (standardised targets)")
     return losses
 
 
@@ -105,14 +113,23 @@ def _parameters(perception: Perception) -> dict[str, torch.Tensor]:
 
 
 def transfer_learn(
-    perception: Perception, images: SceneImages, train_mask: np.ndarray, cfg: PerceptionConfig, log: Log
+    perception: Perception,
+    images: SceneImages,
+    train_mask: np.ndarray,
+    cfg: PerceptionConfig,
+    log: Log,
+    scene_images: SceneImages | None = None,
 ) -> dict[str, Any]:
     """Steps 2-5 on given images: train the last layers in place and report.
+
+    A fifth of the training looks' drives (whole drives, seeded) is kept out of everything that is
+    fitted, the trained layers and the ridge read-out alike, so "unseen drives" means unseen.
 
     Args:
         perception: BatchNorm statistics already re-estimated where needed; changed in place.
         images: frames and scene-state targets.
-        train_mask: rows to train on; the others are the held-out conditions.
+        train_mask: the training looks' rows; the others are the held-out conditions.
+        scene_images: images of held-out scenes to score too (None: none).
         cfg: trainable layers, dropout, epochs, optimiser, ridge penalty, seed.
         log: progress printer.
 
@@ -120,12 +137,13 @@ def transfer_learn(
         The report: R^2 per target before and after, losses, timings, which parameters changed.
     """
     units = len(perception.trunk.units)
-    if cfg.trainable_layers > units:
+    layers = trainable_layers(cfg, perception.backbone)
+    if layers > units:
         raise ConfigError(
-            f"config error: perception.trainable_layers={cfg.trainable_layers}: "
-            f"{perception.backbone} has {units} layers"
+            f"config error: perception.trainable_layers={layers}: {perception.backbone} has {units} layers"
         )
-    start = perception.trunk.split_index(cfg.trainable_layers)
+    start = perception.trunk.split_index(layers)
+    epochs = DEFAULT_EPOCHS[perception.backbone] if cfg.epochs is None else int(cfg.epochs)
     trained_names = perception.trunk.unit_parameter_names(start)
     before = _parameters(perception)
     t0 = time.perf_counter()
@@ -133,7 +151,10 @@ def transfer_learn(
     seconds_cache = time.perf_counter() - t0
     log(f"cached frozen activations {tuple(cache.shape)} in {seconds_cache:.1f} s")
     Y_np = images.targets
-    mean, std = Y_np[train_mask].mean(axis=0), Y_np[train_mask].std(axis=0) + 1e-6
+    valid = validation_drives(images.drive, train_mask, cfg.seed)
+    fit = train_mask & ~valid
+    heldout = ~train_mask
+    mean, std = Y_np[fit].mean(axis=0), Y_np[fit].std(axis=0) + 1e-6
     Y = torch.as_tensor((Y_np - mean) / std, dtype=torch.float32)
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(cfg.seed)
@@ -141,15 +162,15 @@ def transfer_learn(
     perception.requires_grad_(False)
     for unit in part.units:
         unit.requires_grad_(True)
-    train_rows = torch.as_tensor(np.flatnonzero(train_mask))
+    train_rows = torch.as_tensor(np.flatnonzero(fit))
     H = hypervectors_from_cache(part, cache, cfg.batch_size)
-    r2_before = _r2(H, Y_np, train_mask, images.condition, cfg.ridge)
+    r2_before = _scored(H, Y_np, fit, heldout, _penalty(H, Y_np, fit, images.condition, cfg.ridge))
     t1 = time.perf_counter()
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(cfg.seed)
         losses = (
-            _train(part, cache[train_rows], Y[train_rows], cfg, log)
-            if cfg.epochs and start < len(perception.trunk.units)
+            _train(part, cache[train_rows], Y[train_rows], cfg, epochs, log)
+            if epochs and start < len(perception.trunk.units)
             else []
         )
     if losses and batchnorm_layers(nn.ModuleList(part.units)):
@@ -159,14 +180,19 @@ def transfer_learn(
     seconds_train = time.perf_counter() - t1
     perception.freeze()
     H = hypervectors_from_cache(part, cache, cfg.batch_size)
-    penalty = _penalty(H, Y_np, train_mask, images.condition, cfg.ridge)
-    r2_after = _r2(H, Y_np, train_mask, images.condition, penalty)
-    r2_within = _r2_unseen_drives(H, Y_np, train_mask, images.drive, penalty, cfg.seed)
+    penalty = _penalty(H, Y_np, fit, images.condition, cfg.ridge)
+    r2_after = _scored(H, Y_np, fit, heldout, penalty)
+    r2_within = _scored(H, Y_np, fit, valid, penalty)
+    r2_scene = [float("nan")] * Y_np.shape[1]
+    if scene_images is not None:
+        Hs = perception.features(scene_images.frames, cfg.batch_size)
+        r2_scene = [round(float(v), 4) for v in heldout_r2(H[fit], Y_np[fit], Hs, scene_images.targets, penalty)]
     after = _parameters(perception)
     changed = sorted(k for k in before if not torch.equal(before[k], after[k]))
     frozen_identical = all(torch.equal(before[k], after[k]) for k in before if k not in trained_names)
     return {
-        "trainable_layers": cfg.trainable_layers,
+        "trainable_layers": layers,
+        "epochs": epochs,
         "trained_parameters": sum(after[k].numel() for k in trained_names),
         "frozen_parameters_identical": frozen_identical,
         "changed_parameters": changed,
@@ -175,6 +201,8 @@ def transfer_learn(
         "r2_heldout_before": dict(zip(images.target_names, r2_before, strict=True)),
         "r2_heldout": dict(zip(images.target_names, r2_after, strict=True)),
         "r2_within": dict(zip(images.target_names, r2_within, strict=True)),
+        "r2_heldout_scene": dict(zip(images.target_names, r2_scene, strict=True)) if scene_images is not None else {},
+        "validation_images": int(valid.sum()),
         "ridge_penalty": penalty,
         "seconds_cache": seconds_cache,
         "seconds_train": seconds_train,
@@ -194,33 +222,21 @@ def _penalty(H: np.ndarray, Y: np.ndarray, train_mask: np.ndarray, groups: np.nd
     return select_penalty(H[train_mask], Y[train_mask], groups[train_mask], RIDGE_GRID)
 
 
-def _r2(H: np.ndarray, Y: np.ndarray, train_mask: np.ndarray, groups: np.ndarray, penalty: float | None) -> list[float]:
-    """Held-out R^2 of a ridge read-out fitted on the training conditions' rows."""
-    if train_mask.all() or not train_mask.any():
+def _scored(H: np.ndarray, Y: np.ndarray, fit: np.ndarray, score: np.ndarray, penalty: float) -> list[float]:
+    """R^2 on the ``score`` rows of a ridge read-out fitted on the ``fit`` rows (nan if either is empty)."""
+    if not fit.any() or not score.any():
         return [float("nan")] * Y.shape[1]
-    penalty = _penalty(H, Y, train_mask, groups, penalty)
-    r2 = heldout_r2(H[train_mask], Y[train_mask], H[~train_mask], Y[~train_mask], penalty)
-    return [round(float(v), 4) for v in r2]
+    return [round(float(v), 4) for v in heldout_r2(H[fit], Y[fit], H[score], Y[score], penalty)]
 
 
-def _r2_unseen_drives(
-    H: np.ndarray, Y: np.ndarray, train_mask: np.ndarray, drives: np.ndarray, penalty: float, seed: int
-) -> list[float]:
-    """R^2 within the training conditions: fitted on four fifths of their drives, scored on the rest.
-
-    Whole drives (a perturbed start and the frames that follow it) go to one side, so no test
-    frame has a near-copy among the fitted ones; this is the read-out's quality in conditions it
-    knows, beside the held-out conditions' R^2 for those it does not.
-    """
+def validation_drives(drives: np.ndarray, train_mask: np.ndarray, seed: int) -> np.ndarray:
+    """A fifth of the training rows' drives, whole (a perturbed start and the frames after it), seeded."""
     rows = np.flatnonzero(train_mask)
     ids = np.unique(drives[rows])
     if len(ids) < 2:
-        return [float("nan")] * Y.shape[1]
-    test_ids = np.random.default_rng(seed).choice(ids, size=max(1, len(ids) // 5), replace=False)
-    test = np.isin(drives[rows], test_ids)
-    fit, score = rows[~test], rows[test]
-    r2 = heldout_r2(H[fit], Y[fit], H[score], Y[score], penalty)
-    return [round(float(v), 4) for v in r2]
+        return np.zeros_like(train_mask)
+    chosen = np.random.default_rng([seed, 5]).choice(ids, size=max(1, len(ids) // 5), replace=False)
+    return train_mask & np.isin(drives, chosen)
 
 
 def heldout_scene_images(cfg: PerceptionConfig, camera: CameraConfig, expert: ExpertConfig, conditions: list[str]):
@@ -241,15 +257,6 @@ def heldout_scene_images(cfg: PerceptionConfig, camera: CameraConfig, expert: Ex
     )
     per_condition = max(1, cfg.holdout_scene_images // len(conditions))
     return generate_scene_images(plain, camera, expert, conditions, per_condition, cfg.seed + 1)
-
-
-def _scene_r2(perception: Perception, images: SceneImages, scene_images: Any, train_mask: np.ndarray, penalty: float):
-    if scene_images is None:
-        return {}
-    H = perception.features(images.frames[train_mask])
-    Hs = perception.features(scene_images.frames)
-    r2 = heldout_r2(H, images.targets[train_mask], Hs, scene_images.targets, penalty)
-    return {name: round(float(v), 4) for name, v in zip(images.target_names, r2, strict=True)}
 
 
 def pretrain(
@@ -281,16 +288,15 @@ def pretrain(
             if bn_frames
             else f"{backbone.name} has no BatchNorm layers: nothing to re-estimate"
         )
-    report = transfer_learn(perception, images, train_mask, cfg, log)
     t1 = time.perf_counter()
     scene_images = heldout_scene_images(cfg, camera, expert or ExpertConfig(), train_conditions)
-    report["r2_heldout_scene"] = _scene_r2(perception, images, scene_images, train_mask, report["ridge_penalty"])
-    report["heldout_scenes"] = list(cfg.holdout_scenes)
     if scene_images is not None:
         log(
-            f"held-out scenes {', '.join(cfg.holdout_scenes)}: {len(scene_images.frames)} images scored in "
-            f"{time.perf_counter() - t1:.1f} s"
+            f"rendered {len(scene_images.frames)} images of the held-out scenes ({', '.join(cfg.holdout_scenes)}) "
+            f"in {time.perf_counter() - t1:.1f} s"
         )
+    report = transfer_learn(perception, images, train_mask, cfg, log, scene_images)
+    report["heldout_scenes"] = list(cfg.holdout_scenes)
     report.update(
         {
             "backbone": backbone.name,

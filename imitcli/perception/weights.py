@@ -121,6 +121,11 @@ def load_weights(trunk: Trunk, weights: str, download: bool = True) -> str:
     if weights == "random":
         return "random"
     if weights == "imagenet":
+        if trunk.name == "nature_cnn":
+            raise UserError(
+                "backbone.weights=imagenet: nature_cnn has no ImageNet weights (it is trained in pretraining); "
+                "use backbone.weights=random or a checkpoint"
+            )
         state = _fetch_imagenet(trunk.name, download)
         source = str(imagenet_file(trunk.name))
     else:
