@@ -3,7 +3,7 @@ checkpoint: null
 scenes: [lane_keep, obstacle, brake_wall, overtake]
 conditions: null
 holdout_conditions: 2
-images_per_condition: 500
+images_per_condition: 1000  # 12,000 images: 500 a condition memorised (R^2 on held-out conditions 0.76 vs 0.83)
 trainable_layers: null   # null: the backbone's default (MobileNet 6, NatureCNN all 4)
 random_looks: 0.75
 sensor_jitter: true
@@ -11,7 +11,7 @@ random_scenes: 16
 holdout_scenes: [chicane]
 holdout_scene_images: 500
 dropout: 0.5
-epochs: null             # null: the backbone's default (MobileNet 6, NatureCNN 20)
+epochs: null             # null: the backbone's default (MobileNet 6, NatureCNN 10)
 lr: 0.001
 weight_decay: 0.0001
 batch_size: 64

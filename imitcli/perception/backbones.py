@@ -23,7 +23,7 @@ OUT_CHANNELS: dict[str, int] = {"mobilenet": 1024, "vgg19": 512, "inceptionv3": 
 # blocks of MobileNet (and as many units of VGG19/InceptionV3), every layer of the small NatureCNN.
 DEFAULT_TRAINABLE: dict[str, int] = {"mobilenet": 6, "vgg19": 6, "inceptionv3": 6, "nature_cnn": 4}
 # perception.epochs: null trains this many epochs (a whole NatureCNN from its random init needs more).
-DEFAULT_EPOCHS: dict[str, int] = {"mobilenet": 6, "vgg19": 6, "inceptionv3": 6, "nature_cnn": 20}
+DEFAULT_EPOCHS: dict[str, int] = {"mobilenet": 6, "vgg19": 6, "inceptionv3": 6, "nature_cnn": 10}
 MIN_INPUT: dict[str, int] = {"mobilenet": 32, "vgg19": 32, "inceptionv3": 75, "nature_cnn": 36}
 
 
