@@ -254,7 +254,7 @@ def test_deploy_train_sim_adapts_the_perception_before_dagger(models, tmp_path: 
     out = tmp_path / "run"
     result = run_cli(
         "deploy", "--train", "--sim", "--scripted", "--rate", "0", "--adapt-frames", "6",
-        "camera=small", "backbone.input_size=32", f"perception.checkpoint={models['perception']}",
+        "camera=small", "backbone=mobilenet", "backbone.input_size=32", f"perception.checkpoint={models['perception']}",
         "scene=lane_keep", f"scene.condition={NEW_LOOK}", "head.max_iter=20", "dagger.iterations=2",
         "dagger.frames=8", f"hydra.run.dir={out}",
     )  # fmt: skip
@@ -282,7 +282,8 @@ def test_deploy_train_on_a_robot_camera_adapts_on_its_first_frames(models, video
     from imitcli.deploy.virtual_pad import VirtualGamepad
 
     overrides = [
-        *CAMERA_ARGS, "backbone.input_size=32", f"perception.checkpoint={models['perception']}", "head.max_iter=20",
+        *CAMERA_ARGS, "backbone=mobilenet", "backbone.input_size=32",
+        f"perception.checkpoint={models['perception']}", "head.max_iter=20",
         "dagger.iterations=1", "dagger.frames=4", f"onrobot.camera={video}", "onrobot.dry_run=true",
         "onrobot.rate=0", "onrobot.adapt_frames=4", "gamepad=generic",
     ]  # fmt: skip

@@ -22,6 +22,7 @@ def _tiny(tmp_path, *extra: str):
         "pretrain",
         [
             "camera=small",
+            "backbone=mobilenet",
             "backbone.input_size=32",
             "perception.scenes=[lane_keep]",
             "perception.conditions=[noon,dusk,overcast]",
@@ -126,7 +127,7 @@ def test_r2_within_scores_whole_unseen_drives() -> None:
     # (which no read-out of X can know for a drive it never saw) scores R^2 <= 0 there.
     Y = np.stack([X @ rng.normal(size=5), rng.normal(size=50)[drives]], axis=1)
     valid = transfer_module.validation_drives(drives, train, seed=0)
-    assert valid.sum() == 40 and not valid[~train].any()
+    assert valid.sum() == 32 and not valid[~train].any()  # 8 of the 40 training drives
     assert set(drives[valid]).isdisjoint(drives[train & ~valid])  # whole drives on one side
     r2 = transfer_module._scored(X, Y, train & ~valid, valid, penalty=1e-6)
     assert r2[0] == pytest.approx(1.0, abs=1e-4)
@@ -155,7 +156,7 @@ def test_describe_counts(backbone: str, params: int, with_stats: int, size: int,
 
 
 def test_describe_command_prints_json(cli) -> None:
-    result = cli("describe", "head=1024-8")
+    result = cli("describe", "backbone=mobilenet", "head=1024-8")
     assert result.returncode == 0, result.stderr
     d = json.loads(result.stdout)
     assert d["conv_parameters"] == 3_206_976
@@ -171,6 +172,7 @@ def test_describe_command_prints_json(cli) -> None:
 def test_pretrain_command_writes_a_checkpoint_and_reports_r2(cli, tmp_path) -> None:
     cfg_args = [
         "camera=small",
+        "backbone=mobilenet",
         "backbone.input_size=32",
         "perception.scenes=[lane_keep]",
         "perception.conditions=[noon,dusk]",
