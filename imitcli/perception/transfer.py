@@ -86,24 +86,31 @@ def hypervectors_from_cache(part: _TrainedPart, cache: torch.Tensor, batch_size:
 
 
 def _train(
-    part: _TrainedPart, cache: torch.Tensor, Y: torch.Tensor, cfg: PerceptionConfig, epochs: int, log: Log
+    part: _TrainedPart,
+    cache: torch.Tensor,
+    Y: torch.Tensor,
+    rows: torch.Tensor,
+    cfg: PerceptionConfig,
+    epochs: int,
+    log: Log,
 ) -> list[float]:
+    """Epochs over ``rows`` of the cache (indexed per batch: no copy of the whole training part)."""
     params = [p for p in part.parameters() if p.requires_grad]
     opt = torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
     generator = torch.Generator().manual_seed(cfg.seed)
     losses: list[float] = []
     for epoch in range(epochs):
         part.train()
-        order = torch.randperm(len(cache), generator=generator)
+        order = torch.randperm(len(rows), generator=generator)
         total = 0.0
-        for b in _batches(len(cache), cfg.batch_size):
-            idx = order[b]
+        for b in _batches(len(rows), cfg.batch_size):
+            idx = rows[order[b]]
             loss = nn.functional.mse_loss(part(cache[idx]), Y[idx])
             opt.zero_grad()
             loss.backward()
             opt.step()
             total += loss.item() * len(idx)
-        losses.append(total / len(cache))
+        losses.append(total / len(rows))
         log(f"  epoch {epoch + 1}/{epochs}: train MSE {losses[-1]:.4f} (standardised targets)")
     return losses
 
@@ -169,14 +176,14 @@ def transfer_learn(
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(cfg.seed)
         losses = (
-            _train(part, cache[train_rows], Y[train_rows], cfg, epochs, log)
+            _train(part, cache, Y, train_rows, cfg, epochs, log)
             if epochs and start < len(perception.trunk.units)
             else []
         )
     if losses and batchnorm_layers(nn.ModuleList(part.units)):
         # Running statistics that fit the final weights (the frozen part's are untouched).
         chain = nn.Sequential(*part.units)
-        reestimate_batchnorm(chain, (cache[train_rows][b] for b in _batches(len(train_rows), cfg.batch_size)))
+        reestimate_batchnorm(chain, (cache[train_rows[b]] for b in _batches(len(train_rows), cfg.batch_size)))
     seconds_train = time.perf_counter() - t1
     perception.freeze()
     H = hypervectors_from_cache(part, cache, cfg.batch_size)
