@@ -2,7 +2,7 @@
 defaults:
   - backbone: nature_cnn
   - pooling: avg
-  - head: linear
+  - head: 1024-8
   - perception: default
   - camera: default
   - expert: autopilot

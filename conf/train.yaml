@@ -1,13 +1,14 @@
 # `imitcli train`: the DAgger run of Algorithm 1 (the main job; `make train` runs this default).
-# MobileNet v1 + avg pooling + linear heads + beta0 = 0.7 on the overtake scene, with the offline
-# perception module (pretrained on the first run, found by its content key after that).
+# The offline perception (a NatureCNN pretrained on random looks and layouts on the first run, found by
+# its content key after that) + 1024-8 heads (512 -> 4 -> 1 each: a linear pair was 1.3-2.2x the
+# expert when trained across looks) + beta0 = 0.7 on the overtake scene, rollouts in random conditions.
 defaults:
   - scene: overtake
   - camera: default
   - expert: autopilot
   - backbone: nature_cnn
   - pooling: avg
-  - head: linear
+  - head: 1024-8
   - perception: default
   - dagger: default
   - _self_

@@ -148,7 +148,7 @@ def test_r2_within_scores_whole_unseen_drives() -> None:
 def test_describe_counts(backbone: str, params: int, with_stats: int, size: int, pooling: str) -> None:
     from imitcli.perception.describe import describe_model
 
-    d = describe_model(compose("describe", [f"backbone={backbone}", f"pooling={pooling}"]))
+    d = describe_model(compose("describe", [f"backbone={backbone}", f"pooling={pooling}", "head=linear"]))
     assert (d["conv_parameters"], d["conv_parameters_with_bn_statistics"]) == (params, with_stats)
     assert d["hypervector_size"] == size
     assert d["pooling"] == pooling

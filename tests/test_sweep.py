@@ -180,7 +180,7 @@ def check_sweep_and_report(root: Path, cache: Path) -> None:
         areas = [sum(float(r["aef"]) for r in metrics(p)) / 2 for p in pair]  # trapezoid over i = 1, 2
         assert row["auc_aef"] == pytest.approx(sum(areas) / 2)
         status = RunDir(pair[0]).status()
-        assert row["trainable_parameters"] == status["trainable_parameters"] == 1026  # 2 x (512 + 1)
+        assert row["trainable_parameters"] == status["trainable_parameters"] == 4114  # 2 x (512 x 4 + 4 + 4 + 1)
         assert row["conv_parameters"] == status["conv_parameters"]
         fps = [RunDir(p).status()["hypervector_fps"] for p in pair]
         assert row["hypervector_fps"] == pytest.approx(sum(fps) / 2)

@@ -82,7 +82,7 @@ def full_run(cache: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
 def test_smoke_run_writes_the_whole_run_directory(full_run: Path) -> None:
     status = json.loads((full_run / "status.json").read_text())
     assert status["state"] == "done" and status["last_completed"] == 4
-    assert status["trainable_parameters"] == 1026  # two linear heads on the NatureCNN's 512-d hypervector
+    assert status["trainable_parameters"] == 4114  # 1024-8 heads on the NatureCNN's 512-d hypervector
     assert status["conv_parameters"] == 601408
     rows = deterministic_rows(full_run)
     assert [int(r["iteration"]) for r in rows] == [1, 2, 3, 4]
