@@ -26,7 +26,8 @@ def training_run(sizes: Sizes, folder: Path) -> dict[str, float]:
     input_size = 32 if sizes.quick else 96
     ckpt = random_perception_checkpoint(folder / "perception.pt", "mobilenet", input_size)
     run_dir = folder / "train"
-    cmd = [sys.executable, "-m", "imitcli", "train", f"perception.checkpoint={ckpt}", f"hydra.run.dir={run_dir}"]
+    cmd = [sys.executable, "-m", "imitcli", "train", "backbone=mobilenet", f"perception.checkpoint={ckpt}"]
+    cmd.append(f"hydra.run.dir={run_dir}")
     seconds, rss, _ = run_measured([*cmd, *sizes.train_overrides])
     frames = int(RunDir(run_dir).read_metrics()[-1]["frames_total"])
     dataset = sum(f.stat().st_size for f in (run_dir / "dataset").iterdir() if f.is_file())

@@ -21,6 +21,7 @@ def sweep_seconds(folder: Path, sizes: Sizes, ckpt: Path, launcher: str | None) 
     """Wall seconds of one sweep over the seeds (``launcher`` None: Hydra's basic, sequential)."""
     seeds = ",".join(str(s) for s in range(sizes.sweep_runs))
     cmd = [sys.executable, "-m", "imitcli", "sweep", "+experiment=smoke", f"seed={seeds}"]
+    cmd += ["backbone=mobilenet", "backbone.input_size=32"]  # the checkpoint below
     cmd += [f"perception.checkpoint={ckpt}", f"hydra.sweep.dir={folder / (launcher or 'basic')}"]
     if launcher:
         cmd.append(f"hydra/launcher={launcher}")
