@@ -21,17 +21,23 @@ def format_r2(report: dict[str, Any]) -> str:
     before = report.get("r2_heldout_before", {})
     within = report.get("r2_within", {})
     scene = report.get("r2_heldout_scene", {})
+    trained = report.get("r2_heldout_trained_readout", {})
     nan = float("nan")
     lines = [
-        f"R^2 of a ridge read-out of the hypervector (fitted on the training looks) on (b) the held-out conditions "
-        f"({', '.join(report.get('heldout_conditions', []))}) before and after training, (a) unseen drives of "
-        f"the training looks, and (c) the held-out scenes ({', '.join(report.get('heldout_scenes', [])) or 'none'})"
+        f"R^2 of a ridge read-out of the hypervector (fitted on {report.get('readout_images', '?')} images of "
+        f"unseen drives of the training looks) on (b) the held-out conditions "
+        f"({', '.join(report.get('heldout_conditions', []))}) before and after training, (a) other unseen drives "
+        f"of the training looks, and (c) the held-out scenes ({', '.join(report.get('heldout_scenes', [])) or 'none'})"
+        "; "
+        "(b*) is (b) with the read-out fitted on the trained layers' own images"
     ]
-    lines.append(f"{'target':<20}{'(b) before':>12}{'(b) after':>12}{'(a) known':>12}{'(c) new scene':>15}")
+    lines.append(
+        f"{'target':<20}{'(b) before':>12}{'(b) after':>12}{'(a) known':>12}{'(c) new scene':>15}{'(b*)':>8}"
+    )
     for name, value in report.get("r2_heldout", {}).items():
         lines.append(
             f"{name:<20}{before.get(name, nan):>12.3f}{value:>12.3f}{within.get(name, nan):>12.3f}"
-            f"{scene.get(name, nan):>15.3f}"
+            f"{scene.get(name, nan):>15.3f}{trained.get(name, nan):>8.3f}"
         )
     return "\n".join(lines)
 

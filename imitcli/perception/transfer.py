@@ -187,13 +187,18 @@ def transfer_learn(
     seconds_train = time.perf_counter() - t1
     perception.freeze()
     H = hypervectors_from_cache(part, cache, cfg.batch_size)
-    penalty = _penalty(H, Y_np, fit, images.condition, cfg.ridge)
-    r2_after = _scored(H, Y_np, fit, heldout, penalty)
-    r2_within = _scored(H, Y_np, fit, valid, penalty)
+    readout, probe = readout_rows(images.drive, fit, valid, cfg.seed)
+    penalty = _penalty(H, Y_np, readout, images.condition, cfg.ridge)
+    r2_after = _scored(H, Y_np, readout, heldout, penalty)
+    r2_within = _scored(H, Y_np, readout, probe, penalty)
+    # The same read-out fitted on the images the layers trained on, as the report did before.
+    r2_trained_readout = _scored(H, Y_np, fit, heldout, _penalty(H, Y_np, fit, images.condition, cfg.ridge))
     r2_scene = [float("nan")] * Y_np.shape[1]
     if scene_images is not None:
         Hs = perception.features(scene_images.frames, cfg.batch_size)
-        r2_scene = [round(float(v), 4) for v in heldout_r2(H[fit], Y_np[fit], Hs, scene_images.targets, penalty)]
+        r2_scene = [
+            round(float(v), 4) for v in heldout_r2(H[readout], Y_np[readout], Hs, scene_images.targets, penalty)
+        ]
     after = _parameters(perception)
     changed = sorted(k for k in before if not torch.equal(before[k], after[k]))
     frozen_identical = all(torch.equal(before[k], after[k]) for k in before if k not in trained_names)
@@ -208,6 +213,8 @@ def transfer_learn(
         "r2_heldout_before": dict(zip(images.target_names, r2_before, strict=True)),
         "r2_heldout": dict(zip(images.target_names, r2_after, strict=True)),
         "r2_within": dict(zip(images.target_names, r2_within, strict=True)),
+        "r2_heldout_trained_readout": dict(zip(images.target_names, r2_trained_readout, strict=True)),
+        "readout_images": int(readout.sum()),
         "r2_heldout_scene": dict(zip(images.target_names, r2_scene, strict=True)) if scene_images is not None else {},
         "validation_images": int(valid.sum()),
         "ridge_penalty": penalty,
@@ -234,6 +241,26 @@ def _scored(H: np.ndarray, Y: np.ndarray, fit: np.ndarray, score: np.ndarray, pe
     if not fit.any() or not score.any():
         return [float("nan")] * Y.shape[1]
     return [round(float(v), 4) for v in heldout_r2(H[fit], Y[fit], H[score], Y[score], penalty)]
+
+
+MIN_READOUT_DRIVES = 10  # fewer validation drives (tiny test runs): the read-out is fitted on the training rows
+
+
+def readout_rows(
+    drives: np.ndarray, fit: np.ndarray, valid: np.ndarray, seed: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """(rows the report's ridge read-out is fitted on, rows (a) is scored on).
+
+    The read-out is fitted on four fifths of the validation drives, which the trained layers never
+    saw, and (a) is scored on the other fifth: on the layers' own training images the hypervectors
+    are sharper than on any new frame, which made a read-out fitted there under-report every other
+    set (the old protocol; ``r2_heldout_trained_readout`` keeps its figure). With fewer than
+    ``MIN_READOUT_DRIVES`` validation drives the read-out is fitted on the training rows instead.
+    """
+    if len(np.unique(drives[valid])) < MIN_READOUT_DRIVES:
+        return fit, valid
+    probe = validation_drives(drives, valid, seed + 1)
+    return valid & ~probe, probe
 
 
 def validation_drives(drives: np.ndarray, train_mask: np.ndarray, seed: int) -> np.ndarray:
