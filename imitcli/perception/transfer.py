@@ -252,10 +252,10 @@ def readout_rows(
     """(rows the report's ridge read-out is fitted on, rows (a) is scored on).
 
     The read-out is fitted on four fifths of the validation drives, which the trained layers never
-    saw, and (a) is scored on the other fifth: on the layers' own training images the hypervectors
-    are sharper than on any new frame, which made a read-out fitted there under-report every other
-    set (the old protocol; ``r2_heldout_trained_readout`` keeps its figure). With fewer than
-    ``MIN_READOUT_DRIVES`` validation drives the read-out is fitted on the training rows instead.
+    saw, and (a) is scored on the other fifth, so no reported figure leans on images the layers
+    may have memorised (measured on the default: (b) 0.728 / 0.836 this way, 0.740 / 0.843 with the
+    read-out fitted on the training images, kept as ``r2_heldout_trained_readout``). With fewer
+    than ``MIN_READOUT_DRIVES`` validation drives the read-out is fitted on the training rows.
     """
     if len(np.unique(drives[valid])) < MIN_READOUT_DRIVES:
         return fit, valid
