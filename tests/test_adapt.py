@@ -22,15 +22,14 @@ from imitcli.errors import UserError
 from imitcli.learn.policy import Agent, Heads, train_heads
 from imitcli.perception import build_perception, load_perception
 from imitcli.perception.adapt import (
-    FrameSource,
     adapt_perception,
     adapted_key,
     collect_inputs,
     named_batchnorm_layers,
-    scene_source,
 )
 from imitcli.perception.batchnorm import reestimate_batchnorm
 from imitcli.perception.checkpoint import save_perception
+from imitcli.perception.frames import FrameSource, scene_source
 
 from .conftest import run_cli
 

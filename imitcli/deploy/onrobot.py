@@ -208,8 +208,9 @@ def _adapt_perception(cfg: DeployTrainApp, run: RunDir, model: Agent, source: Wo
     n = cfg.onrobot.adapt_frames
     if not n:
         return model
-    from imitcli.perception.adapt import FrameSource, adapt_from, adapted_agent, drive_frames, reader_source
+    from imitcli.perception.adapt import adapt_from, adapted_agent
     from imitcli.perception.checkpoint import load_perception, save_perception
+    from imitcli.perception.frames import FrameSource, drive_frames, reader_source
 
     path = run.root / ADAPTED_PERCEPTION
     if path.is_file():
