@@ -16,6 +16,7 @@ scale so two heatmaps compare).
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import math
 import re
 from dataclasses import asdict, dataclass
@@ -25,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from imitcli.errors import UserError
-from imitcli.learn.dagger import DaggerSettings, evaluation_episodes, rng_for
+from imitcli.learn.dagger import DaggerSettings, drive, evaluation_episodes, rng_for
 from imitcli.learn.parallel import WorldPool, free_cores
 from imitcli.learn.rollout import Rollout
 from imitcli.runs import atomic_path, write_text
@@ -184,13 +185,11 @@ def evaluate_matrix(cfg: Any, policies: list[tuple[str, Path]], log: Any = print
             stack.callback(world.close)
             pool = stack.enter_context(WorldPool(world, expert, e.episodes)) if e.world_processes else None
             starts = start_poses(world, cfg, index)
-            expert_runs = _drive(world, expert, None, evaluation_episodes(None, starts, settings), pool)
+            expert_runs = drive(world, expert, None, evaluation_episodes(None, starts, settings), pool)
             for name, learner in agents:
                 for condition in conditions:
-                    specs = evaluation_episodes(learner, starts, settings)
-                    for spec in specs:
-                        spec.condition = condition
-                    runs = _drive(world, expert, learner, specs, pool)
+                    in_condition = dataclasses.replace(settings, eval_conditions=[condition])
+                    runs = drive(world, expert, learner, evaluation_episodes(learner, starts, in_condition), pool)
                     cells.append(cell(name, scene.name, condition, runs, expert_runs))
                     c = cells[-1]
                     log(
@@ -198,12 +197,6 @@ def evaluate_matrix(cfg: Any, policies: list[tuple[str, Path]], log: Any = print
                         f"{c.ratio:.2f}x), progress {c.progress_ratio:.2f}x, collisions in {c.collision_episodes}"
                     )
     return cells
-
-
-def _drive(world: SimWorld, expert: Any, learner: Any, specs: list[Any], pool: WorldPool | None) -> list[Rollout]:
-    from imitcli.learn.dagger import drive
-
-    return drive(world, expert, learner, specs, pool)
 
 
 # ------------------------------------------------------------------------------------- outputs
