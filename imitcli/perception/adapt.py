@@ -22,7 +22,6 @@ import json
 import math
 import tempfile
 import time
-import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -295,15 +294,13 @@ def load_source(value: str | Path) -> SourceModel:
         UserError: a missing, damaged or foreign file, in one line.
     """
     from imitcli.learn.policy import POLICY_FORMAT, Agent
-    from imitcli.perception.checkpoint import CHECKPOINT_FORMAT, load_perception
+    from imitcli.perception.checkpoint import CHECKPOINT_FORMAT, load_perception, load_tensors
 
     path = Path(value).expanduser()
     if not path.is_file():
         raise UserError(f"source model {value}: no such file; {SOURCE_HINT}")
     try:
-        with warnings.catch_warnings():  # torch warns about foreign pickle protocols before refusing them
-            warnings.simplefilter("ignore")
-            payload = torch.load(path, map_location="cpu", weights_only=True)
+        payload = load_tensors(path)
     except Exception as exc:  # truncated, not ours, or pickled objects we do not execute
         raise UserError(f"cannot read source model {path} ({type(exc).__name__}: damaged?); {SOURCE_HINT}") from None
     fmt = payload.get("format") if isinstance(payload, dict) else None

@@ -132,6 +132,16 @@ def save_perception(perception: Perception, path: Path) -> Path:
     return path
 
 
+def load_tensors(path: Path) -> Any:
+    """``torch.load`` of tensors and plain containers only (no pickled code runs), its warnings hushed.
+
+    Raises whatever torch raises for a truncated, foreign or code-carrying file; callers name it.
+    """
+    with warnings.catch_warnings():  # torch warns about foreign pickle protocols before refusing them
+        warnings.simplefilter("ignore")
+        return torch.load(path, map_location="cpu", weights_only=True)
+
+
 def read_payload(path: Path, fmt: str, what: str, hint: str) -> dict[str, Any]:
     """The dict saved in an imitcli file of format ``fmt``, read without running pickled code.
 
@@ -142,9 +152,7 @@ def read_payload(path: Path, fmt: str, what: str, hint: str) -> dict[str, Any]:
     if not path.is_file():
         raise UserError(f"{what} {path} not found; {hint}")
     try:
-        with warnings.catch_warnings():  # torch warns about foreign pickle protocols before refusing them
-            warnings.simplefilter("ignore")
-            payload = torch.load(path, map_location="cpu", weights_only=True)
+        payload = load_tensors(path)
     except Exception as exc:  # not ours, truncated, or pickled objects we do not execute
         raise UserError(f"cannot read {what} {path} ({type(exc).__name__}); {hint}") from None
     if not isinstance(payload, dict) or payload.get("format") != fmt:
