@@ -228,7 +228,7 @@ class PerceptionConfig:
     scenes: list[str] = spec(factory=lambda: ["lane_keep", "obstacle", "brake_wall", "overtake"], doc="scenes drawn")
     conditions: list[str] | None = spec(None, doc="conditions to draw; null = every condition of the first scene")
     holdout_conditions: int = spec(2, low=0, doc="conditions left out of training, for the R^2 report")
-    images_per_condition: int = spec(1000, low=1, doc="scene images per condition (the paper: 500 x 10)")
+    images_per_condition: int = spec(2000, low=1, doc="scene images per condition (the paper: 500 x 10)")
     trainable_layers: int | None = spec(
         None, low=0, doc="last layers (units) trained, the others frozen; null: the backbone's default (see describe)"
     )
@@ -239,6 +239,10 @@ class PerceptionConfig:
         None, low=0, doc="epochs over the cached activations; 0 = BatchNorm only; null: the backbone's default"
     )
     lr: float = spec(1e-3, low=0.0, open_low=True, doc="Adam learning rate of the trained layers")
+    target_weights: list[float] | None = spec(
+        factory=lambda: [3.0, 3.0, 1.0, 1.0, 1.0, 1.0],
+        doc="weight of each scene-state target in the loss (SimWorld.TARGET_NAMES order); null: equal",
+    )
     weight_decay: float = spec(1e-4, low=0.0, doc="AdamW weight decay of the trained layers")
     batch_size: int = spec(64, low=1, doc="batch size of feature extraction and training")
     bn_reestimate: str = spec("auto", choices=("auto", "always", "never"), doc="auto: only with random weights")
@@ -248,7 +252,7 @@ class PerceptionConfig:
     )
     sensor_jitter: bool = spec(True, doc="a random camera response on every training image (perception.augment)")
     random_scenes: int = spec(
-        16, low=0, high=256, doc="random track layouts drawn beside perception.scenes (imitcli.sim.procedural)"
+        32, low=0, high=256, doc="random track layouts drawn beside perception.scenes (imitcli.sim.procedural)"
     )
     holdout_scenes: list[str] = spec(
         factory=lambda: ["chicane"], doc="scenes never rendered in training: the R^2 report's unseen layouts"
@@ -256,7 +260,19 @@ class PerceptionConfig:
     holdout_scene_images: int = spec(500, low=1, doc="images of the held-out scenes for the R^2 report")
     lateral_sigma: float = spec(0.08, low=0.0, doc="std of the lateral pose perturbation, metres")
     heading_sigma: float = spec(0.35, low=0.0, doc="std of the heading perturbation, radians")
+    left_lane_poses: float = spec(
+        0.3, low=0.0, high=1.0, doc="fraction of perturbed poses centred on the left (overtaking) lane"
+    )
     drive_steps: int = spec(0, low=0, doc="autopilot steps recorded after each perturbed pose")
+    render_processes: int = spec(
+        0, low=0, doc="processes that render the images (the same images for any number); 0: one per core"
+    )
+    looks_per_pose: int = spec(
+        1, low=1, high=8, doc="images of each training-condition pose, each in its own look (perception.consistency)"
+    )
+    consistency: float = spec(
+        0.0, low=0.0, doc="weight of the loss that pulls the hypervectors of one pose in its looks together"
+    )
     ridge: float | None = spec(None, low=0.0, doc="ridge penalty of the R^2 report; null: leave-one-condition-out")
     seed: int = spec(0, low=0, doc="seed of weight init, image sampling and training")
     cache_dir: str = spec("runs/perception_cache", doc="where perception checkpoints are stored by content key")

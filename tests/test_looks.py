@@ -108,3 +108,49 @@ def test_dagger_draws_training_rollouts_from_the_training_conditions(cli, tmp_pa
     # smoke holds out the last condition (worn_paint); the draw is seeded per iteration.
     assert "worn_paint" not in drawn and len(set(drawn)) > 1
     assert all(float(r["progress"]) > 0.2 and float(r["expert_progress"]) > 0.2 for r in rows)
+
+
+def _small_images(*extra: str):
+    cfg = compose(
+        "pretrain",
+        [
+            "camera=small",
+            "perception.scenes=[lane_keep,overtake]",
+            "perception.conditions=[noon,dusk,bright_haze]",
+            "perception.holdout_conditions=1",
+            "perception.random_scenes=1",
+            *extra,
+        ],
+    ).perception
+    train, heldout = resolve_conditions(cfg)
+    return generate_scene_images(cfg, compose("pretrain", ["camera=small"]).camera, None, train + heldout, 12, 0)
+
+
+def test_render_processes_give_the_same_images_as_one_process() -> None:
+    one = _small_images("perception.render_processes=1")
+    three = _small_images("perception.render_processes=3")
+    assert len(one.frames) == 36
+    for field in ("frames", "targets", "condition", "drive", "look"):
+        assert np.array_equal(getattr(one, field), getattr(three, field)), field
+
+
+def test_looks_per_pose_render_one_pose_in_several_looks() -> None:
+    images = _small_images("perception.looks_per_pose=2", "perception.random_looks=1.0")
+    training = images.condition < 2
+    pairs = images.subset(training)
+    assert np.array_equal(pairs.drive[0::2], pairs.drive[1::2])
+    assert np.array_equal(pairs.targets[0::2], pairs.targets[1::2])  # one state ...
+    change = np.abs(pairs.frames[0::2].astype(int) - pairs.frames[1::2].astype(int)).mean(axis=(1, 2, 3))
+    assert (change > 5).all()  # ... in two looks
+    held_out = images.subset(~training)
+    assert len(np.unique(held_out.drive)) == len(held_out.drive)  # held-out conditions: one image a pose
+    with pytest.raises(ConfigError, match="looks_per_pose=5"):
+        _small_images("perception.looks_per_pose=5")
+
+
+def test_left_lane_poses_put_that_share_of_poses_in_the_overtaking_lane() -> None:
+    right = _small_images("perception.left_lane_poses=0")
+    mixed = _small_images("perception.left_lane_poses=0.5")
+    lateral = mixed.targets[:, 0]
+    assert (np.abs(right.targets[:, 0]) < 0.35).all()
+    assert 0.2 <= (lateral > 0.3).mean() <= 0.8

@@ -202,3 +202,40 @@ def test_nature_cnn_trains_every_layer_and_has_no_imagenet_weights(tmp_path) -> 
     with pytest.raises(UserError, match="nature_cnn has no ImageNet weights"):
         build_perception(compose("pretrain", ["backbone=nature_cnn", "backbone.weights=imagenet"]).backbone,
                          compose("pretrain", []).pooling)  # fmt: skip
+
+
+def test_target_weights_of_the_wrong_length_are_refused_in_one_line(tmp_path) -> None:
+    cfg = _tiny(tmp_path, "perception.target_weights=[1,2]")
+    with pytest.raises(UserError, match=r"perception.target_weights=\[1.0, 2.0\]: give 6 finite weights") as info:
+        transfer_module.pretrain(cfg.backbone, cfg.pooling, cfg.perception, cfg.camera, cfg.expert, log=str)
+    assert "\n" not in str(info.value)
+
+
+def _within_pose_share(perception, images) -> float:
+    """Share of the hypervectors' variance that lies between the looks of one pose (pairs of rows)."""
+    h = perception.features(images.frames)
+    pairs = h.reshape(-1, 2, h.shape[1])
+    within = ((pairs[:, 0] - pairs[:, 1]) ** 2).sum(axis=1).mean() / 2
+    return float(within / h.var(axis=0).sum())
+
+
+def test_consistency_pulls_the_looks_of_one_pose_together(tmp_path) -> None:
+    from imitcli.perception.scenedata import generate_scene_images
+
+    shares = []
+    for weight in (0.0, 5.0):
+        cfg = _tiny(
+            tmp_path,
+            "backbone=nature_cnn",
+            "backbone.input_size=36",
+            "perception.images_per_condition=16",
+            "perception.looks_per_pose=2",
+            "perception.random_looks=1.0",
+            "perception.epochs=6",
+            f"perception.consistency={weight}",
+        )
+        result = transfer_module.pretrain(cfg.backbone, cfg.pooling, cfg.perception, cfg.camera, cfg.expert, log=str)
+        images = generate_scene_images(cfg.perception, cfg.camera, cfg.expert, ["noon", "dusk"], 16, 7)
+        shares.append(_within_pose_share(result.perception, images))
+    print("within-pose share of variance, consistency 0 vs 5:", shares)
+    assert shares[1] < 0.85 * shares[0]  # measured: 0.68 -> 0.51 on fresh images of other poses

@@ -3,16 +3,17 @@ checkpoint: null
 scenes: [lane_keep, obstacle, brake_wall, overtake]
 conditions: null
 holdout_conditions: 2
-images_per_condition: 1000  # 12,000 images: 500 a condition memorised (R^2 on held-out conditions 0.76 vs 0.83)
+images_per_condition: 2000  # 24,000 images: 1000 a condition gave R^2 (b) 0.73 / 0.84, 2000 0.80 / 0.85
 trainable_layers: null   # null: the backbone's default (MobileNet 6, NatureCNN all 4)
 random_looks: 0.75
 sensor_jitter: true
-random_scenes: 16
+random_scenes: 32
 holdout_scenes: [chicane]
 holdout_scene_images: 500
 dropout: 0.5
 epochs: null             # null: the backbone's default (MobileNet 6, NatureCNN 10)
 lr: 0.001
+target_weights: [3, 3, 1, 1, 1, 1]  # lateral offset and heading weigh 3x (SimWorld.TARGET_NAMES order); null: equal
 weight_decay: 0.0001
 batch_size: 64
 bn_reestimate: auto
@@ -20,6 +21,10 @@ bn_images: 1000
 lateral_sigma: 0.08
 heading_sigma: 0.35
 drive_steps: 0          # independent poses: a drive's frames are near-copies, fresh poses are not
+left_lane_poses: 0.3     # overtaking states: the autopilot drives there to pass
+looks_per_pose: 1
+consistency: 0.0
+render_processes: 0     # 0: one per core (the images are the same for any number)
 ridge: null
 seed: 0
 cache_dir: runs/perception_cache

@@ -26,7 +26,7 @@ from imitcli.runs import atomic_path, write_text
 
 CHECKPOINT_FORMAT = "imitcli-perception/1"
 # Bump when a change to the pretraining code changes what the same config produces.
-PRETRAIN_VERSION = 1
+PRETRAIN_VERSION = 2
 # The manifest keys a consumer of hypervectors depends on; a mismatch on any of them is refused.
 CONTRACT_KEYS = (
     "backbone",
@@ -95,7 +95,7 @@ def content_key(
         path = Path(weights).expanduser()
         weights = f"file:{_file_digest(path)}" if path.is_file() else f"missing:{weights}"
     perception = dataclasses.asdict(cfg)
-    for local in ("checkpoint", "cache_dir"):  # where things are, not what they are
+    for local in ("checkpoint", "cache_dir", "render_processes"):  # where and how, not what
         perception.pop(local)
     scenes = {name: _file_digest(Path(load_scene(name).path)) for name in cfg.scenes}
     payload = {

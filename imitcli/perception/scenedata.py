@@ -9,6 +9,11 @@ one perception module serves every task.
 
 from __future__ import annotations
 
+import atexit
+import multiprocessing as mp
+import os
+import signal
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from typing import Any
 
@@ -68,6 +73,104 @@ def resolve_conditions(cfg: PerceptionConfig) -> tuple[list[str], list[str]]:
     return names[:split], names[split:]
 
 
+@dataclass(frozen=True)
+class _Job:
+    """What rendering any one condition's images needs (sent to the render processes)."""
+
+    cfg: PerceptionConfig
+    camera: CameraConfig
+    expert: ExpertConfig
+    conditions: tuple[str, ...]
+    per_condition: int
+    seed: int
+
+
+_WORLDS: list[tuple[_Job, list[Any]]] = []  # a process's worlds, built for its first condition of a job
+
+
+def _worlds(job: _Job) -> list[Any]:
+    from imitcli.sim import SimWorld
+    from imitcli.sim.procedural import random_scenes
+
+    if not _WORLDS or _WORLDS[0][0] != job:
+        _close_worlds()
+        scenes: list[Any] = [*job.cfg.scenes, *random_scenes(job.cfg.random_scenes, job.seed, job.cfg.scenes[0])]
+        _WORLDS.append(
+            (job, [SimWorld(scene, job.camera, condition=job.conditions[0], seed=job.seed) for scene in scenes])
+        )
+    return _WORLDS[0][1]
+
+
+def _close_worlds() -> None:
+    for _, worlds in _WORLDS:
+        for w in worlds:
+            w.close()
+    _WORLDS.clear()
+
+
+def _render_condition(job: _Job, index: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[str]]:
+    """(frames, targets, drive numbers, looks) of condition ``index``; its own seeded streams, so a
+    condition's images do not depend on which process renders it or in what order."""
+    from imitcli.sim import Autopilot
+    from imitcli.sim.looks import random_look
+
+    cfg, condition = job.cfg, job.conditions[index]
+    rng = np.random.default_rng([job.seed, 2, index])
+    look_rng = np.random.default_rng([job.seed, 1, index])
+    autopilot = Autopilot(job.expert)
+    worlds = _worlds(job)
+    for w in worlds:
+        w.set_condition(condition)
+    randomised = index < len(job.conditions) - cfg.holdout_conditions
+    # Images of one pose: its autopilot steps, or (training conditions) its other looks.
+    group = (cfg.drive_steps + 1) * (cfg.looks_per_pose if randomised else 1)
+    frames, targets, drives, looks = [], [], [], []
+    for j in range(job.per_condition):
+        # Round-robin over scenes and a fresh perturbed pose every ``group`` images.
+        world = worlds[(j // group) % len(worlds)]
+        relook = randomised and cfg.looks_per_pose > 1 and j % group != 0
+        if randomised and cfg.random_looks > 0 and (j % group == 0 or relook):
+            if look_rng.random() < cfg.random_looks:
+                world.set_look(random_look(look_rng))
+            else:
+                world.set_condition(condition)
+        if relook:
+            frame = world.render()
+        elif j % group == 0:
+            pose = world.random_pose(
+                rng, lateral_sigma=cfg.lateral_sigma, heading_sigma=cfg.heading_sigma, left_lane=cfg.left_lane_poses
+            )
+            frame = world.reset(pose=pose)
+        else:
+            steer, throttle = autopilot.act(world)
+            # At least some motion, so a braking autopilot does not repeat the same frame.
+            stepped = world.step(steer, max(throttle, 0.3))
+            frame = stepped if stepped is not None else world.render()
+        if randomised and cfg.sensor_jitter:
+            frame = sensor_jitter(frame, look_rng)
+        frames.append(frame)
+        targets.append(world.scene_targets())
+        drives.append(index * job.per_condition + j // group)
+        looks.append(world.condition_name)
+    shape = (0, job.camera.height, job.camera.width, 3)
+    return (
+        np.stack(frames) if frames else np.zeros(shape, np.uint8),
+        np.stack(targets).astype(np.float32) if targets else np.zeros((0, 6), np.float32),
+        np.asarray(drives, dtype=np.int64),
+        looks,
+    )
+
+
+def _render_in_process(job: _Job, index: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[str]]:
+    return _render_condition(job, index)
+
+
+def render_processes(cfg: PerceptionConfig, conditions: int) -> int:
+    """How many processes render: ``perception.render_processes``, 0 = one per core, at most one per condition."""
+    wanted = cfg.render_processes or (os.cpu_count() or 1)
+    return max(1, min(wanted, conditions))
+
+
 def generate_scene_images(
     cfg: PerceptionConfig,
     camera: CameraConfig,
@@ -81,10 +184,13 @@ def generate_scene_images(
     named conditions).
 
     In the training conditions (all but the last ``cfg.holdout_conditions``), a fraction
-    ``cfg.random_looks`` of the drives is rendered in a random look instead of the named condition
-    (:func:`imitcli.sim.looks.random_look`), and with ``cfg.sensor_jitter`` every training image
-    gets a random camera response (:func:`imitcli.perception.augment.sensor_jitter`). The held-out
-    conditions are always rendered as they are.
+    ``cfg.random_looks`` of the poses is rendered in a random look instead of the named condition
+    (:func:`imitcli.sim.looks.random_look`), each pose in ``cfg.looks_per_pose`` looks, and with
+    ``cfg.sensor_jitter`` every training image gets a random camera response
+    (:func:`imitcli.perception.augment.sensor_jitter`). The held-out conditions are always rendered
+    as they are. The conditions are rendered in ``render_processes`` forked processes (they never
+    touch torch); every condition has its own seeded streams, so the images are the same for any
+    number of processes.
 
     Args:
         cfg: scenes, pose perturbation, autopilot steps, look and sensor randomisation.
@@ -94,60 +200,36 @@ def generate_scene_images(
         per_condition: images per condition.
         seed: seeds the poses; the same arguments give the same images.
     """
-    from imitcli.sim import Autopilot, SimWorld
-    from imitcli.sim.looks import random_look
+    from imitcli.sim import SimWorld
 
-    rng = np.random.default_rng(seed)
-    look_rng = np.random.default_rng([seed, 1])  # its own stream: the poses stay those of random_looks=0
-    training = len(conditions) - cfg.holdout_conditions
-    autopilot = Autopilot(expert)
-    frames: list[np.ndarray] = []
-    targets: list[np.ndarray] = []
-    labels: list[int] = []
-    drives: list[int] = []
-    looks: list[str] = []
-    from imitcli.sim.procedural import random_scenes
-
-    scenes: list[Any] = [*cfg.scenes, *random_scenes(cfg.random_scenes, seed, cfg.scenes[0])]
-    worlds = [SimWorld(scene, camera, condition=conditions[0], seed=seed) for scene in scenes]
-    try:
-        for index, condition in enumerate(conditions):
-            for w in worlds:
-                w.set_condition(condition)
-            for j in range(per_condition):
-                # Round-robin over scenes and a fresh perturbed pose every drive_steps + 1 images.
-                world = worlds[(j // (cfg.drive_steps + 1)) % len(worlds)]
-                randomised = index < training
-                if j % (cfg.drive_steps + 1) == 0:
-                    if randomised and cfg.random_looks > 0:
-                        if look_rng.random() < cfg.random_looks:
-                            world.set_look(random_look(look_rng))
-                        else:
-                            world.set_condition(condition)
-                    pose = world.random_pose(rng, lateral_sigma=cfg.lateral_sigma, heading_sigma=cfg.heading_sigma)
-                    frame = world.reset(pose=pose)
-                else:
-                    steer, throttle = autopilot.act(world)
-                    # At least some motion, so a braking autopilot does not repeat the same frame.
-                    stepped = world.step(steer, max(throttle, 0.3))
-                    frame = stepped if stepped is not None else world.render()
-                if randomised and cfg.sensor_jitter:
-                    frame = sensor_jitter(frame, look_rng)
-                frames.append(frame)
-                targets.append(world.scene_targets())
-                labels.append(index)
-                drives.append(index * per_condition + j // (cfg.drive_steps + 1))
-                looks.append(world.condition_name)
-        names = tuple(worlds[0].TARGET_NAMES)
-    finally:
-        for w in worlds:
-            w.close()
+    if cfg.looks_per_pose > 1 and (cfg.drive_steps or per_condition % cfg.looks_per_pose):
+        raise ConfigError(
+            f"config error: perception.looks_per_pose={cfg.looks_per_pose} needs perception.drive_steps=0 and "
+            f"images per condition ({per_condition}) divisible by it"
+        )
+    job = _Job(cfg, camera, expert, tuple(conditions), per_condition, seed)
+    processes = render_processes(cfg, len(conditions))
+    if processes == 1:
+        try:
+            parts = [_render_condition(job, i) for i in range(len(conditions))]
+        finally:
+            _close_worlds()
+    else:
+        pool = ProcessPoolExecutor(processes, mp_context=mp.get_context("fork"), initializer=_in_render_process)
+        with pool:
+            parts = list(pool.map(_render_in_process, [job] * len(conditions), range(len(conditions))))
     return SceneImages(
-        np.stack(frames) if frames else np.zeros((0, camera.height, camera.width, 3), np.uint8),
-        np.stack(targets).astype(np.float32) if targets else np.zeros((0, 6), np.float32),
-        np.asarray(labels, dtype=np.int64),
+        np.concatenate([p[0] for p in parts]),
+        np.concatenate([p[1] for p in parts]),
+        np.concatenate([np.full(len(p[0]), i, np.int64) for i, p in enumerate(parts)]),
         list(conditions),
-        names,
-        np.asarray(drives, dtype=np.int64),
-        np.asarray(looks, dtype=str),
+        tuple(SimWorld.TARGET_NAMES),
+        np.concatenate([p[2] for p in parts]),
+        np.asarray([look for p in parts for look in p[3]], dtype=str),
     )
+
+
+def _in_render_process() -> None:
+    """A render process: Ctrl-C is the parent's to handle; the worlds close with the process."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    atexit.register(_close_worlds)

@@ -66,15 +66,29 @@ def trainable_layers(cfg: PerceptionConfig, backbone: str) -> int:
     return DEFAULT_TRAINABLE[backbone] if cfg.trainable_layers is None else int(cfg.trainable_layers)
 
 
+def target_weights(cfg: PerceptionConfig, targets: int) -> torch.Tensor:
+    """``perception.target_weights`` scaled to mean 1 (equal weights when null): the loss stays an MSE."""
+    if cfg.target_weights is None:
+        return torch.ones(targets)
+    w = torch.as_tensor(cfg.target_weights, dtype=torch.float32)
+    if len(w) != targets or not torch.isfinite(w).all() or (w < 0).any() or w.sum() <= 0:
+        raise ConfigError(
+            f"config error: perception.target_weights={list(cfg.target_weights)}: give {targets} finite "
+            "weights >= 0, not all 0, or null"
+        )
+    return w * (targets / w.sum())
+
+
 def _batches(n: int, size: int) -> list[slice]:
     return [slice(i, min(i + size, n)) for i in range(0, n, size)]
 
 
 @torch.no_grad()
 def frozen_activations(perception: Perception, frames: np.ndarray, start: int, batch_size: int) -> torch.Tensor:
-    """Activations at the input of unit ``start`` for every frame (the cache of step 2)."""
+    """Activations at the input of unit ``start`` for every frame (the cache of step 2), in float16:
+    half the memory of float32 (12,000 NatureCNN inputs: 0.66 GB), read back as float32 per batch."""
     perception.eval()
-    out = [perception.trunk.run_units(x, 0, start) for x in perception.input_batches(frames, batch_size)]
+    out = [perception.trunk.run_units(x, 0, start).half() for x in perception.input_batches(frames, batch_size)]
     return torch.cat(out)
 
 
@@ -82,7 +96,7 @@ def frozen_activations(perception: Perception, frames: np.ndarray, start: int, b
 def hypervectors_from_cache(part: _TrainedPart, cache: torch.Tensor, batch_size: int) -> np.ndarray:
     """Hypervectors of cached activations in eval mode."""
     part.eval()
-    return torch.cat([part.hypervector(cache[b]) for b in _batches(len(cache), batch_size)]).numpy()
+    return torch.cat([part.hypervector(cache[b].float()) for b in _batches(len(cache), batch_size)]).numpy()
 
 
 def _train(
@@ -94,24 +108,42 @@ def _train(
     epochs: int,
     log: Log,
 ) -> list[float]:
-    """Epochs over ``rows`` of the cache (indexed per batch: no copy of the whole training part)."""
+    """Epochs over ``rows`` of the cache (indexed per batch: no copy of the whole training part).
+
+    With ``cfg.looks_per_pose`` L > 1 the rows come in groups of L (one pose in L looks) and a batch
+    holds whole groups; with ``cfg.consistency`` the loss adds that weight times the share of the
+    batch's hypervector variance that lies within a pose (0 when a pose looks the same in every look).
+    """
     params = [p for p in part.parameters() if p.requires_grad]
     opt = torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
     generator = torch.Generator().manual_seed(cfg.seed)
+    weights = target_weights(cfg, Y.shape[1])
+    looks = cfg.looks_per_pose
+    grouped = rows.view(-1, looks)
     losses: list[float] = []
     for epoch in range(epochs):
         part.train()
-        order = torch.randperm(len(rows), generator=generator)
+        order = torch.randperm(len(grouped), generator=generator)
         total = 0.0
-        for b in _batches(len(rows), cfg.batch_size):
-            idx = rows[order[b]]
-            loss = nn.functional.mse_loss(part(cache[idx]), Y[idx])
+        for b in _batches(len(grouped), max(1, cfg.batch_size // looks)):
+            idx = grouped[order[b]].reshape(-1)
+            h = part.hypervector(cache[idx].float())
+            out = part.readout(part.drop(h))
+            loss = (
+                nn.functional.mse_loss(out, Y[idx])
+                if cfg.target_weights is None
+                else ((out - Y[idx]) ** 2 * weights).mean()
+            )
+            if cfg.consistency > 0 and looks > 1:
+                hv = h.view(-1, looks, h.shape[1])
+                within = ((hv - hv.mean(dim=1, keepdim=True)) ** 2).sum(dim=2).mean() * looks / (looks - 1)
+                loss = loss + cfg.consistency * within / (h.var(dim=0).sum() + 1e-6)
             opt.zero_grad()
             loss.backward()
             opt.step()
             total += loss.item() * len(idx)
         losses.append(total / len(rows))
-        log(f"  epoch {epoch + 1}/{epochs}: train MSE {losses[-1]:.4f} (standardised targets)")
+        log(f"  epoch {epoch + 1}/{epochs}: train loss {losses[-1]:.4f} (MSE of standardised targets)")
     return losses
 
 
@@ -183,7 +215,7 @@ def transfer_learn(
     if losses and batchnorm_layers(nn.ModuleList(part.units)):
         # Running statistics that fit the final weights (the frozen part's are untouched).
         chain = nn.Sequential(*part.units)
-        reestimate_batchnorm(chain, (cache[train_rows[b]] for b in _batches(len(train_rows), cfg.batch_size)))
+        reestimate_batchnorm(chain, (cache[train_rows[b]].float() for b in _batches(len(train_rows), cfg.batch_size)))
     seconds_train = time.perf_counter() - t1
     perception.freeze()
     H = hypervectors_from_cache(part, cache, cfg.batch_size)
@@ -246,9 +278,7 @@ def _scored(H: np.ndarray, Y: np.ndarray, fit: np.ndarray, score: np.ndarray, pe
 MIN_READOUT_DRIVES = 10  # fewer validation drives (tiny test runs): the read-out is fitted on the training rows
 
 
-def readout_rows(
-    drives: np.ndarray, fit: np.ndarray, valid: np.ndarray, seed: int
-) -> tuple[np.ndarray, np.ndarray]:
+def readout_rows(drives: np.ndarray, fit: np.ndarray, valid: np.ndarray, seed: int) -> tuple[np.ndarray, np.ndarray]:
     """(rows the report's ridge read-out is fitted on, rows (a) is scored on).
 
     The read-out is fitted on four fifths of the validation drives, which the trained layers never
@@ -302,6 +332,9 @@ def pretrain(
     log: Log = print,
 ) -> PretrainResult:
     """The whole recipe: scene images, BatchNorm re-estimation, transfer learning, held-out report."""
+    from imitcli.sim import SimWorld
+
+    target_weights(cfg, len(SimWorld.TARGET_NAMES))  # a bad weight list is refused before any rendering
     t0 = time.perf_counter()
     perception = build_perception(backbone, pooling, seed=cfg.seed)
     train_conditions, heldout = resolve_conditions(cfg)

@@ -179,8 +179,12 @@ class SimWorld:
         heading_sigma: float = 0.25,
         tries: int = 100,
         ahead_m: float = 0.0,
+        left_lane: float = 0.0,
     ) -> Pose:
         """A collision-free pose along the track near the right-lane centre, perturbed by Gaussians.
+
+        With probability ``left_lane`` the pose is near the left-lane centre instead (the lane an
+        overtaking robot drives in); with 0 no extra number is drawn, so the poses stay as they were.
 
         The lateral offset is kept on the road; on an open track the pose stays clear of the
         ends and, with ``ahead_m``, leaves that much road before the first wall or the end (at
@@ -197,7 +201,8 @@ class SimWorld:
         try:
             for _ in range(tries):
                 s = float(rng.uniform(lo, hi))
-                lateral = float(np.clip(-0.5 * w + rng.normal(0.0, lateral_sigma), -w, w))
+                centre = 0.5 * w if left_lane > 0.0 and rng.random() < left_lane else -0.5 * w
+                lateral = float(np.clip(centre + rng.normal(0.0, lateral_sigma), -w, w))
                 x, y, h = self.track.point_at(s, lateral)
                 pose = Pose(x, y, wrap_angle(h + float(rng.normal(0.0, heading_sigma))))
                 self._place(pose)
