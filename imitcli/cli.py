@@ -16,13 +16,15 @@ app = typer.Typer(
     no_args_is_help=True,
     help="Lightweight direct-policy imitation learning (DAgger) for robot navigation.",
 )
+weights_app = typer.Typer(no_args_is_help=True, help="Backbone weight files: convert Keras' MobileNet v1 weights.")
+app.add_typer(weights_app, name="weights")
 HYDRA = {"allow_extra_args": True, "ignore_unknown_options": True}
 OVERRIDES = typer.Argument(None, help="Hydra overrides, e.g. scene=lane_keep camera.width=64")
 
 
 @app.callback()
 def _root() -> None:
-    """imitcli: train, sweep, report, evaluate, drive, pretrain, describe, adapt, deploy, bench."""
+    """imitcli: train, sweep, report, evaluate, drive, pretrain, describe, adapt, deploy, export, weights, bench."""
 
 
 def _guard(call: Callable[[], Any]) -> Any:
@@ -173,6 +175,17 @@ def deploy(
     line = _guard(lambda: run(args))
     if line:
         print(line)
+
+
+@weights_app.command("convert")
+def weights_convert(
+    src: Path = typer.Argument(..., help="Keras' mobilenet_1_0_224_tf_no_top.h5 (legacy Keras 2 HDF5 layout)"),
+    out: Path | None = typer.Option(None, "--out", help="the torch file to write (default: SRC with .pt)"),
+) -> None:
+    """Convert Keras' MobileNet v1 weights to a file for backbone=mobilenet backbone.weights=FILE."""
+    from imitcli.commands import weights
+
+    print(_guard(lambda: weights.convert(src, out)))
 
 
 def main() -> None:

@@ -10,7 +10,7 @@ from imitcli.config import BackboneConfig, PoolingConfig
 from imitcli.errors import UserError
 from imitcli.perception import build_perception, build_trunk, parameter_counts, preprocess_frames
 from imitcli.perception.batchnorm import reestimate_batchnorm
-from imitcli.perception.weights import MOBILENET_IMAGENET_FILE, imagenet_file
+from imitcli.perception.weights import IMAGENET_MEAN, IMAGENET_STD, imagenet_file
 
 torch.set_num_threads(1)
 SIZES = {"mobilenet": 1024, "vgg19": 512, "inceptionv3": 2048}
@@ -49,9 +49,7 @@ def test_preprocessing_resizes_and_normalises() -> None:
     x = preprocess_frames(frames, 32, [0.5, 0.5, 0.5], [0.5, 0.5, 0.5])
     assert x.shape == (2, 3, 32, 32)
     assert torch.allclose(x, torch.ones_like(x))
-    single = preprocess_frames(
-        np.zeros((32, 32, 3), np.uint8), 32, [0.485, 0.456, 0.406], [0.229, 0.224, 0.225]
-    )
+    single = preprocess_frames(np.zeros((32, 32, 3), np.uint8), 32, [0.485, 0.456, 0.406], [0.229, 0.224, 0.225])
     assert single.shape == (1, 3, 32, 32)
     assert single[0, 0, 0, 0].item() == pytest.approx(-0.485 / 0.229)
     with pytest.raises(ValueError, match="uint8"):
@@ -116,20 +114,21 @@ def test_checkpoint_of_another_backbone_is_refused(tmp_path) -> None:
 
 def test_imagenet_loader_reads_files_under_torch_home(tmp_path, monkeypatch) -> None:
     monkeypatch.setenv("TORCH_HOME", str(tmp_path))
-    assert imagenet_file("mobilenet") == tmp_path / "hub" / "checkpoints" / MOBILENET_IMAGENET_FILE
+    # MobileNet's is Keras' file (tests/test_keras_weights.py reads one made by Keras).
+    assert imagenet_file("mobilenet") == tmp_path / "hub" / "checkpoints" / "mobilenet_1_0_224_tf_no_top.h5"
     assert imagenet_file("vgg19") == tmp_path / "hub" / "checkpoints" / "vgg19-dcbb9e9d.pth"
     imagenet_file("vgg19").parent.mkdir(parents=True)
-    mobilenet = build_trunk("mobilenet", seed=11)
-    torch.save(mobilenet.body.state_dict(), imagenet_file("mobilenet"))
     vgg = build_trunk("vgg19", seed=12)
     # torchvision's file holds the whole VGG19; the loader keeps the 'features.' part.
     torch.save({f"features.{k}": v for k, v in vgg.body.state_dict().items()}, imagenet_file("vgg19"))
-    for name, trunk in (("mobilenet", mobilenet), ("vgg19", vgg)):
-        perception = build_perception(
-            BackboneConfig(name=name, weights="imagenet", input_size=32), PoolingConfig()
-        )
-        got = perception.trunk.body.state_dict()
-        assert all(torch.equal(got[k], v) for k, v in trunk.body.state_dict().items())
+    cfg = BackboneConfig(name="vgg19", weights="imagenet", input_size=32, mean=IMAGENET_MEAN, std=IMAGENET_STD)
+    perception = build_perception(cfg, PoolingConfig())
+    got = perception.trunk.body.state_dict()
+    assert all(torch.equal(got[k], v) for k, v in vgg.body.state_dict().items())
+    assert perception.manifest()["preprocessing"] == "torchvision_imagenet"
+    # ImageNet weights imply their preprocessing: the config's [-1, 1] is refused for VGG19's.
+    with pytest.raises(UserError, match=r"expects torchvision_imagenet preprocessing .* set backbone.normalisation"):
+        build_perception(BackboneConfig(name="vgg19", weights="imagenet", input_size=32), PoolingConfig())
 
 
 @pytest.mark.parametrize("name", ["mobilenet", "inceptionv3"])

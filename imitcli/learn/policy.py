@@ -407,7 +407,7 @@ class Agent:
         manifest = json.loads(payload["manifest"])
         if expected is not None:
             check_manifest(manifest, expected, f"policy {path}")
-        perception = perception_from_manifest(manifest)
+        perception = perception_from_manifest(manifest, f"policy {path}")
         heads = Heads(int(manifest["hypervector_size"]), HeadConfig(**manifest["head"]))
         try:
             perception.load_state_dict(payload["perception"])

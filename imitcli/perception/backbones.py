@@ -97,8 +97,8 @@ def _inceptionv3() -> Trunk:
     return Trunk("inceptionv3", net, units, OUT_CHANNELS["inceptionv3"])
 
 
-def _mobilenet() -> Trunk:
-    net = MobileNetV1()
+def _mobilenet(padding: str = "keras") -> Trunk:
+    net = MobileNetV1(padding)
     return Trunk("mobilenet", net, net.unit_list(), OUT_CHANNELS["mobilenet"])
 
 
@@ -123,14 +123,17 @@ def _nature_cnn() -> Trunk:
     return Trunk("nature_cnn", nn.Sequential(*units), units, OUT_CHANNELS["nature_cnn"])
 
 
-def build_trunk(name: str, seed: int = 0) -> Trunk:
-    """A randomly initialised trunk, reproducible for ``seed``, without touching the global RNG."""
-    builders = {"mobilenet": _mobilenet, "vgg19": _vgg19, "inceptionv3": _inceptionv3, "nature_cnn": _nature_cnn}
-    if name not in builders:
+def build_trunk(name: str, seed: int = 0, mobilenet_padding: str = "keras") -> Trunk:
+    """A randomly initialised trunk, reproducible for ``seed``, without touching the global RNG.
+
+    ``mobilenet_padding="symmetric"`` rebuilds the MobileNet of files made before Keras' padding.
+    """
+    builders = {"vgg19": _vgg19, "inceptionv3": _inceptionv3, "nature_cnn": _nature_cnn}
+    if name not in (*builders, "mobilenet"):
         raise ValueError(f"unknown backbone {name!r}; one of {', '.join(BACKBONES)}")
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
-        return builders[name]()
+        return _mobilenet(mobilenet_padding) if name == "mobilenet" else builders[name]()
 
 
 def parameter_counts(trunk: Trunk) -> dict[str, int]:

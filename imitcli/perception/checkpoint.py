@@ -80,6 +80,10 @@ def _file_digest(path: Path) -> str:
     return h.hexdigest()
 
 
+def _padding(backbone: BackboneConfig) -> dict[str, str]:
+    return {"padding": "keras"} if backbone.name == "mobilenet" else {}
+
+
 def content_key(
     backbone: BackboneConfig,
     pooling: PoolingConfig,
@@ -100,7 +104,8 @@ def content_key(
     scenes = {name: _file_digest(Path(load_scene(name).path)) for name in cfg.scenes}
     payload = {
         "code": [imitcli.__version__, PRETRAIN_VERSION],
-        "backbone": {**dataclasses.asdict(backbone), "weights": weights},
+        # MobileNet's Keras padding changed what the same config computes: new keys for it only.
+        "backbone": {**dataclasses.asdict(backbone), "weights": weights, **_padding(backbone)},
         "pooling": dataclasses.asdict(pooling),
         "perception": perception,
         "camera": dataclasses.asdict(camera),
@@ -169,7 +174,7 @@ def load_perception(path: str | Path, expected: dict[str, Any] | None = None) ->
     manifest = json.loads(payload["manifest"])
     if expected is not None:
         check_manifest(manifest, expected, f"perception checkpoint {path}")
-    perception = perception_from_manifest(manifest)
+    perception = perception_from_manifest(manifest, f"perception checkpoint {path}")
     try:
         perception.load_state_dict(payload["state_dict"])
     except RuntimeError as exc:

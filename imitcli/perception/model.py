@@ -15,7 +15,7 @@ from imitcli.perception.backbones import MIN_INPUT, Trunk, build_trunk
 from imitcli.perception.init import delta_orthogonal_
 from imitcli.perception.pooling import GlobalPool
 from imitcli.perception.preprocess import preprocess_frames
-from imitcli.perception.weights import load_weights
+from imitcli.perception.weights import check_preprocessing, load_weights
 
 
 class Perception(nn.Module):
@@ -29,6 +29,8 @@ class Perception(nn.Module):
         std: per-channel normalisation std.
         normalisation: ``fixed`` (mean and std) or ``per_frame`` (see :func:`preprocess_frames`).
         weights: where the trunk's weights came from (``random``, a file).
+        preprocessing: what those weights expect (``torchvision_imagenet``, ``minus_one_one``; ``""``:
+            whatever the config says, for random or pretrained weights).
         key: content key of the perception checkpoint (empty when not from a checkpoint).
     """
 
@@ -41,6 +43,7 @@ class Perception(nn.Module):
         std: Sequence[float],
         weights: str = "random",
         normalisation: str = "fixed",
+        preprocessing: str = "",
     ) -> None:
         super().__init__()
         self.trunk = trunk
@@ -50,6 +53,7 @@ class Perception(nn.Module):
         self.std = [float(v) for v in std]
         self.weights = weights
         self.normalisation = normalisation
+        self.preprocessing = preprocessing
         self.key = ""
         self.report: dict[str, Any] = {}
 
@@ -97,7 +101,9 @@ class Perception(nn.Module):
 
     def manifest(self) -> dict[str, Any]:
         """What a policy made on these hypervectors depends on."""
+        extra = {"padding": self.trunk.body.padding} if self.backbone == "mobilenet" else {}
         return {
+            **extra,
             "backbone": self.backbone,
             "pooling": self.pool.kind,
             "input_size": self.input_size,
@@ -106,6 +112,7 @@ class Perception(nn.Module):
             "normalisation": self.normalisation,
             "hypervector_size": self.hypervector_size,
             "weights": self.weights,
+            "preprocessing": self.preprocessing,
             "perception_key": self.key,
         }
 
@@ -122,8 +129,15 @@ def build_perception(backbone: BackboneConfig, pooling: PoolingConfig, seed: int
             f"{MIN_INPUT[backbone.name]} pixels"
         )
     trunk = build_trunk(backbone.name, seed)
-    source = load_weights(trunk, backbone.weights, backbone.download)
-    if source == "random" and backbone.init == "delta_orthogonal":
+    loaded = load_weights(trunk, backbone.weights, backbone.download)
+    check_preprocessing(
+        loaded.preprocessing,
+        backbone.mean,
+        backbone.std,
+        backbone.normalisation,
+        f"backbone.weights={backbone.weights}",
+    )
+    if loaded.source == "random" and backbone.init == "delta_orthogonal":
         delta_orthogonal_(trunk.body, seed)
     return Perception(
         trunk,
@@ -131,14 +145,24 @@ def build_perception(backbone: BackboneConfig, pooling: PoolingConfig, seed: int
         backbone.input_size,
         backbone.mean,
         backbone.std,
-        source,
+        loaded.source,
         backbone.normalisation,
+        loaded.preprocessing,
     )
 
 
-def perception_from_manifest(manifest: dict[str, Any]) -> Perception:
-    """An empty (random) perception with the architecture and input contract of ``manifest``."""
-    trunk = build_trunk(str(manifest["backbone"]), 0)
+def perception_from_manifest(manifest: dict[str, Any], source: str = "the manifest") -> Perception:
+    """An empty (random) perception with the architecture and input contract of ``manifest``.
+
+    Raises:
+        UserError: a manifest whose mean, std or normalisation contradict its weights' preprocessing.
+    """
+    # MobileNet files from before Keras' padding carry no "padding": they padded symmetrically.
+    trunk = build_trunk(str(manifest["backbone"]), 0, str(manifest.get("padding", "symmetric")))
+    preprocessing = str(manifest.get("preprocessing", ""))
+    normalisation = str(manifest.get("normalisation", "fixed"))  # files from before the option: fixed
+    fix = "the file was edited or damaged; export or train it again"
+    check_preprocessing(preprocessing, manifest["mean"], manifest["std"], normalisation, source, fix)
     perception = Perception(
         trunk,
         str(manifest["pooling"]),
@@ -146,7 +170,8 @@ def perception_from_manifest(manifest: dict[str, Any]) -> Perception:
         manifest["mean"],
         manifest["std"],
         str(manifest.get("weights", "random")),
-        str(manifest.get("normalisation", "fixed")),  # files from before the option: fixed
+        normalisation,
+        preprocessing,
     )
     perception.key = str(manifest.get("perception_key", ""))
     return perception
