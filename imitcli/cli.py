@@ -142,7 +142,9 @@ def bench(
 @app.command(context_settings=HYDRA)
 def deploy(
     overrides: list[str] = typer.Argument(None, help="with --train: config overrides, e.g. dagger.frames=200"),
-    policy: Path = typer.Option(None, "--policy", help="a saved policy (with --train: the heads of pi_1)"),
+    policy: Path = typer.Option(
+        None, "--policy", help="a saved policy: pi_N.pt, or pi_N.onnx (onnxruntime, no torch); --train: pi_1's heads"
+    ),
     camera: str = typer.Option(None, "--camera", help="camera index, video file, or GStreamer pipeline (default 0)"),
     port: str = typer.Option(None, "--port", help="serial port of the board, e.g. /dev/ttyACM0"),
     rate: float = typer.Option(None, "--rate", help="loop rate in Hz (default 10; 0: as fast as possible)"),
@@ -175,6 +177,18 @@ def deploy(
     line = _guard(lambda: run(args))
     if line:
         print(line)
+
+
+@app.command()
+def export(
+    policy: Path = typer.Argument(..., help="a saved policy (runs/<run>/policies/pi_N.pt)"),
+    fmt: str = typer.Option("onnx", "--format", help="onnx (for deploy without torch) or torchscript"),
+    out: Path | None = typer.Option(None, "--out", help="the file to write (default: POLICY with .onnx / .ts)"),
+) -> None:
+    """Export a policy (perception + heads) as one graph: uint8 frames in, steer, throttle, hypervector out."""
+    from imitcli.commands.export import run_export
+
+    print(_guard(lambda: run_export(policy, fmt, out)))
 
 
 @weights_app.command("convert")

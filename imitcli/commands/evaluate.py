@@ -156,8 +156,7 @@ def evaluate_matrix(cfg: Any, policies: list[tuple[str, Path]], log: Any = print
     """Every cell of ``policies`` x ``evaluate.scenes`` x conditions (see the module docstring)."""
     import torch
 
-    from imitcli.learn.parts import OnlineAgent
-    from imitcli.learn.policy import Agent
+    from imitcli.deploy.policy_file import PolicyLearner, load_policy
 
     e = cfg.evaluate
     scenes = [load_scene(name) for name in e.scenes]
@@ -165,7 +164,7 @@ def evaluate_matrix(cfg: Any, policies: list[tuple[str, Path]], log: Any = print
     agents = []
     for name, path in policies:
         try:
-            agent = Agent.load(path)
+            agent = load_policy(path)  # a .pt, or an exported .onnx run by onnxruntime
         except UserError as exc:
             raise UserError(f"evaluate: {exc}") from None
         shape = agent.manifest.get("frame_shape")
@@ -174,7 +173,7 @@ def evaluate_matrix(cfg: Any, policies: list[tuple[str, Path]], log: Any = print
                 f"evaluate: policy {path} was trained on {shape[1]}x{shape[0]} frames, the camera gives "
                 f"{cfg.camera.width}x{cfg.camera.height}; pass camera.width={shape[1]} camera.height={shape[0]}"
             )
-        agents.append((name, OnlineAgent(agent)))
+        agents.append((name, PolicyLearner(agent)))
     torch.set_num_threads(int(cfg.threads) or free_cores(e.episodes if e.world_processes else 0))
     settings = DaggerSettings(iterations=1, frames=e.frames, beta0=0.5, eval_episodes=e.episodes, eval_frames=e.frames)
     expert = Autopilot(cfg.expert)

@@ -22,8 +22,8 @@ import numpy as np
 from imitcli.deploy import protocol as p
 from imitcli.deploy.camera import Camera
 from imitcli.deploy.link import BoardLink, LinkLost
+from imitcli.deploy.policy_file import Policy, load_policy
 from imitcli.errors import UserError
-from imitcli.learn.policy import Agent
 
 PARTS = ("camera", "cnn", "heads", "serial")
 
@@ -157,7 +157,7 @@ def open_link(opts: DeployOptions, events: list[str]) -> BoardLink | None:
 def run_deploy(opts: DeployOptions, log: Callable[[str], None] = print) -> DeployReport:
     """Run the deploy loop until the video ends, ``opts.frames`` are done, or Ctrl-C."""
     opts.check()
-    agent = Agent.load(opts.policy)
+    agent = load_policy(opts.policy)  # a .onnx runs on onnxruntime: the loop then never imports torch
     shape = agent.manifest.get("frame_shape")
     camera = Camera.open(opts.camera, tuple(shape) if shape else None)
     report = DeployReport()
@@ -187,7 +187,7 @@ def run_deploy(opts: DeployOptions, log: Callable[[str], None] = print) -> Deplo
 
 def _loop(
     opts: DeployOptions,
-    agent: Agent,
+    agent: Policy,
     camera: Camera,
     link: BoardLink | None,
     report: DeployReport,

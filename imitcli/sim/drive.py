@@ -36,16 +36,16 @@ _FOURCC = {"avi": "MJPG", "mp4": "mp4v"}
 
 
 def policy_actor(path: str) -> Actor:
-    """An actor that drives a saved policy file (``imitcli.learn.policy.Agent``)."""
-    if importlib.util.find_spec("imitcli.learn.policy") is None:
+    """An actor that drives a saved policy file (a torch ``Agent``, or an exported ``.onnx``)."""
+    from imitcli.deploy.policy_file import is_onnx, load_policy
+
+    if not is_onnx(path) and importlib.util.find_spec("imitcli.learn.policy") is None:
         raise UserError(
             "drive.policy: driving a saved policy needs the policy module (imitcli.learn.policy); "
             "drive the autopilot with drive.policy=null"
         )
-    from imitcli.learn.policy import Agent
-
     try:
-        agent = Agent.load(path)
+        agent = load_policy(path)
     except UserError as exc:
         raise UserError(f"drive.policy: {exc}") from None
 

@@ -1,0 +1,61 @@
+"""Policies load by file type: ``.onnx`` through onnxruntime (no torch), anything else as a torch ``Agent``.
+
+:func:`load_policy` is what ``deploy``, ``drive`` and ``evaluate`` call; torch is imported only for a
+torch policy, so ``imitcli deploy --policy pi.onnx`` runs on a robot without it.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Protocol
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from imitcli.learn.mixed_policy import Action
+
+
+class Policy(Protocol):
+    """What acting needs of a policy (an :class:`~imitcli.learn.policy.Agent` or an ONNX policy)."""
+
+    manifest: dict[str, Any]
+
+    def features(self, frames: np.ndarray) -> np.ndarray: ...
+    def act_hypervectors(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]: ...
+    def act(self, frame: np.ndarray) -> tuple[float, float]: ...
+
+
+def is_onnx(path: str | Path) -> bool:
+    """Whether ``path`` names an ONNX policy (by its suffix)."""
+    return Path(path).suffix.lower() == ".onnx"
+
+
+def load_policy(path: str | Path) -> Policy:
+    """The policy in ``path``: an :class:`~imitcli.deploy.onnx_policy.OnnxPolicy` for ``.onnx``, else an Agent.
+
+    Raises:
+        UserError: a missing, damaged or foreign file, in one line.
+    """
+    if is_onnx(path):
+        from imitcli.deploy.onnx_policy import OnnxPolicy
+
+        return OnnxPolicy(path)
+    from imitcli.learn.policy import Agent
+
+    return Agent.load(path)
+
+
+class PolicyLearner:
+    """A fixed policy as the learner of an evaluation rollout (hypervector, then action; no retraining)."""
+
+    def __init__(self, policy: Policy) -> None:
+        self.policy = policy
+
+    def hypervector(self, frame: np.ndarray) -> np.ndarray:
+        """One frame -> its hypervector (D,)."""
+        return self.policy.features(frame[None])[0]
+
+    def act_hypervector(self, h: np.ndarray) -> Action:
+        """A hypervector -> (steer, throttle)."""
+        s, t = self.policy.act_hypervectors(h[None])
+        return float(s[0]), float(t[0])
