@@ -252,7 +252,7 @@ class PerceptionConfig:
     )
     sensor_jitter: bool = spec(True, doc="a random camera response on every training image (perception.augment)")
     random_scenes: int = spec(
-        32, low=0, high=256, doc="random track layouts drawn beside perception.scenes (imitcli.sim.procedural)"
+        16, low=0, high=256, doc="random track layouts drawn beside perception.scenes (imitcli.sim.procedural)"
     )
     holdout_scenes: list[str] = spec(
         factory=lambda: ["chicane"], doc="scenes never rendered in training: the R^2 report's unseen layouts"

@@ -7,7 +7,7 @@ images_per_condition: 2000  # 24,000 images: 1000 a condition gave R^2 (b) 0.73 
 trainable_layers: null   # null: the backbone's default (MobileNet 6, NatureCNN all 4)
 random_looks: 0.75
 sensor_jitter: true
-random_scenes: 32
+random_scenes: 16
 holdout_scenes: [chicane]
 holdout_scene_images: 500
 dropout: 0.5
