@@ -280,10 +280,9 @@ def run_measured(cmd: list[str], env: dict[str, str] | None = None, cwd: Path = 
 
 def write_json(path: Path, payload: dict[str, Any]) -> Path:
     """Write ``payload`` as indented JSON atomically."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(payload, indent=2, default=str) + "\n")
-    tmp.replace(path)
+    from imitcli.storage import write_text
+
+    write_text(path, json.dumps(payload, indent=2, default=str) + "\n")
     return path
 
 

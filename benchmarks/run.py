@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from benchmarks.common import ROOT, Section, Sizes, machine, write_json
+from imitcli.storage import check_writable
 
 NAMES = ("extraction", "rollout", "retraining", "deploy", "memory", "sweep")
 RESULTS = ROOT / "benchmarks" / "results"
@@ -51,13 +52,18 @@ def run_benchmarks(
     """Run the chosen benchmarks (all by default), print the table, write the JSON; (sections, path).
 
     Raises:
-        ValueError: an unknown benchmark name in ``only``.
+        ValueError: an unknown benchmark name in ``only``, or ``out`` is a folder.
+        DiskError: the folder of ``out`` cannot be written (read-only, forbidden, full).
     """
     import torch
 
     unknown = sorted(set(only) - set(NAMES))
     if unknown:
         raise ValueError(f"unknown benchmark {', '.join(unknown)}; choose from {', '.join(NAMES)}")
+    out = out or default_out(quick)
+    if out.is_dir():
+        raise ValueError(f"--out {out} is a folder; give a file name, e.g. --out {out / 'bench.json'}")
+    check_writable(out.parent, option="--out FILE")  # before minutes of measuring, not after
     if threads:
         torch.set_num_threads(threads)
     sizes = Sizes.make(quick)
@@ -80,7 +86,7 @@ def run_benchmarks(
         "benchmark_seconds": seconds,
         "sections": [s.as_dict() for s in sections],
     }
-    path = write_json(out or default_out(quick), payload)
+    path = write_json(out, payload)
     print_table(sections, desc, path)
     return sections, path
 

@@ -28,3 +28,7 @@ class RunMismatch(UserError):
 
 class RunDamaged(UserError):
     """A bookkeeping file of a run directory (status.json, metrics.csv, identity.json) cannot be read."""
+
+
+class DiskError(UserError):
+    """A write failed because the disk is full, the file system is read-only or access is denied."""

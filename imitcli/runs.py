@@ -12,8 +12,9 @@ Layout (see DESIGN.md)::
       identity.json            the run's identity: its config less the keys that cannot change results
       .lock                    pid and host of the process writing the run (only while it does)
 
-Every file is written to a temporary name in the same folder and renamed into place, so a run
-killed at any moment (even with kill -9) never leaves a half-written file behind. One process at a
+Every file is written through :func:`imitcli.storage.atomic_path` (a temporary name in the same
+folder, renamed into place), so a run killed at any moment (even with kill -9) never leaves a
+half-written file behind, and a full or read-only disk is one line (DiskError). One process at a
 time writes a run directory (:func:`locked`), and a run is only ever continued with the config it
 was started with, up to the keys of :data:`FREE_KEYS` (:func:`check_identity`).
 """
@@ -38,7 +39,10 @@ from typing import Any
 
 import numpy as np
 
-from imitcli.errors import RunBusy, RunDamaged, RunMismatch, UserError
+from imitcli.errors import DiskError, RunBusy, RunDamaged, RunMismatch, UserError
+from imitcli.storage import atomic_path, disk_error, write_json, write_npz, write_text
+
+__all__ = ["atomic_path", "write_json", "write_npz", "write_text"]  # re-exported: runs writes through storage
 
 RUNNING, DONE, FAILED, INTERRUPTED = "running", "done", "failed", "interrupted"
 
@@ -85,40 +89,6 @@ FREE_KEYS = (
 )
 
 
-@contextlib.contextmanager
-def atomic_path(path: Path) -> Iterator[Path]:
-    """Yield a temporary path beside ``path``; on success, rename it over ``path``."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        yield tmp
-        with open(tmp, "rb+") as fh:
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-
-
-def write_text(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` atomically."""
-    with atomic_path(path) as tmp:
-        tmp.write_text(text)
-
-
-def write_json(path: Path, data: Any) -> None:
-    """Write ``data`` as indented JSON, atomically."""
-    write_text(path, json.dumps(data, indent=2, sort_keys=True) + "\n")
-
-
-def write_npz(path: Path, **arrays: np.ndarray) -> None:
-    """Write arrays to an ``.npz`` file atomically."""
-    buffer = io.BytesIO()
-    np.savez(buffer, **arrays)  # type: ignore[arg-type]
-    with atomic_path(path) as tmp:
-        tmp.write_bytes(buffer.getvalue())
-
-
 @dataclass
 class RunDir:
     """One training run's folder."""
@@ -158,12 +128,21 @@ class RunDir:
     def status(self) -> dict[str, Any]:
         """The current status, or an empty dict for a new run.
 
+        A run whose status says ``running`` but whose writer is gone (no live process holds its
+        lock: killed with kill -9, the machine went down, or a full disk kept even ``failed`` from
+        being written) reads as ``interrupted``, with the reason in ``error``.
+
         Raises:
             RunDamaged: status.json is not a JSON object (truncated, overwritten, not ours).
         """
         if not self.status_path.exists():
             return {}
-        return _read_json_object(self.status_path, "status.json")
+        data = _read_json_object(self.status_path, "status.json")
+        if data.get("state") == RUNNING and not writer_alive(self.root):
+            pid = data.get("pid", "?")
+            gone = f"its writer (pid {pid}) stopped without finishing (killed, or the machine went down)"
+            data.update(state=INTERRUPTED, error=data.get("error") or gone)
+        return data
 
     def set_status(self, state: str, **fields: Any) -> None:
         """Record the run's state (and e.g. ``last_completed``, ``error``)."""
@@ -347,6 +326,15 @@ def locked(root: Path) -> Iterator[None]:
         os.close(fd)
 
 
+def writer_alive(root: Path) -> bool:
+    """Whether a live process (this one included) holds ``root``'s lock, i.e. is writing the run."""
+    try:
+        check_unlocked(root)
+    except RunBusy:
+        return True
+    return root.resolve() in _HELD
+
+
 def check_unlocked(root: Path) -> None:
     """Refuse (RunBusy) when another live process holds ``root``'s lock; take and hold nothing."""
     path = root / LOCK_FILE
@@ -516,13 +504,37 @@ def _supervise(run: RunDir, body: Callable[[int], None], resume_hint: str, cfg: 
         wall = round(time.time() - started + run.status().get("wall_seconds", 0), 2)
         run.set_status(DONE, error=None, wall_seconds=wall)
     except KeyboardInterrupt:
-        run.set_status(INTERRUPTED, error=f"interrupted by the user (Ctrl-C); resume with {resume_hint}")
+        _record(run, INTERRUPTED, f"interrupted by the user (Ctrl-C); resume with {resume_hint}")
         print(f"\ninterrupted; resume with: {resume_hint}", file=sys.stderr)
         raise SystemExit(130) from None
+    except DiskError as exc:
+        error = DiskError(f"{exc}; {_kept(run, resume_hint)}")
+        _record(run, FAILED, str(error))
+        raise error from None
     except UserError as exc:
-        run.set_status(FAILED, error=str(exc))
+        _record(run, FAILED, str(exc))
         raise
     except Exception as exc:
-        run.set_status(FAILED, error=f"{type(exc).__name__}: {exc}")
+        where = Path(getattr(exc, "filename", None) or run.root)
+        disk = disk_error(where, exc) if isinstance(exc, OSError) else None
+        if disk is not None:  # a write outside atomic_path (a folder made, a library's file)
+            error = DiskError(f"{disk}; {_kept(run, resume_hint)}")
+            _record(run, FAILED, str(error))
+            raise error from None
+        _record(run, FAILED, f"{type(exc).__name__}: {exc}")
         raise
     return True
+
+
+def _kept(run: RunDir, resume_hint: str) -> str:
+    """What a run stopped by its disk keeps, and how to go on."""
+    k = int(run.status().get("last_completed", 0))
+    kept = f"iterations 1..{k} are kept" if k else "no iteration was completed"
+    return f"{kept}; resume with {resume_hint}"
+
+
+def _record(run: RunDir, state: str, error: str) -> None:
+    """Set the final state when it can be written; on a full or read-only disk the status stays
+    ``running`` on disk, and reads as ``interrupted`` once this process (the lock holder) is gone."""
+    with contextlib.suppress(DiskError):
+        run.set_status(state, error=error)

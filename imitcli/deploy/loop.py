@@ -24,6 +24,7 @@ from imitcli.deploy.camera import Camera
 from imitcli.deploy.link import BoardLink, LinkLost
 from imitcli.errors import UserError
 from imitcli.learn.policy import Agent
+from imitcli.storage import write_npz
 
 PARTS = ("camera", "cnn", "heads", "serial")
 
@@ -95,7 +96,8 @@ class DeployReport:
 
 
 class Recorder:
-    """``--record DIR``: the frames (frames.npz) and one CSV row of commands per frame."""
+    """``--record DIR``: the frames (frames.npz, written atomically at the end) and one CSV row of
+    commands per frame (a log, written as the loop runs so that a crash keeps what it saw)."""
 
     def __init__(self, folder: Path) -> None:
         folder.mkdir(parents=True, exist_ok=True)
@@ -114,7 +116,7 @@ class Recorder:
         """Write the frames and close the CSV."""
         self._fh.close()
         if self.frames:
-            np.savez_compressed(self.folder / "frames.npz", frames=np.stack(self.frames))
+            write_npz(self.folder / "frames.npz", compressed=True, frames=np.stack(self.frames))
 
 
 def _state_name(status: p.Status | None) -> str:

@@ -8,6 +8,7 @@ hypervector size, perception key); loading refuses a file whose manifest does no
 
 from __future__ import annotations
 
+import io
 import json
 import time
 from collections.abc import Sequence
@@ -24,6 +25,7 @@ from imitcli.config import HeadConfig
 from imitcli.errors import UserError
 from imitcli.perception.checkpoint import check_manifest, read_payload
 from imitcli.perception.model import Perception, perception_from_manifest
+from imitcli.storage import write_bytes
 
 __all__ = ["Agent", "HeadTrainStats", "Heads", "check_manifest", "head_weight_image", "train_heads"]
 
@@ -385,18 +387,21 @@ class Agent:
             raise UserError(f"frames are {got[0]}x{got[1]}; this policy was trained on {shape[0]}x{shape[1]}")
 
     def save(self, path: str | Path) -> Path:
-        """Write one self-contained file (perception + heads + manifest), loadable with weights_only."""
+        """Write one self-contained file (perception + heads + manifest), loadable with weights_only.
+
+        Serialised in memory, then written atomically (:func:`imitcli.storage.write_bytes`): a full
+        disk is a DiskError naming the file with its errno intact, and no temporary is left.
+        """
         path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
         payload = {
             "format": POLICY_FORMAT,
             "manifest": json.dumps(self.manifest, sort_keys=True),
             "perception": self.perception.state_dict(),
             "heads": self.heads.state_dict(),
         }
-        tmp = path.with_name(path.name + ".tmp")
-        torch.save(payload, tmp)
-        tmp.replace(path)
+        buffer = io.BytesIO()
+        torch.save(payload, buffer)
+        write_bytes(path, buffer.getvalue())
         return path
 
     @classmethod

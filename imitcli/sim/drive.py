@@ -27,6 +27,7 @@ from imitcli.sim.scene_file import load_scene
 from imitcli.sim.topdown import plot_trajectories
 from imitcli.sim.track import track_progress
 from imitcli.sim.world import SimWorld
+from imitcli.storage import atomic_path, write_text
 
 Actor = Callable[[np.ndarray, SimWorld], tuple[float, float]]
 CSV_COLUMNS = (
@@ -62,13 +63,14 @@ def video_writer(path: Path, fps: float, size: tuple[int, int], enabled: bool) -
         yield None
         return
     fourcc = cv2.VideoWriter.fourcc(*_FOURCC[path.suffix.lstrip(".")])
-    writer = cv2.VideoWriter(str(path), fourcc, fps, size)
-    if not writer.isOpened():
-        raise UserError(f"drive.video_format: OpenCV cannot write {path}; try drive.video_format=avi")
-    try:
-        yield writer
-    finally:
-        writer.release()
+    with atomic_path(path, suffix=path.suffix) as tmp:  # OpenCV picks the container by the suffix
+        writer = cv2.VideoWriter(str(tmp), fourcc, fps, size)
+        if not writer.isOpened():
+            raise UserError(f"drive.video_format: OpenCV cannot write {path}; try drive.video_format=avi")
+        try:
+            yield writer
+        finally:
+            writer.release()
 
 
 def drive_episode(
@@ -90,7 +92,8 @@ def drive_episode(
     size = (world.cfg.width, world.cfg.height)
     with (
         video_writer(out / f"drive.{video_format}", world.cfg.rate_hz, size, video) as writer,
-        (out / "frames.csv").open("w", newline="") as fh,
+        atomic_path(out / "frames.csv") as csv_tmp,
+        csv_tmp.open("w", newline="") as fh,
     ):
         rows = csv.writer(fh)
         rows.writerow(CSV_COLUMNS)
@@ -145,7 +148,7 @@ def run_drive(cfg: DriveApp, out: Path, actor: Actor | None = None) -> EpisodeAE
     who = "autopilot" if actor is None else "policy"
     plot_trajectories(scene, [(who, xy)], out / "trajectory.png", f"{scene.name} / {cfg.scene.condition}: {who}")
     summary = {"scene": scene.name, "condition": cfg.scene.condition, "frames": acc.frames, **acc.as_dict(), **extra}
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    write_text(out / "summary.json", json.dumps(summary, indent=2))
     print_summary(summary, out)
     return acc
 

@@ -17,6 +17,7 @@ from shapely.geometry.polygon import orient
 
 from imitcli.sim.build import wall_segments
 from imitcli.sim.scene import Scene
+from imitcli.storage import atomic_path
 
 _CORNERS = ((1, 1), (-1, 1), (-1, -1), (1, -1))
 
@@ -76,5 +77,6 @@ def plot_trajectories(
         ax.legend(loc="upper right", fontsize=8)
     ax.set_title(title or f"{scene.name}: trajectory (right lane blue-grey, driving direction = increasing s)")
     fig.tight_layout()
-    fig.savefig(path)
+    with atomic_path(Path(path)) as tmp:
+        fig.savefig(tmp, format=Path(path).suffix.lstrip(".") or "png")
     return path
