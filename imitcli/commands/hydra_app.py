@@ -24,11 +24,14 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
 from omegaconf import DictConfig
 
+from imitcli.commands.preflight import check_scene_choices
+from imitcli.commands.presets import apply_presets
 from imitcli.config import SCHEMAS, compose, validate
 from imitcli.errors import ConfigError, UserError
 from imitcli.paths import conf_dir
 from imitcli.resolvers import register as register_resolvers
 from imitcli.runs import DONE, RunDir, check_identity, locked, saved_config, skipped_line
+from imitcli.storage import check_writable
 
 CONF = str(conf_dir())
 register_resolvers()
@@ -87,7 +90,7 @@ def describe(args: list[str]) -> str:
     """`imitcli describe`: compose and validate (no Hydra app, no run directory) and describe as JSON."""
     from imitcli.perception.command import run_describe
 
-    _, overrides = split_flags(args)
+    _, overrides = split_flags(apply_presets("describe", args))
     return run_describe(compose("describe", overrides))
 
 
@@ -95,7 +98,7 @@ def adapt(source_model: str, args: list[str]) -> None:
     """`imitcli adapt SOURCE_MODEL`: compose and validate (no Hydra app, no run directory), then AdaBN."""
     from imitcli.commands.adapt import run_adapt
 
-    _, overrides = split_flags(args)
+    _, overrides = split_flags(apply_presets("adapt", args))
     run_adapt(source_model, compose("adapt", overrides))
 
 
@@ -103,7 +106,7 @@ def evaluate(target: Path, args: list[str], every: bool) -> str:
     """`imitcli evaluate`: compose and validate (no Hydra run directory), then the matrix."""
     from imitcli.commands.evaluate import run_evaluate
 
-    _, overrides = split_flags(args)
+    _, overrides = split_flags(apply_presets("evaluate", args))
     return run_evaluate(compose("evaluate", overrides), target, every)
 
 
@@ -141,17 +144,29 @@ RUN_DIR_COMMANDS = ("train", "deploy_train")
 
 def run(command: str, args: list[str], multirun: bool = False) -> None:
     """Preflight the overrides in ``args`` for ``command``, then run its Hydra app."""
+    args = apply_presets(command, args)
     flags, overrides = split_flags(args)
-    if command not in RUN_DIR_COMMANDS or flags or multirun:
+    if flags or multirun:
         compose(command, overrides)
         run_app(command, args, multirun)
         return
     cfg, run_dir = compose_run(command, overrides)
+    # Pinned: Hydra writes where the preflight looked, even when the clock ticks over in between.
+    pinned = [*(a for a in args if not a.startswith("hydra.run.dir=")), f"hydra.run.dir={_quote(str(run_dir))}"]
+    check_writable(run_dir, "hydra.run.dir=DIR")
+    if command not in RUN_DIR_COMMANDS:
+        check_scene_choices(cfg)
+        run_app(command, pinned)
+        return
     run = RunDir(run_dir)
+    fresh = not run_dir.exists()
+    if fresh:  # nothing may be made for a config that fails later: check it all first
+        check_scene_choices(cfg)
     with locked(run_dir):  # held by this process until the Hydra app returns; supervise re-enters it
         if preflight_run(run, cfg, "use another hydra.run.dir"):
-            pinned = [a for a in args if not a.startswith("hydra.run.dir=")]
-            run_app(command, [*pinned, f"hydra.run.dir={_quote(str(run_dir))}"], multirun)
+            if not fresh:  # after the cheap refusals of an existing run (these import torch)
+                check_scene_choices(cfg)
+            run_app(command, pinned)
 
 
 def preflight_run(run: RunDir, cfg: Any, hint: str) -> bool:
@@ -237,6 +252,7 @@ def train(args: list[str]) -> None:
     with locked(run_dir):
         hint = "resume it without the overrides that differ, or start a new run in another hydra.run.dir"
         if preflight_run(run_, cfg, hint):
+            check_scene_choices(cfg)
             from imitcli.commands.train import train_run  # after the checks: it imports torch and pybullet
 
             train_run(cfg, run_dir)

@@ -1,0 +1,49 @@
+"""Config errors that need the scene files, checked before a command makes its output folder.
+
+The schema checks a value on its own (a range, a choice); whether ``scene.start=7`` or
+``scene.condition=fog`` exists, or whether the conditions named for training and evaluation are
+in the scene, only the scene file knows. These used to surface once the run was under way, after
+Hydra had made the run folder (and after a perception had been pretrained); every command that
+writes a folder calls :func:`check_scene_choices` first.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from imitcli.errors import SceneError
+
+
+def check_scene_choices(cfg: Any) -> None:
+    """Refuse (one line) a scene, start pose or condition that the scene files do not have.
+
+    Looks at the sections ``cfg`` has: ``scene`` (file, condition, start index), ``perception``
+    (its scenes and conditions) and, with ``dagger`` too, the rollout and evaluation conditions.
+
+    Raises:
+        SceneError: a missing or malformed scene file, an unknown condition or start pose.
+        ConfigError: perception or dagger conditions the scenes do not have.
+    """
+    scene_cfg = getattr(cfg, "scene", None)
+    if scene_cfg is not None:
+        from imitcli.sim import load_scene
+
+        scene = load_scene(scene_cfg.name)
+        scene.condition(scene_cfg.condition)
+        n = len(scene.starts)
+        if not 0 <= scene_cfg.start < n:
+            raise SceneError(
+                f"{scene.path}: starts: start pose {scene_cfg.start} does not exist; "
+                f"the scene has {n} (scene.start=0..{n - 1})"
+            )
+    perception = getattr(cfg, "perception", None)
+    if perception is None:
+        return
+    if scene_cfg is not None and getattr(cfg, "dagger", None) is not None:
+        from imitcli.learn.parts import run_conditions
+
+        run_conditions(cfg)  # the perception's scenes and conditions too
+    else:
+        from imitcli.perception.scenedata import resolve_conditions
+
+        resolve_conditions(perception)
