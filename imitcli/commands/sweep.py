@@ -22,8 +22,9 @@ from typing import Any
 
 from omegaconf import DictConfig, OmegaConf, open_dict
 
+from imitcli.commands.preflight import check_scene_choices
 from imitcli.config import SCHEMAS, validate
-from imitcli.errors import ConfigError, RunDamaged, UserError
+from imitcli.errors import ConfigError, RunDamaged, SceneError, UserError
 from imitcli.paths import conf_dir
 from imitcli.runs import DONE, RunDir, check_identity, check_unlocked
 
@@ -145,8 +146,9 @@ def _job(hydra: Any, master: DictConfig, num: int, overrides: list[str], total: 
         del task["hydra"]
     try:
         config = validate(task, SCHEMAS[COMMAND])
-    except ConfigError as exc:
-        raise ConfigError(f"{exc}; in {where}; nothing was launched") from None
+        check_scene_choices(config)
+    except (ConfigError, SceneError) as exc:
+        raise type(exc)(f"{exc}; in {where}; nothing was launched") from None
     return Job(num=num, overrides=tuple(overrides), run_dir=run_dir, config=config)
 
 
