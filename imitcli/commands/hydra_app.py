@@ -26,6 +26,7 @@ from omegaconf import DictConfig
 
 from imitcli.commands.preflight import check_scene_choices
 from imitcli.commands.presets import apply_presets
+from imitcli.commands.resume import check_resumable, parse_resume_from, rewind
 from imitcli.config import SCHEMAS, compose, validate
 from imitcli.errors import ConfigError, UserError
 from imitcli.paths import conf_dir
@@ -140,6 +141,7 @@ def split_flags(args: list[str]) -> tuple[list[str], list[str]]:
 
 # The commands whose Hydra app writes one run directory (hydra.run.dir) through runs.supervise.
 RUN_DIR_COMMANDS = ("train", "deploy_train")
+RESUME_HINTS = {"train": "imitcli train resume={run}", "deploy_train": "imitcli deploy --train --resume {run}"}
 
 
 def run(command: str, args: list[str], multirun: bool = False) -> None:
@@ -165,6 +167,7 @@ def run(command: str, args: list[str], multirun: bool = False) -> None:
     with locked(run_dir):  # held by this process until the Hydra app returns; supervise re-enters it
         if preflight_run(run, cfg, "use another hydra.run.dir"):
             if not fresh:  # after the cheap refusals of an existing run (these import torch)
+                check_resumable(run, RESUME_HINTS[command].format(run=run_dir))
                 check_scene_choices(cfg)
             run_app(command, pinned)
 
@@ -230,13 +233,16 @@ def train(args: list[str]) -> None:
     """
     _, overrides = split_flags(args)
     resume = [o.split("=", 1)[1] for o in overrides if o.startswith("resume=")]
+    resume_from = [o.split("=", 1)[1] for o in overrides if o.startswith("resume_from=")]
     if not resume:
+        if resume_from:
+            raise UserError("resume_from=<i> goes with resume=DIR: imitcli train resume=runs/<run> resume_from=<i>")
         run("train", args)
         return
     from omegaconf import OmegaConf
 
     run_dir = Path(resume[0])
-    extra = [o for o in overrides if not o.startswith("resume=")]
+    extra = [o for o in overrides if not o.startswith(("resume=", "resume_from="))]
     saved = saved_config(run_dir, "resume=")
     for override in extra:
         key = override.split("=", 1)[0]
@@ -251,7 +257,11 @@ def train(args: list[str]) -> None:
     run_ = RunDir(run_dir)
     with locked(run_dir):
         hint = "resume it without the overrides that differ, or start a new run in another hydra.run.dir"
+        if resume_from:  # the run must be this one before anything of it is moved aside
+            check_identity(run_, cfg, hint)
+            rewind(run_, parse_resume_from(resume_from[0]))
         if preflight_run(run_, cfg, hint):
+            check_resumable(run_, f"imitcli train resume={run_dir}")
             check_scene_choices(cfg)
             from imitcli.commands.train import train_run  # after the checks: it imports torch and pybullet
 

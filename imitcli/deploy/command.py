@@ -16,7 +16,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from imitcli.config import SCHEMAS, DeployTrainApp, validate
 from imitcli.errors import UserError
-from imitcli.runs import saved_config
+from imitcli.runs import DONE, RunDir, check_identity, locked, saved_config
 
 
 @dataclass
@@ -139,12 +139,26 @@ def _train(a: DeployArgs) -> str:
 
     if a.resume is not None:
         cfg = resume_config(a.resume, train_overrides(a, hardware_only=True))
-        from imitcli.deploy.onrobot import train_onrobot  # after the checks: it imports torch and pybullet
+        with locked(a.resume):  # from the checks to the end of the run (supervise re-enters it)
+            _prepare_resume(RunDir(a.resume), cfg, [o for o in a.overrides if o.startswith("resume_from=")])
+            from imitcli.deploy.onrobot import train_onrobot  # after the checks: it imports torch and pybullet
 
-        train_onrobot(cfg, a.resume)
+            train_onrobot(cfg, a.resume)
         return ""
     hydra_app.run("deploy_train", [*train_overrides(a), *a.overrides])
     return ""
+
+
+def _prepare_resume(run: RunDir, cfg: DeployTrainApp, resume_from: list[str]) -> None:
+    """``resume_from=<i>`` rewinds the run; otherwise a damaged file of a completed iteration is refused.
+    The caller holds the run's lock."""
+    from imitcli.commands.resume import check_resumable, parse_resume_from, rewind
+
+    if resume_from:
+        check_identity(run, cfg, "resume it without the overrides that differ")
+        rewind(run, parse_resume_from(resume_from[0].split("=", 1)[1]))
+    if run.status().get("state") != DONE:
+        check_resumable(run, f"imitcli deploy --train --resume {run.root}")
 
 
 def resume_config(run_dir: Path, overrides: list[str]) -> DeployTrainApp:
