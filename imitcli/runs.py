@@ -135,18 +135,28 @@ class RunDir:
         Raises:
             RunDamaged: status.json is not a JSON object (truncated, overwritten, not ours).
         """
-        if not self.status_path.exists():
-            return {}
-        data = _read_json_object(self.status_path, "status.json")
-        if data.get("state") == RUNNING and not writer_alive(self.root):
+        data = self._stored_status()
+        if data.get("state") == RUNNING and not self._writing(data):
             pid = data.get("pid", "?")
             gone = f"its writer (pid {pid}) stopped without finishing (killed, or the machine went down)"
             data.update(state=INTERRUPTED, error=data.get("error") or gone)
         return data
 
+    def _stored_status(self) -> dict[str, Any]:
+        if not self.status_path.exists():
+            return {}
+        return _read_json_object(self.status_path, "status.json")
+
+    def _writing(self, data: dict[str, Any]) -> bool:
+        """Whether the writer that recorded ``data`` still writes the run. When this process holds
+        the lock it is the writer; the status is its own only once it has recorded its pid."""
+        if self.root.resolve() in _HELD:
+            return data.get("pid") == os.getpid()
+        return writer_alive(self.root)
+
     def set_status(self, state: str, **fields: Any) -> None:
         """Record the run's state (and e.g. ``last_completed``, ``error``)."""
-        data = self.status()
+        data = self._stored_status()
         data.update(fields)
         data["state"] = state
         data["updated"] = time.strftime("%Y-%m-%dT%H:%M:%S")
@@ -498,7 +508,7 @@ def _supervise(run: RunDir, body: Callable[[int], None], resume_hint: str, cfg: 
     for stale in {*run.root.rglob(".*.tmp"), *run.root.rglob("*.tmp")}:
         stale.unlink()
     started = time.time()
-    run.set_status(RUNNING, last_completed=first - 1, pid=os.getpid())
+    run.set_status(RUNNING, last_completed=first - 1, pid=os.getpid(), error=None)
     try:
         body(first)
         wall = round(time.time() - started + run.status().get("wall_seconds", 0), 2)

@@ -28,10 +28,20 @@ from imitcli.commands.preflight import check_scene_choices
 from imitcli.commands.presets import apply_presets
 from imitcli.commands.resume import check_resumable, parse_resume_from, rewind
 from imitcli.config import SCHEMAS, compose, validate
-from imitcli.errors import ConfigError, UserError
+from imitcli.errors import ConfigError, RunDamaged, RunMismatch, UserError
 from imitcli.paths import conf_dir
 from imitcli.resolvers import register as register_resolvers
-from imitcli.runs import DONE, RunDir, check_identity, locked, saved_config, skipped_line
+from imitcli.runs import (
+    DONE,
+    RunDir,
+    check_identity,
+    identity_difference,
+    locked,
+    run_identity,
+    saved_config,
+    skipped_line,
+    stored_identity,
+)
 from imitcli.storage import check_writable
 
 CONF = str(conf_dir())
@@ -244,6 +254,7 @@ def train(args: list[str]) -> None:
     run_dir = Path(resume[0])
     extra = [o for o in overrides if not o.startswith(("resume=", "resume_from="))]
     saved = saved_config(run_dir, "resume=")
+    check_writable(run_dir, "copy the run to a writable disk and resume it there")
     for override in extra:
         key = override.split("=", 1)[0]
         if "=" not in override or key.startswith(("+", "~", "hydra")) or (conf_dir() / key).is_dir():
@@ -253,10 +264,12 @@ def train(args: list[str]) -> None:
             )
     merged = OmegaConf.merge(saved, OmegaConf.from_dotlist(extra))
     assert isinstance(merged, DictConfig)
-    cfg = validate(merged, SCHEMAS["train"])
     run_ = RunDir(run_dir)
+    cfg = _saved_config_checked(run_, merged, bool(extra))
     with locked(run_dir):
         hint = "resume it without the overrides that differ, or start a new run in another hydra.run.dir"
+        if not extra:  # the config is the saved one alone: a mismatch is damage, not a request
+            check_saved_identity(run_, cfg)
         if resume_from:  # the run must be this one before anything of it is moved aside
             check_identity(run_, cfg, hint)
             rewind(run_, parse_resume_from(resume_from[0]))
@@ -266,3 +279,30 @@ def train(args: list[str]) -> None:
             from imitcli.commands.train import train_run  # after the checks: it imports torch and pybullet
 
             train_run(cfg, run_dir)
+
+
+_SAVED_HINT = "restore it, or start a new run in another hydra.run.dir"
+
+
+def _saved_config_checked(run: RunDir, merged: DictConfig, overridden: bool) -> Any:
+    """The validated config of a resume; a saved config that no longer validates is damaged."""
+    try:
+        return validate(merged, SCHEMAS["train"])
+    except ConfigError as exc:
+        if overridden:
+            raise
+        raise RunDamaged(f"{run.config_path} is damaged or was edited ({exc}); {_SAVED_HINT}") from None
+
+
+def check_saved_identity(run: RunDir, cfg: Any) -> None:
+    """Refuse (RunDamaged) a saved config that disagrees with the identity the run was started with."""
+    try:
+        check_identity(run, cfg)
+    except RunMismatch:
+        stored = stored_identity(run, type(cfg)) or {}
+        asked = {k: v for k, v in run_identity(cfg).items() if k in stored}
+        had, says = identity_difference({k: v for k, v in stored.items() if k in asked}, asked, limit=3)
+        raise RunDamaged(
+            f"{run.config_path} is damaged or was edited: the run was started with {had}, the file says {says}; "
+            f"{_SAVED_HINT}"
+        ) from None

@@ -18,6 +18,8 @@ import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 from imitcli.errors import RunDamaged, UserError
 from imitcli.runs import INTERRUPTED, METRIC_COLUMNS, RunDir
 
@@ -34,27 +36,30 @@ class Damage:
 
 
 def _policy_problem(path: Path) -> str:
-    from imitcli.learn.policy import POLICY_FORMAT
-    from imitcli.perception.checkpoint import load_tensors
-
+    # A policy is torch's zip format: every member read back against its CRC (which torch.load
+    # itself does not check), without importing torch, so that a refusal stays quick.
     if not path.is_file():
         return "missing"
     try:
-        payload = load_tensors(path)
-    except Exception as exc:  # truncated, garbage, or not a torch file at all
+        with zipfile.ZipFile(path) as archive:
+            bad = archive.testzip()
+            names = archive.namelist()
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
         return f"unreadable: {type(exc).__name__}"
-    if not isinstance(payload, dict) or payload.get("format") != POLICY_FORMAT:
-        return f"not an {POLICY_FORMAT} file"
+    if bad is not None:
+        return f"unreadable: {bad} fails its checksum"
+    if not any(name.endswith("/data.pkl") for name in names):
+        return "not a torch file"
     return ""
 
 
 def _block_problem(path: Path) -> str:
-    from imitcli.commands.train import load_block
-
     if not path.is_file():
         return "missing"
-    try:
-        load_block(path)
+    try:  # every array read back (the zip's checksums checked), as the resume will
+        with np.load(path) as data:
+            for key in data.files:
+                data[key]
     except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
         return f"unreadable: {type(exc).__name__}"
     return ""

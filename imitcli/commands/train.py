@@ -175,7 +175,9 @@ def _train(cfg: Any, run: RunDir, parts: Any, first: int) -> None:
             progress.show(rows[-1])
 
         dagger(settings, cfg.seed, world, parts.poses, parts.expert, agent, D, first, on_iteration, pool=pool)
-    parts.plot(run, rows, expert_eval, starts, settings)
+    # From metrics.csv as written: a resumed run (its first rows read back) plots what an
+    # uninterrupted one does, to the byte.
+    parts.plot(run, run.read_metrics(), expert_eval, starts, settings)
 
 
 def resume_config(run_dir: Path) -> Any:

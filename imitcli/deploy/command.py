@@ -17,6 +17,7 @@ from omegaconf import DictConfig, OmegaConf
 from imitcli.config import SCHEMAS, DeployTrainApp, validate
 from imitcli.errors import UserError
 from imitcli.runs import DONE, RunDir, check_identity, locked, saved_config
+from imitcli.storage import check_writable
 
 
 @dataclass
@@ -139,6 +140,7 @@ def _train(a: DeployArgs) -> str:
 
     if a.resume is not None:
         cfg = resume_config(a.resume, train_overrides(a, hardware_only=True))
+        check_writable(a.resume, "copy the run to a writable disk and resume it there")
         with locked(a.resume):  # from the checks to the end of the run (supervise re-enters it)
             _prepare_resume(RunDir(a.resume), cfg, [o for o in a.overrides if o.startswith("resume_from=")])
             from imitcli.deploy.onrobot import train_onrobot  # after the checks: it imports torch and pybullet

@@ -21,6 +21,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from imitcli.errors import UserError
 from imitcli.runs import DONE, RunDir, write_text
+from imitcli.storage import check_writable
 
 DAMAGED = "damaged"
 # The metrics columns the report reads; a metrics.csv without them is damaged.
@@ -400,14 +401,16 @@ def write_report(paths: Sequence[Path], out: Path | None = None) -> Report:
 
     Raises:
         UserError: a path is not a run or sweep directory, or no run has finished.
+        DiskError: ``out`` cannot be written (read-only, forbidden, full).
     """
     from imitcli.report.figures import plot_metric
 
     missing = [p for p in paths if not p.exists()]
     if missing:
         raise UserError(f"{missing[0]}: no such directory; pass a sweep directory or run directories")
-    runs = load_runs(paths)
     out = out or default_out(paths)
+    check_writable(out, "--out DIR")  # a read-only or full place is one line, before any reading
+    runs = load_runs(paths)
     out.mkdir(parents=True, exist_ok=True)
     variants = name_variants(runs)
     summary = summarise(runs)
