@@ -24,25 +24,24 @@ from __future__ import annotations
 import contextlib
 import csv
 import dataclasses
-import errno
-import fcntl
 import io
 import json
 import os
-import socket
 import sys
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from imitcli.errors import DiskError, RunBusy, RunDamaged, RunMismatch, UserError
+from imitcli.errors import DiskError, RunDamaged, RunMismatch, UserError
+from imitcli.runlock import LOCK_FILE, check_unlocked, holds_lock, locked, writer_alive
 from imitcli.storage import atomic_path, disk_error, write_json, write_npz, write_text
 
-__all__ = ["atomic_path", "write_json", "write_npz", "write_text"]  # re-exported: runs writes through storage
+# Re-exported: the run directory's writes go through storage, its lock is runlock's.
+__all__ = ["LOCK_FILE", "atomic_path", "check_unlocked", "locked", "write_json", "write_npz", "write_text"]
 
 RUNNING, DONE, FAILED, INTERRUPTED = "running", "done", "failed", "interrupted"
 
@@ -68,7 +67,6 @@ METRIC_COLUMNS = (
 # Wall-clock columns differ between two runs of the same seed; everything else must not.
 TIMING_COLUMNS = ("train_seconds", "rollout_fps")
 
-LOCK_FILE = ".lock"
 IDENTITY_FILE = "identity.json"
 # Config keys that cannot change a run's results (names, places, machine resources, hardware that
 # deploy --resume may re-apply): a run may be continued with other values of these. Every other
@@ -150,7 +148,7 @@ class RunDir:
     def _writing(self, data: dict[str, Any]) -> bool:
         """Whether the writer that recorded ``data`` still writes the run. When this process holds
         the lock it is the writer; the status is its own only once it has recorded its pid."""
-        if self.root.resolve() in _HELD:
+        if holds_lock(self.root):
             return data.get("pid") == os.getpid()
         return writer_alive(self.root)
 
@@ -231,137 +229,6 @@ def _metrics_problem(header: list[str], rows: list[dict[str, Any]]) -> str:
         if row["iteration"] != str(n):
             return f"row {n} is iteration {row['iteration'][:20]!r}, expected {n}"
     return ""
-
-
-# --------------------------------------------------------------------------------------- the lock
-# Locks this process holds: resolved run directory -> [file descriptor, depth]. Re-entrant, so
-# the preflight of a command and the `supervise` inside it share one lock.
-_HELD: dict[Path, list[int]] = {}
-
-
-def _holder(path: Path) -> dict[str, Any]:
-    try:
-        data = json.loads(path.read_text())
-    except (OSError, ValueError):
-        return {}
-    return data if isinstance(data, dict) else {}
-
-
-def _alive(holder: dict[str, Any]) -> bool:
-    """Whether the holder may still be running (a process on another host always may)."""
-    pid = holder.get("pid")
-    if holder.get("host") != socket.gethostname() or not isinstance(pid, int):
-        return True
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
-
-
-def _busy_message(root: Path, holder: dict[str, Any]) -> str:
-    since = f", since {holder['since']}" if holder.get("since") else ""
-    return (
-        f"{root}: another process is writing this run (pid {holder.get('pid', '?')} on "
-        f"{holder.get('host', '?')}{since}); wait for it to end, or use another folder"
-    )
-
-
-def _acquire(root: Path) -> int:
-    """Take the lock file of ``root`` (made if needed) with flock; return its descriptor.
-
-    The kernel drops a flock when its holder dies (kill -9 included), so a lock left by a dead
-    process is simply taken. A lock still flocked although its recorded pid is dead on this host
-    (orphaned children of a killed writer keep the descriptor) is taken over too.
-    """
-    root.mkdir(parents=True, exist_ok=True)
-    path = root / LOCK_FILE
-    for _ in range(20):
-        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError as exc:
-            os.close(fd)
-            if exc.errno not in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
-                raise
-            holder = _holder(path)
-            if _alive(holder):
-                raise RunBusy(_busy_message(root, holder)) from None
-            with contextlib.suppress(FileNotFoundError):
-                path.unlink()  # stale: its writer is dead; a fresh file (a new inode) is locked next
-            continue
-        try:
-            same = os.fstat(fd).st_ino == os.stat(path).st_ino
-        except FileNotFoundError:
-            same = False
-        if not same:  # the file was unlinked (released or taken over) between open and flock
-            os.close(fd)
-            continue
-        info = {"pid": os.getpid(), "host": socket.gethostname(), "since": time.strftime("%Y-%m-%dT%H:%M:%S")}
-        os.ftruncate(fd, 0)
-        os.write(fd, (json.dumps(info) + "\n").encode())
-        return fd
-    raise RunBusy(_busy_message(root, _holder(path)))
-
-
-@contextlib.contextmanager
-def locked(root: Path) -> Iterator[None]:
-    """Hold the run directory's lock (``root/.lock``: pid, host, since) while the body runs.
-
-    Re-entrant within a process. The lock file is removed on the way out.
-
-    Raises:
-        RunBusy: another live process holds it; one line naming its pid and host.
-    """
-    key = root.resolve()
-    if key in _HELD:
-        _HELD[key][1] += 1
-        try:
-            yield
-        finally:
-            _HELD[key][1] -= 1
-        return
-    fd = _acquire(root)
-    _HELD[key] = [fd, 1]
-    try:
-        yield
-    finally:
-        del _HELD[key]
-        path = root / LOCK_FILE
-        with contextlib.suppress(OSError):
-            if os.fstat(fd).st_ino == os.stat(path).st_ino:
-                path.unlink()
-        os.close(fd)
-
-
-def writer_alive(root: Path) -> bool:
-    """Whether a live process (this one included) holds ``root``'s lock, i.e. is writing the run."""
-    try:
-        check_unlocked(root)
-    except RunBusy:
-        return True
-    return root.resolve() in _HELD
-
-
-def check_unlocked(root: Path) -> None:
-    """Refuse (RunBusy) when another live process holds ``root``'s lock; take and hold nothing."""
-    path = root / LOCK_FILE
-    if root.resolve() in _HELD or not path.exists():
-        return
-    try:
-        fd = os.open(path, os.O_RDWR)
-    except FileNotFoundError:
-        return
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except OSError:
-        holder = _holder(path)
-        if _alive(holder):
-            raise RunBusy(_busy_message(root, holder)) from None
-    finally:
-        os.close(fd)  # closing drops a flock this probe took
 
 
 # ----------------------------------------------------------------------------------- identity

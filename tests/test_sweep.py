@@ -23,6 +23,8 @@ from imitcli.report.summary import write_report
 from imitcli.resolvers import MAX_DIRNAME, job_dirname
 from imitcli.runs import DONE, FAILED, TIMING_COLUMNS, RunDir
 
+from .conftest import REPO
+
 GRID = ["+experiment=smoke", "dagger.beta0=0.5,0.7", "seed=0,1"]
 
 
@@ -113,14 +115,17 @@ def test_launcher_presets_size_the_jobs() -> None:
     assert slurm.hydra.job.env_set.OMP_NUM_THREADS == "6"
 
 
-def test_job_folder_is_one_safe_name() -> None:
+def test_job_folder_is_one_safe_name(tmp_path: Path) -> None:
     assert job_dirname("perception.cache_dir=/tmp/a/b,seed=0") == "perception.cache_dir=_tmp_a_b,seed=0"
     long_a, long_b = "x" * 300 + "a", "x" * 300 + "b"
     assert len(job_dirname(long_a)) == MAX_DIRNAME
     assert job_dirname(long_a) != job_dirname(long_b)
-    sweep = plan(["scene.name=/tmp/s/broken.yaml,lane_keep", "hydra.sweep.dir=/tmp/sw"])
+    scene = tmp_path / "s" / "copy.yaml"  # a scene given by its path (the plan checks it exists)
+    scene.parent.mkdir()
+    shutil.copy(REPO / "scenes" / "lane_keep.yaml", scene)
+    sweep = plan([f"scene.name={scene},lane_keep", "hydra.sweep.dir=/tmp/sw"])
     assert [j.run_dir for j in sweep.jobs] == [
-        Path("/tmp/sw/0_scene.name=_tmp_s_broken.yaml"),
+        Path("/tmp/sw/0_scene.name=" + str(scene).replace("/", "_")),
         Path("/tmp/sw/1_scene.name=lane_keep"),
     ]
 
