@@ -164,17 +164,24 @@ WRITES = {
 
 
 def kill_during(proc: subprocess.Popen[str], out: Path, kind: str, i: int) -> bool:
-    """SIGKILL ``proc`` while its write of ``kind`` in iteration ``i`` is on disk (or as soon as
-    iteration ``i`` is complete, if the write was too quick to see). True when it died mid-write."""
+    """SIGKILL ``proc`` during its write of ``kind`` in iteration ``i``: the writer is frozen
+    (SIGSTOP) every 0.2 ms and killed if the write's temporary is on disk, else let go. If
+    the write is too quick to be caught, it is killed once iteration ``i`` is over. True when it
+    died mid-write."""
     target = out / WRITES[kind].format(i=i, pid=proc.pid)
     gate = out / "policies" / f"pi_{i if kind in ('metrics', 'status') else i - 1}.pt"
     done = out / "dataset" / f"iter_{i + 1:03d}.npz"
     deadline = time.time() + 300
     while proc.poll() is None and time.time() < deadline:
-        if gate.exists() and (target.exists() or done.exists()):
+        time.sleep(0.0002)
+        if not gate.exists():
+            continue
+        os.kill(proc.pid, signal.SIGSTOP)
+        os.waitpid(proc.pid, os.WUNTRACED)  # frozen for sure: what is on disk stays as it is
+        if target.exists() or done.exists():
             os.kill(proc.pid, signal.SIGKILL)
             break
-        time.sleep(0.0005)
+        os.kill(proc.pid, signal.SIGCONT)
     proc.wait()
     assert proc.returncode == -signal.SIGKILL, f"the run ended (rc {proc.returncode}) before it could be killed"
     return bool(temporaries(out))
@@ -184,7 +191,7 @@ def test_a_full_disk_then_kill_9_during_seeded_writes_then_resume_is_identical(
     reference: Path, cache: Path, tmp_path: Path
 ) -> None:
     """One run meets three faults in turn: the disk fills, then kill -9 lands during two writes
-    (kinds drawn with a seed). After each, nothing completed is lost and the run reads as failed or
+    (the second of a kind drawn with a seed). After each, nothing completed is lost and the run reads as failed or
     interrupted, never running; the last resume gives the uninterrupted run, byte for byte."""
     with tmpfs(tmp_path / "disk", "6m") as disk:  # room for pi_0 and pi_1 (2.4 MB each), not pi_2
         out = disk / "run"
@@ -199,30 +206,37 @@ def test_a_full_disk_then_kill_9_during_seeded_writes_then_resume_is_identical(
         for name in ("policies/pi_0.pt", "policies/pi_1.pt", "dataset/iter_001.npz"):
             assert tree_hashes(out)[name] == tree_hashes(reference)[name]
 
-        remount(disk, "size=40m")
-        kinds = list(WRITES)
-        random.Random(SEED).shuffle(kinds)
-        kills = list(zip(kinds, (2, 3), strict=False))
+        # As the line advises, the run goes on on another disk (a real one, where a write takes the
+        # time to sync that a kill can land in): the policy write of iteration 2 (the longest), then
+        # a write of iteration 3 of a kind drawn with the seed.
+        run = tmp_path / "moved"
+        shutil.copytree(out, run)
+        kills = [("policy", 2), (random.Random(SEED).choice(sorted(set(WRITES) - {"policy"})), 3)]
         mid_write = []
         for n, (kind, i) in enumerate(kills):
-            mid_write.append(kill_during(start_train(f"resume={out}"), out, kind, i))
-            status = RunDir(out).status()
+            mid_write.append(kill_during(start_train(f"resume={run}"), run, kind, i))
+            status = RunDir(run).status()
             # The dead writer's "running" reads as interrupted: to the run itself, to report and to sweep.
-            assert json.loads((out / "status.json").read_text())["state"] == "running"
+            assert json.loads((run / "status.json").read_text())["state"] == "running"
             assert status["state"] == INTERRUPTED and "stopped without finishing" in status["error"]
             if n == 0:
-                report = write_report([out], tmp_path / "report")
-                assert [(r.path, r.state) for r in report.unfinished] == [(out, INTERRUPTED)]
-                assert outcome(Job(0, (), out)).state == INTERRUPTED
-        resumed = run_cli("train", f"resume={out}")
+                report = write_report([run], tmp_path / "report")
+                assert [(r.path, r.state) for r in report.unfinished] == [(run, INTERRUPTED)]
+                assert outcome(Job(0, (), run)).state == INTERRUPTED
+        resumed = run_cli("train", f"resume={run}")
         assert resumed.returncode == 0, resumed.stderr[-2000:]
         assert (
-            f"{out}: interrupted (its writer (pid " in resumed.stderr and "; resuming from iteration" in resumed.stderr
+            f"{run}: interrupted (its writer (pid " in resumed.stderr and "; resuming from iteration" in resumed.stderr
         )
-        same_results(out, reference)
-        assert any(mid_write), f"no kill landed during a write ({kills})"
+        same_results(run, reference)
+        # On a tmpfs (no sync) a small write is over in microseconds: only the policy's is certain.
+        on_tmpfs = subprocess.run(["stat", "-f", "-c", "%T", str(run)], capture_output=True, text=True).stdout
+        assert mid_write[0] and (mid_write[1] or "tmpfs" in on_tmpfs), f"a kill missed its write ({kills}: {mid_write})"
 
-        # The finished run on a disk that is full again: refused in one line, not a byte changed.
+        # The finished run on a disk that is full: refused in one line, not a byte changed.
+        remount(disk, "size=40m")
+        shutil.rmtree(out)
+        shutil.copytree(run, out)
         used = sum(p.stat().st_size for p in disk.rglob("*") if p.is_file())
         remount(disk, f"size={used // 1024 + 512}k")
         before = tree_hashes(out)
