@@ -220,23 +220,24 @@ def test_parallel_launchers(launcher: str, tmp_path: Path, cache: Path, basic: P
 
 @pytest.mark.slow
 def test_a_failing_job_does_not_stop_the_others(tmp_path: Path, cache: Path) -> None:
-    # Exists at preflight, so the grid is accepted; only loading it at run time finds it cut short.
-    broken = tmp_path / "broken.yaml"
-    broken.write_text((Path(__file__).parents[1] / "scenes" / "lane_keep.yaml").read_text()[:400])
+    # A perception checkpoint that exists but is not one: the plan (which checks the scene files)
+    # accepts the grid; only reading the checkpoint at run time finds it broken.
+    broken = tmp_path / "broken.pt"
+    broken.write_bytes(b"not a checkpoint")
     root = tmp_path / "sweep"
-    args = ["sweep", "+experiment=smoke", *TRIM, f"scene.name=lane_keep,{broken}", "seed=0"]
+    args = ["sweep", "+experiment=smoke", *TRIM, "scene.name=lane_keep", f"perception.checkpoint=null,{broken}"]
     result = CliRunner().invoke(app, [*args, f"perception.cache_dir={cache}", f"hydra.sweep.dir={root}"])
     assert result.exit_code == 1, result.output
     assert "1 of 2 runs done" in result.output
     assert f"job 1 [failed] {root}/1_" in result.output
-    assert "conditions: missing required key" in result.output
+    assert f"cannot read perception checkpoint {broken}" in result.output
     good, bad = sorted(p for p in root.iterdir() if (p / ".hydra").is_dir())
     assert RunDir(good).status()["state"] == DONE
     assert RunDir(bad).status()["state"] == FAILED
     report = write_report([root])
     assert [r.path for r in report.unfinished] == [bad]
     assert len(report.summary) == 1
-    assert report.summary["variant"][0] == "scene.name=lane_keep"
+    assert report.summary["variant"][0] == "perception.checkpoint=null"
     text = (root / "report" / "summary.md").read_text()
     assert f"`{bad.name}`: failed, last completed iteration 0" in text
 
