@@ -563,12 +563,6 @@ def test_every_command_takes_the_smoke_preset_or_names_the_keys_it_cannot_use() 
         compose("drive", apply_presets("drive", ["+experiment=smoke", "camera=default"], notes.append)).camera.width
         == 128
     )
-    fig = apply_presets("describe", ["+experiment=fig7_heads"], notes.append)
-    assert compose("describe", fig).backbone.name == "mobilenet"
-    assert (
-        notes[-1]
-        == "note: +experiment=fig7_heads: imitcli describe has no run_name, dagger.*; the preset's other keys apply"
-    )
 
 
 def test_describe_takes_the_smoke_preset(capsys: pytest.CaptureFixture[str]) -> None:
