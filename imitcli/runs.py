@@ -12,8 +12,9 @@ Layout (see DESIGN.md)::
       identity.json            the run's identity: its config less the keys that cannot change results
       .lock                    pid and host of the process writing the run (only while it does)
 
-Every file is written to a temporary name in the same folder and renamed into place, so a run
-killed at any moment (even with kill -9) never leaves a half-written file behind. One process at a
+Every file is written through :func:`imitcli.storage.atomic_path` (a temporary name in the same
+folder, renamed into place), so a run killed at any moment (even with kill -9) never leaves a
+half-written file behind, and a full or read-only disk is one line (DiskError). One process at a
 time writes a run directory (:func:`locked`), and a run is only ever continued with the config it
 was started with, up to the keys of :data:`FREE_KEYS` (:func:`check_identity`).
 """
@@ -23,22 +24,24 @@ from __future__ import annotations
 import contextlib
 import csv
 import dataclasses
-import errno
-import fcntl
 import io
 import json
 import os
-import socket
 import sys
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from imitcli.errors import RunBusy, RunDamaged, RunMismatch, UserError
+from imitcli.errors import DiskError, RunDamaged, RunMismatch, UserError
+from imitcli.runlock import LOCK_FILE, check_unlocked, holds_lock, locked, writer_alive
+from imitcli.storage import atomic_path, disk_error, write_json, write_npz, write_text
+
+# Re-exported: the run directory's writes go through storage, its lock is runlock's.
+__all__ = ["LOCK_FILE", "atomic_path", "check_unlocked", "locked", "write_json", "write_npz", "write_text"]
 
 RUNNING, DONE, FAILED, INTERRUPTED = "running", "done", "failed", "interrupted"
 
@@ -64,7 +67,6 @@ METRIC_COLUMNS = (
 # Wall-clock columns differ between two runs of the same seed; everything else must not.
 TIMING_COLUMNS = ("train_seconds", "rollout_fps")
 
-LOCK_FILE = ".lock"
 IDENTITY_FILE = "identity.json"
 # Config keys that cannot change a run's results (names, places, machine resources, hardware that
 # deploy --resume may re-apply): a run may be continued with other values of these. Every other
@@ -83,40 +85,6 @@ FREE_KEYS = (
     "onrobot.dry_run",
     "onrobot.gamepad_wait_s",
 )
-
-
-@contextlib.contextmanager
-def atomic_path(path: Path) -> Iterator[Path]:
-    """Yield a temporary path beside ``path``; on success, rename it over ``path``."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        yield tmp
-        with open(tmp, "rb+") as fh:
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-
-
-def write_text(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` atomically."""
-    with atomic_path(path) as tmp:
-        tmp.write_text(text)
-
-
-def write_json(path: Path, data: Any) -> None:
-    """Write ``data`` as indented JSON, atomically."""
-    write_text(path, json.dumps(data, indent=2, sort_keys=True) + "\n")
-
-
-def write_npz(path: Path, **arrays: np.ndarray) -> None:
-    """Write arrays to an ``.npz`` file atomically."""
-    buffer = io.BytesIO()
-    np.savez(buffer, **arrays)  # type: ignore[arg-type]
-    with atomic_path(path) as tmp:
-        tmp.write_bytes(buffer.getvalue())
 
 
 @dataclass
@@ -158,16 +126,35 @@ class RunDir:
     def status(self) -> dict[str, Any]:
         """The current status, or an empty dict for a new run.
 
+        A run whose status says ``running`` but whose writer is gone (no live process holds its
+        lock: killed with kill -9, the machine went down, or a full disk kept even ``failed`` from
+        being written) reads as ``interrupted``, with the reason in ``error``.
+
         Raises:
             RunDamaged: status.json is not a JSON object (truncated, overwritten, not ours).
         """
+        data = self._stored_status()
+        if data.get("state") == RUNNING and not self._writing(data):
+            pid = data.get("pid", "?")
+            gone = f"its writer (pid {pid}) stopped without finishing (killed, or the machine went down)"
+            data.update(state=INTERRUPTED, error=data.get("error") or gone)
+        return data
+
+    def _stored_status(self) -> dict[str, Any]:
         if not self.status_path.exists():
             return {}
         return _read_json_object(self.status_path, "status.json")
 
+    def _writing(self, data: dict[str, Any]) -> bool:
+        """Whether the writer that recorded ``data`` still writes the run. When this process holds
+        the lock it is the writer; the status is its own only once it has recorded its pid."""
+        if holds_lock(self.root):
+            return data.get("pid") == os.getpid()
+        return writer_alive(self.root)
+
     def set_status(self, state: str, **fields: Any) -> None:
         """Record the run's state (and e.g. ``last_completed``, ``error``)."""
-        data = self.status()
+        data = self._stored_status()
         data.update(fields)
         data["state"] = state
         data["updated"] = time.strftime("%Y-%m-%dT%H:%M:%S")
@@ -242,128 +229,6 @@ def _metrics_problem(header: list[str], rows: list[dict[str, Any]]) -> str:
         if row["iteration"] != str(n):
             return f"row {n} is iteration {row['iteration'][:20]!r}, expected {n}"
     return ""
-
-
-# --------------------------------------------------------------------------------------- the lock
-# Locks this process holds: resolved run directory -> [file descriptor, depth]. Re-entrant, so
-# the preflight of a command and the `supervise` inside it share one lock.
-_HELD: dict[Path, list[int]] = {}
-
-
-def _holder(path: Path) -> dict[str, Any]:
-    try:
-        data = json.loads(path.read_text())
-    except (OSError, ValueError):
-        return {}
-    return data if isinstance(data, dict) else {}
-
-
-def _alive(holder: dict[str, Any]) -> bool:
-    """Whether the holder may still be running (a process on another host always may)."""
-    pid = holder.get("pid")
-    if holder.get("host") != socket.gethostname() or not isinstance(pid, int):
-        return True
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
-
-
-def _busy_message(root: Path, holder: dict[str, Any]) -> str:
-    since = f", since {holder['since']}" if holder.get("since") else ""
-    return (
-        f"{root}: another process is writing this run (pid {holder.get('pid', '?')} on "
-        f"{holder.get('host', '?')}{since}); wait for it to end, or use another folder"
-    )
-
-
-def _acquire(root: Path) -> int:
-    """Take the lock file of ``root`` (made if needed) with flock; return its descriptor.
-
-    The kernel drops a flock when its holder dies (kill -9 included), so a lock left by a dead
-    process is simply taken. A lock still flocked although its recorded pid is dead on this host
-    (orphaned children of a killed writer keep the descriptor) is taken over too.
-    """
-    root.mkdir(parents=True, exist_ok=True)
-    path = root / LOCK_FILE
-    for _ in range(20):
-        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError as exc:
-            os.close(fd)
-            if exc.errno not in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
-                raise
-            holder = _holder(path)
-            if _alive(holder):
-                raise RunBusy(_busy_message(root, holder)) from None
-            with contextlib.suppress(FileNotFoundError):
-                path.unlink()  # stale: its writer is dead; a fresh file (a new inode) is locked next
-            continue
-        try:
-            same = os.fstat(fd).st_ino == os.stat(path).st_ino
-        except FileNotFoundError:
-            same = False
-        if not same:  # the file was unlinked (released or taken over) between open and flock
-            os.close(fd)
-            continue
-        info = {"pid": os.getpid(), "host": socket.gethostname(), "since": time.strftime("%Y-%m-%dT%H:%M:%S")}
-        os.ftruncate(fd, 0)
-        os.write(fd, (json.dumps(info) + "\n").encode())
-        return fd
-    raise RunBusy(_busy_message(root, _holder(path)))
-
-
-@contextlib.contextmanager
-def locked(root: Path) -> Iterator[None]:
-    """Hold the run directory's lock (``root/.lock``: pid, host, since) while the body runs.
-
-    Re-entrant within a process. The lock file is removed on the way out.
-
-    Raises:
-        RunBusy: another live process holds it; one line naming its pid and host.
-    """
-    key = root.resolve()
-    if key in _HELD:
-        _HELD[key][1] += 1
-        try:
-            yield
-        finally:
-            _HELD[key][1] -= 1
-        return
-    fd = _acquire(root)
-    _HELD[key] = [fd, 1]
-    try:
-        yield
-    finally:
-        del _HELD[key]
-        path = root / LOCK_FILE
-        with contextlib.suppress(OSError):
-            if os.fstat(fd).st_ino == os.stat(path).st_ino:
-                path.unlink()
-        os.close(fd)
-
-
-def check_unlocked(root: Path) -> None:
-    """Refuse (RunBusy) when another live process holds ``root``'s lock; take and hold nothing."""
-    path = root / LOCK_FILE
-    if root.resolve() in _HELD or not path.exists():
-        return
-    try:
-        fd = os.open(path, os.O_RDWR)
-    except FileNotFoundError:
-        return
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except OSError:
-        holder = _holder(path)
-        if _alive(holder):
-            raise RunBusy(_busy_message(root, holder)) from None
-    finally:
-        os.close(fd)  # closing drops a flock this probe took
 
 
 # ----------------------------------------------------------------------------------- identity
@@ -510,19 +375,43 @@ def _supervise(run: RunDir, body: Callable[[int], None], resume_hint: str, cfg: 
     for stale in {*run.root.rglob(".*.tmp"), *run.root.rglob("*.tmp")}:
         stale.unlink()
     started = time.time()
-    run.set_status(RUNNING, last_completed=first - 1, pid=os.getpid())
+    run.set_status(RUNNING, last_completed=first - 1, pid=os.getpid(), error=None)
     try:
         body(first)
         wall = round(time.time() - started + run.status().get("wall_seconds", 0), 2)
         run.set_status(DONE, error=None, wall_seconds=wall)
     except KeyboardInterrupt:
-        run.set_status(INTERRUPTED, error=f"interrupted by the user (Ctrl-C); resume with {resume_hint}")
+        _record(run, INTERRUPTED, f"interrupted by the user (Ctrl-C); resume with {resume_hint}")
         print(f"\ninterrupted; resume with: {resume_hint}", file=sys.stderr)
         raise SystemExit(130) from None
+    except DiskError as exc:
+        error = DiskError(f"{exc}; {_kept(run, resume_hint)}")
+        _record(run, FAILED, str(error))
+        raise error from None
     except UserError as exc:
-        run.set_status(FAILED, error=str(exc))
+        _record(run, FAILED, str(exc))
         raise
     except Exception as exc:
-        run.set_status(FAILED, error=f"{type(exc).__name__}: {exc}")
+        where = Path(getattr(exc, "filename", None) or run.root)
+        disk = disk_error(where, exc) if isinstance(exc, OSError) else None
+        if disk is not None:  # a write outside atomic_path (a folder made, a library's file)
+            error = DiskError(f"{disk}; {_kept(run, resume_hint)}")
+            _record(run, FAILED, str(error))
+            raise error from None
+        _record(run, FAILED, f"{type(exc).__name__}: {exc}")
         raise
     return True
+
+
+def _kept(run: RunDir, resume_hint: str) -> str:
+    """What a run stopped by its disk keeps, and how to go on."""
+    k = int(run.status().get("last_completed", 0))
+    kept = f"iterations 1..{k} are kept" if k else "no iteration was completed"
+    return f"{kept}; resume with {resume_hint}"
+
+
+def _record(run: RunDir, state: str, error: str) -> None:
+    """Set the final state when it can be written; on a full or read-only disk the status stays
+    ``running`` on disk, and reads as ``interrupted`` once this process (the lock holder) is gone."""
+    with contextlib.suppress(DiskError):
+        run.set_status(state, error=error)

@@ -23,6 +23,8 @@ from imitcli.report.summary import write_report
 from imitcli.resolvers import MAX_DIRNAME, job_dirname
 from imitcli.runs import DONE, FAILED, TIMING_COLUMNS, RunDir
 
+from .conftest import REPO
+
 GRID = ["+experiment=smoke", "dagger.beta0=0.5,0.7", "seed=0,1"]
 
 
@@ -113,14 +115,17 @@ def test_launcher_presets_size_the_jobs() -> None:
     assert slurm.hydra.job.env_set.OMP_NUM_THREADS == "6"
 
 
-def test_job_folder_is_one_safe_name() -> None:
+def test_job_folder_is_one_safe_name(tmp_path: Path) -> None:
     assert job_dirname("perception.cache_dir=/tmp/a/b,seed=0") == "perception.cache_dir=_tmp_a_b,seed=0"
     long_a, long_b = "x" * 300 + "a", "x" * 300 + "b"
     assert len(job_dirname(long_a)) == MAX_DIRNAME
     assert job_dirname(long_a) != job_dirname(long_b)
-    sweep = plan(["scene.name=/tmp/s/broken.yaml,lane_keep", "hydra.sweep.dir=/tmp/sw"])
+    scene = tmp_path / "s" / "copy.yaml"  # a scene given by its path (the plan checks it exists)
+    scene.parent.mkdir()
+    shutil.copy(REPO / "scenes" / "lane_keep.yaml", scene)
+    sweep = plan([f"scene.name={scene},lane_keep", "hydra.sweep.dir=/tmp/sw"])
     assert [j.run_dir for j in sweep.jobs] == [
-        Path("/tmp/sw/0_scene.name=_tmp_s_broken.yaml"),
+        Path("/tmp/sw/0_scene.name=" + str(scene).replace("/", "_")),
         Path("/tmp/sw/1_scene.name=lane_keep"),
     ]
 
@@ -215,23 +220,24 @@ def test_parallel_launchers(launcher: str, tmp_path: Path, cache: Path, basic: P
 
 @pytest.mark.slow
 def test_a_failing_job_does_not_stop_the_others(tmp_path: Path, cache: Path) -> None:
-    # Exists at preflight, so the grid is accepted; only loading it at run time finds it cut short.
-    broken = tmp_path / "broken.yaml"
-    broken.write_text((Path(__file__).parents[1] / "scenes" / "lane_keep.yaml").read_text()[:400])
+    # A perception checkpoint that exists but is not one: the plan (which checks the scene files)
+    # accepts the grid; only reading the checkpoint at run time finds it broken.
+    broken = tmp_path / "broken.pt"
+    broken.write_bytes(b"not a checkpoint")
     root = tmp_path / "sweep"
-    args = ["sweep", "+experiment=smoke", *TRIM, f"scene.name=lane_keep,{broken}", "seed=0"]
+    args = ["sweep", "+experiment=smoke", *TRIM, "scene.name=lane_keep", f"perception.checkpoint=null,{broken}"]
     result = CliRunner().invoke(app, [*args, f"perception.cache_dir={cache}", f"hydra.sweep.dir={root}"])
     assert result.exit_code == 1, result.output
     assert "1 of 2 runs done" in result.output
     assert f"job 1 [failed] {root}/1_" in result.output
-    assert "conditions: missing required key" in result.output
+    assert f"cannot read perception checkpoint {broken}" in result.output
     good, bad = sorted(p for p in root.iterdir() if (p / ".hydra").is_dir())
     assert RunDir(good).status()["state"] == DONE
     assert RunDir(bad).status()["state"] == FAILED
     report = write_report([root])
     assert [r.path for r in report.unfinished] == [bad]
     assert len(report.summary) == 1
-    assert report.summary["variant"][0] == "scene.name=lane_keep"
+    assert report.summary["variant"][0] == "perception.checkpoint=null"
     text = (root / "report" / "summary.md").read_text()
     assert f"`{bad.name}`: failed, last completed iteration 0" in text
 

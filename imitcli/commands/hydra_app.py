@@ -24,11 +24,25 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
 from omegaconf import DictConfig
 
+from imitcli.commands.preflight import check_scene_choices
+from imitcli.commands.presets import apply_presets
+from imitcli.commands.resume import check_resumable, parse_resume_from, rewind
 from imitcli.config import SCHEMAS, compose, validate
-from imitcli.errors import ConfigError, UserError
+from imitcli.errors import ConfigError, RunDamaged, RunMismatch, UserError
 from imitcli.paths import conf_dir
 from imitcli.resolvers import register as register_resolvers
-from imitcli.runs import DONE, RunDir, check_identity, locked, saved_config, skipped_line
+from imitcli.runs import (
+    DONE,
+    RunDir,
+    check_identity,
+    identity_difference,
+    locked,
+    run_identity,
+    saved_config,
+    skipped_line,
+    stored_identity,
+)
+from imitcli.storage import check_writable
 
 CONF = str(conf_dir())
 register_resolvers()
@@ -87,7 +101,7 @@ def describe(args: list[str]) -> str:
     """`imitcli describe`: compose and validate (no Hydra app, no run directory) and describe as JSON."""
     from imitcli.perception.command import run_describe
 
-    _, overrides = split_flags(args)
+    _, overrides = split_flags(apply_presets("describe", args))
     return run_describe(compose("describe", overrides))
 
 
@@ -95,7 +109,7 @@ def adapt(source_model: str, args: list[str]) -> None:
     """`imitcli adapt SOURCE_MODEL`: compose and validate (no Hydra app, no run directory), then AdaBN."""
     from imitcli.commands.adapt import run_adapt
 
-    _, overrides = split_flags(args)
+    _, overrides = split_flags(apply_presets("adapt", args))
     run_adapt(source_model, compose("adapt", overrides))
 
 
@@ -103,7 +117,7 @@ def evaluate(target: Path, args: list[str], every: bool) -> str:
     """`imitcli evaluate`: compose and validate (no Hydra run directory), then the matrix."""
     from imitcli.commands.evaluate import run_evaluate
 
-    _, overrides = split_flags(args)
+    _, overrides = split_flags(apply_presets("evaluate", args))
     return run_evaluate(compose("evaluate", overrides), target, every)
 
 
@@ -137,21 +151,35 @@ def split_flags(args: list[str]) -> tuple[list[str], list[str]]:
 
 # The commands whose Hydra app writes one run directory (hydra.run.dir) through runs.supervise.
 RUN_DIR_COMMANDS = ("train", "deploy_train")
+RESUME_HINTS = {"train": "imitcli train resume={run}", "deploy_train": "imitcli deploy --train --resume {run}"}
 
 
 def run(command: str, args: list[str], multirun: bool = False) -> None:
     """Preflight the overrides in ``args`` for ``command``, then run its Hydra app."""
+    args = apply_presets(command, args)
     flags, overrides = split_flags(args)
-    if command not in RUN_DIR_COMMANDS or flags or multirun:
+    if flags or multirun:
         compose(command, overrides)
         run_app(command, args, multirun)
         return
     cfg, run_dir = compose_run(command, overrides)
+    # Pinned: Hydra writes where the preflight looked, even when the clock ticks over in between.
+    pinned = [*(a for a in args if not a.startswith("hydra.run.dir=")), f"hydra.run.dir={_quote(str(run_dir))}"]
+    check_writable(run_dir, "hydra.run.dir=DIR")
+    if command not in RUN_DIR_COMMANDS:
+        check_scene_choices(cfg)
+        run_app(command, pinned)
+        return
     run = RunDir(run_dir)
+    fresh = not run_dir.exists()
+    if fresh:  # nothing may be made for a config that fails later: check it all first
+        check_scene_choices(cfg)
     with locked(run_dir):  # held by this process until the Hydra app returns; supervise re-enters it
         if preflight_run(run, cfg, "use another hydra.run.dir"):
-            pinned = [a for a in args if not a.startswith("hydra.run.dir=")]
-            run_app(command, [*pinned, f"hydra.run.dir={_quote(str(run_dir))}"], multirun)
+            if not fresh:  # after the cheap refusals of an existing run (these import torch)
+                check_resumable(run, RESUME_HINTS[command].format(run=run_dir))
+                check_scene_choices(cfg)
+            run_app(command, pinned)
 
 
 def preflight_run(run: RunDir, cfg: Any, hint: str) -> bool:
@@ -215,14 +243,18 @@ def train(args: list[str]) -> None:
     """
     _, overrides = split_flags(args)
     resume = [o.split("=", 1)[1] for o in overrides if o.startswith("resume=")]
+    resume_from = [o.split("=", 1)[1] for o in overrides if o.startswith("resume_from=")]
     if not resume:
+        if resume_from:
+            raise UserError("resume_from=<i> goes with resume=DIR: imitcli train resume=runs/<run> resume_from=<i>")
         run("train", args)
         return
     from omegaconf import OmegaConf
 
     run_dir = Path(resume[0])
-    extra = [o for o in overrides if not o.startswith("resume=")]
+    extra = [o for o in overrides if not o.startswith(("resume=", "resume_from="))]
     saved = saved_config(run_dir, "resume=")
+    check_writable(run_dir, "copy the run to a writable disk and resume it there")
     for override in extra:
         key = override.split("=", 1)[0]
         if "=" not in override or key.startswith(("+", "~", "hydra")) or (conf_dir() / key).is_dir():
@@ -232,11 +264,45 @@ def train(args: list[str]) -> None:
             )
     merged = OmegaConf.merge(saved, OmegaConf.from_dotlist(extra))
     assert isinstance(merged, DictConfig)
-    cfg = validate(merged, SCHEMAS["train"])
     run_ = RunDir(run_dir)
+    cfg = _saved_config_checked(run_, merged, bool(extra))
     with locked(run_dir):
         hint = "resume it without the overrides that differ, or start a new run in another hydra.run.dir"
+        if not extra:  # the config is the saved one alone: a mismatch is damage, not a request
+            check_saved_identity(run_, cfg)
+        if resume_from:  # the run must be this one before anything of it is moved aside
+            check_identity(run_, cfg, hint)
+            rewind(run_, parse_resume_from(resume_from[0]))
         if preflight_run(run_, cfg, hint):
+            check_resumable(run_, f"imitcli train resume={run_dir}")
+            check_scene_choices(cfg)
             from imitcli.commands.train import train_run  # after the checks: it imports torch and pybullet
 
             train_run(cfg, run_dir)
+
+
+_SAVED_HINT = "restore it, or start a new run in another hydra.run.dir"
+
+
+def _saved_config_checked(run: RunDir, merged: DictConfig, overridden: bool) -> Any:
+    """The validated config of a resume; a saved config that no longer validates is damaged."""
+    try:
+        return validate(merged, SCHEMAS["train"])
+    except ConfigError as exc:
+        if overridden:
+            raise
+        raise RunDamaged(f"{run.config_path} is damaged or was edited ({exc}); {_SAVED_HINT}") from None
+
+
+def check_saved_identity(run: RunDir, cfg: Any) -> None:
+    """Refuse (RunDamaged) a saved config that disagrees with the identity the run was started with."""
+    try:
+        check_identity(run, cfg)
+    except RunMismatch:
+        stored = stored_identity(run, type(cfg)) or {}
+        asked = {k: v for k, v in run_identity(cfg).items() if k in stored}
+        had, says = identity_difference({k: v for k, v in stored.items() if k in asked}, asked, limit=3)
+        raise RunDamaged(
+            f"{run.config_path} is damaged or was edited: the run was started with {had}, the file says {says}; "
+            f"{_SAVED_HINT}"
+        ) from None
