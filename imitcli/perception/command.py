@@ -14,6 +14,7 @@ import torch
 
 from imitcli.perception.cache import find_checkpoint, load_or_pretrain
 from imitcli.perception.describe import describe_model
+from imitcli.storage import write_text
 
 
 def format_r2(report: dict[str, Any]) -> str:
@@ -50,8 +51,9 @@ def run_pretrain(cfg: Any, out: Path) -> None:
     perception = load_or_pretrain(cfg)
     report = perception.report
     out.mkdir(parents=True, exist_ok=True)
-    (out / "pretrain_report.json").write_text(
-        json.dumps({"checkpoint": str(path), "cached": cached, **perception.manifest(), "report": report}, indent=2)
+    write_text(
+        out / "pretrain_report.json",
+        json.dumps({"checkpoint": str(path), "cached": cached, **perception.manifest(), "report": report}, indent=2),
     )
     if report:
         print(format_r2(report))
