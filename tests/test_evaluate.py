@@ -65,6 +65,7 @@ def test_matrix_has_every_cell_with_the_values_of_sequential_rollouts(policy, tm
     ]  # fmt: skip
     for column in ("aef", "aef_collision", "aef_other_lane", "aef_offroad", "progress", "expert_aef", "ratio"):
         assert column in rows[0]
+    assert all(r["expert_collision_episodes"] == "0" for r in rows)  # the autopilot passes cleanly here
     assert (tmp_path / "out" / "heatmap.png").stat().st_size > 1000
     assert "| pi_1 | overtake | dusk |" in table
 

@@ -37,6 +37,7 @@ RATIO_MAX = 5.0  # the heatmap's colour scale is fixed at [0, RATIO_MAX]
 COLUMNS = (
     "policy", "scene", "condition", "episodes", "frames", "aef", "aef_collision", "aef_other_lane", "aef_offroad",
     "aef_steer", "progress", "expert_aef", "expert_progress", "ratio", "progress_ratio", "collision_episodes",
+    "expert_collision_episodes",
 )  # fmt: skip
 _POLICY = re.compile(r"^pi_(\d+)\.pt$")
 
@@ -61,6 +62,11 @@ class Cell:
     ratio: float
     progress_ratio: float
     collision_episodes: int
+    expert_collision_episodes: int  # the autopilot's own, from the same starts: a scene may force one
+
+
+def _collided(episodes: list[Rollout]) -> int:
+    return int(sum(bool(e.errors[:, 0].any()) for e in episodes))
 
 
 def cell(policy: str, scene: str, condition: str, agent: list[Rollout], expert: list[Rollout]) -> Cell:
@@ -86,7 +92,8 @@ def cell(policy: str, scene: str, condition: str, agent: list[Rollout], expert: 
         expert_progress=expert_progress,
         ratio=aef / max(expert_aef, EXPERT_FLOOR),
         progress_ratio=progress / expert_progress if expert_progress > 0 else float("nan"),
-        collision_episodes=int(sum(bool(e.errors[:, 0].any()) for e in agent)),
+        collision_episodes=_collided(agent),
+        expert_collision_episodes=_collided(expert),
     )
 
 
@@ -193,7 +200,8 @@ def evaluate_matrix(cfg: Any, policies: list[tuple[str, Path]], log: Any = print
                     c = cells[-1]
                     log(
                         f"{name} {scene.name}/{condition}: AEF {c.aef:.3f} (expert {c.expert_aef:.3f}, "
-                        f"{c.ratio:.2f}x), progress {c.progress_ratio:.2f}x, collisions in {c.collision_episodes}"
+                        f"{c.ratio:.2f}x), progress {c.progress_ratio:.2f}x, collisions in {c.collision_episodes} "
+                        f"(expert {c.expert_collision_episodes})"
                     )
     return cells
 
@@ -211,13 +219,15 @@ def write_csv(cells: list[Cell], path: Path) -> None:
 def markdown(cells: list[Cell]) -> str:
     """``evaluation.md``: the matrix as a table, one row per cell."""
     lines = [
-        "| policy | scene | condition | AEF | expert AEF | ratio | x1 collision | progress (m) | progress ratio |",
-        "|---|---|---|---:|---:|---:|---:|---:|---:|",
+        "| policy | scene | condition | AEF | expert AEF | ratio | x1 collision | progress (m) | progress ratio "
+        "| collision episodes (expert) |",
+        "|---|---|---|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for c in cells:
         lines.append(
             f"| {c.policy} | {c.scene} | {c.condition} | {c.aef:.3f} | {c.expert_aef:.3f} | {c.ratio:.2f} | "
-            f"{c.aef_collision:.3f} | {c.progress:.2f} | {c.progress_ratio:.2f} |"
+            f"{c.aef_collision:.3f} | {c.progress:.2f} | {c.progress_ratio:.2f} | "
+            f"{c.collision_episodes}/{c.episodes} ({c.expert_collision_episodes}) |"
         )
     worst = max(cells, key=lambda c: c.ratio)
     lines.append("")
