@@ -1,8 +1,8 @@
 # @package _global_
 # Figure 7 of the paper: the head layout. 1024 (one dense layer), 1024-8, 1024-512, 1024-1024 on
-# MobileNet v1 + average pooling, beta0 = 0.75, over 3 seeds: `imitcli sweep +experiment=fig7_heads`.
+# the default perception (NatureCNN; the paper: ImageNet MobileNet v1) + average pooling,
+# beta0 = 0.75, over 3 seeds: `imitcli sweep +experiment=fig7_heads`.
 defaults:
-  - override /backbone: mobilenet
   - override /pooling: avg
 
 run_name: fig7_heads

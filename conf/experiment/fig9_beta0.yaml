@@ -1,9 +1,8 @@
 # @package _global_
 # Figure 9 of the paper: the decay of the expert's share, beta = beta0^(i-1), for beta0 = 0.5, 0.7,
-# 0.95 on MobileNet v1 + average pooling + one dense layer per head, over 3 seeds:
+# 0.95 on the default perception (NatureCNN) + average pooling + one dense layer per head, over 3 seeds:
 # `imitcli sweep +experiment=fig9_beta0`.
 defaults:
-  - override /backbone: mobilenet
   - override /pooling: avg
   - override /head: linear
 

@@ -1,10 +1,10 @@
 # @package _global_
 # Not in the paper: how pi_mix = beta * pi_expert + (1 - beta) * pi_i is realised. blend averages
 # the two actions, sample picks the expert with probability beta each frame, gated lets the agent
-# drive until it leaves the lane or heading gate. MobileNet v1 + avg + linear heads, beta0 = 0.7,
+# drive until it leaves the lane or heading gate. The default perception (NatureCNN) + avg + linear
+# heads, beta0 = 0.7,
 # over 3 seeds: `imitcli sweep +experiment=mixing_modes`.
 defaults:
-  - override /backbone: mobilenet
   - override /pooling: avg
   - override /head: linear
 
