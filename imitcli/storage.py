@@ -48,12 +48,18 @@ def _existing(path: Path) -> Path:
     return path
 
 
+def _usage(path: Path) -> tuple[int, int]:
+    """(free, total) bytes of the file system that holds (or would hold) ``path``; -1s when unknown."""
+    try:
+        usage = shutil.disk_usage(_existing(path))
+    except OSError:
+        return -1, -1
+    return usage.free, usage.total
+
+
 def free_bytes(path: Path) -> int:
     """Free bytes on the file system that holds (or would hold) ``path``; -1 when unknown."""
-    try:
-        return shutil.disk_usage(_existing(path)).free
-    except OSError:
-        return -1
+    return _usage(path)[0]
 
 
 def _errno(exc: BaseException) -> int | None:
@@ -80,7 +86,7 @@ def disk_error(path: Path, exc: BaseException, free: int | None = None, option: 
     if code is None and isinstance(exc, RuntimeError) and 0 <= free < NEARLY_FULL:
         code = errno.ENOSPC  # torch's writer lost the errno
     if code in NO_SPACE:
-        total = _total(path)
+        total = _usage(path)[1]
         of = f" of {size_text(total)}" if total > 0 else ""
         return DiskError(
             f"cannot write {path}: no space left on the device ({size_text(max(free, 0))} free{of}); "
@@ -96,13 +102,6 @@ def disk_error(path: Path, exc: BaseException, free: int | None = None, option: 
             f"cannot write {path}: permission denied; write to a folder you own{elsewhere} or fix its permissions"
         )
     return None
-
-
-def _total(path: Path) -> int:
-    try:
-        return shutil.disk_usage(_existing(path)).total
-    except OSError:
-        return -1
 
 
 @contextlib.contextmanager

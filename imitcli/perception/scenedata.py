@@ -152,17 +152,7 @@ def _render_condition(job: _Job, index: int) -> tuple[np.ndarray, np.ndarray, np
         targets.append(world.scene_targets())
         drives.append(index * job.per_condition + j // group)
         looks.append(world.condition_name)
-    shape = (0, job.camera.height, job.camera.width, 3)
-    return (
-        np.stack(frames) if frames else np.zeros(shape, np.uint8),
-        np.stack(targets).astype(np.float32) if targets else np.zeros((0, 6), np.float32),
-        np.asarray(drives, dtype=np.int64),
-        looks,
-    )
-
-
-def _render_in_process(job: _Job, index: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[str]]:
-    return _render_condition(job, index)
+    return np.stack(frames), np.stack(targets).astype(np.float32), np.asarray(drives, dtype=np.int64), looks
 
 
 def render_processes(cfg: PerceptionConfig, conditions: int) -> int:
@@ -217,7 +207,7 @@ def generate_scene_images(
     else:
         pool = ProcessPoolExecutor(processes, mp_context=mp.get_context("fork"), initializer=_in_render_process)
         with pool:
-            parts = list(pool.map(_render_in_process, [job] * len(conditions), range(len(conditions))))
+            parts = list(pool.map(_render_condition, [job] * len(conditions), range(len(conditions))))
     return SceneImages(
         np.concatenate([p[0] for p in parts]),
         np.concatenate([p[1] for p in parts]),
