@@ -85,11 +85,12 @@ def _iteration(section: Section, world: Any, expert: Any, agent: Any, starts: li
 
     from imitcli.learn.dagger import drive, rng_for
     from imitcli.learn.mixed_policy import Mixer
-    from imitcli.learn.parallel import EpisodeSpec, WorldPool, free_cores
+    from imitcli.learn.parallel import EpisodeSpec, WorldPool
+    from imitcli.threads import choose_threads
 
     train_frames, eval_frames = sizes.iteration_frames
     default_threads = torch.get_num_threads()
-    threads = free_cores(len(starts) + 1)  # as imitcli.learn.parts.run_threads
+    threads = choose_threads(0, len(starts) + 1)  # as imitcli.learn.parts.run_threads
 
     def episodes(keep: bool) -> list[EpisodeSpec]:
         evaluation = [EpisodeSpec(Mixer("blend", 0.0, rng_for(0, 4)), eval_frames, s, keep_frames=keep) for s in starts]

@@ -9,3 +9,4 @@ defaults:
   - _self_
 
 seed: 0
+threads: 0

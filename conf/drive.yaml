@@ -6,6 +6,7 @@ defaults:
   - _self_
 
 seed: 0
+threads: 0
 run_name: drive
 drive:
   frames: 2000

@@ -115,6 +115,7 @@ class DriveApp:
 
     seed: int = spec(0, low=0, doc="seed of every random choice")
     run_name: str = spec("drive", doc="name prefix of the run directory")
+    threads: int = spec(0, low=0, doc="threads of the policy's CNN; 0 = the cores that are free now")
     scene: SceneConfig = spec(factory=SceneConfig)
     camera: CameraConfig = spec(factory=CameraConfig)
     expert: ExpertConfig = spec(factory=ExpertConfig)
@@ -284,7 +285,7 @@ class PretrainApp:
 
     seed: int = spec(0, low=0, doc="seed of the run (the perception's own seed is perception.seed)")
     run_name: str = spec("pretrain", doc="name prefix of the run directory")
-    threads: int = spec(0, low=0, doc="torch threads; 0 = torch's default")
+    threads: int = spec(0, low=0, doc="torch threads; 0 = the cores that are free now")
     backbone: BackboneConfig = spec(factory=BackboneConfig)
     pooling: PoolingConfig = spec(factory=PoolingConfig)
     perception: PerceptionConfig = spec(factory=PerceptionConfig)
@@ -297,6 +298,7 @@ class DescribeApp:
     """Top-level config of `imitcli describe`."""
 
     seed: int = spec(0, low=0, doc="seed of the run")
+    threads: int = spec(0, low=0, doc="torch threads; 0 = the cores that are free now")
     backbone: BackboneConfig = spec(factory=BackboneConfig)
     pooling: PoolingConfig = spec(factory=PoolingConfig)
     head: HeadConfig = spec(factory=HeadConfig)
@@ -352,7 +354,7 @@ class AdaptApp:
     """Top-level config of `imitcli adapt SOURCE_MODEL`."""
 
     seed: int = spec(0, low=0, doc="seed of the simulator's poses (adapt.scene)")
-    threads: int = spec(0, low=0, doc="torch threads; 0 = torch's default")
+    threads: int = spec(0, low=0, doc="torch threads; 0 = the cores that are free now")
     camera: CameraConfig = spec(factory=CameraConfig)
     expert: ExpertConfig = spec(factory=ExpertConfig)
     adapt: AdaptConfig = spec(factory=AdaptConfig)
@@ -491,7 +493,7 @@ class DeployTrainApp:
 
     seed: int = spec(0, low=0, doc="seed of every random choice of the run")
     run_name: str = spec("onrobot", doc="name prefix of the run directory")
-    threads: int = spec(0, low=0, doc="torch threads; 0 = torch's default")
+    threads: int = spec(0, low=0, doc="torch threads; 0 = the cores that are free now")
     scene: SceneConfig = spec(factory=SceneConfig)
     camera: CameraConfig = spec(factory=CameraConfig)
     expert: ExpertConfig = spec(factory=ExpertConfig)

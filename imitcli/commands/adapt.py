@@ -10,8 +10,6 @@ from __future__ import annotations
 from collections.abc import Callable
 from pathlib import Path
 
-import torch
-
 from imitcli.config import AdaptApp
 from imitcli.perception.adapt import (
     adapt_perception,
@@ -23,12 +21,12 @@ from imitcli.perception.adapt import (
     require_batchnorm,
     save_adapted,
 )
+from imitcli.threads import apply_threads
 
 
 def run_adapt(source_model: str, cfg: AdaptApp, log: Callable[[str], None] = print) -> list[Path]:
     """Adapt the perception of ``source_model`` to the frames ``cfg.adapt`` names; return the files written."""
-    if cfg.threads:
-        torch.set_num_threads(cfg.threads)
+    apply_threads(cfg.threads)
     a = cfg.adapt
     source = load_source(source_model)
     require_batchnorm(source.perception)

@@ -27,10 +27,11 @@ import numpy as np
 
 from imitcli.errors import UserError
 from imitcli.learn.dagger import DaggerSettings, drive, evaluation_episodes, rng_for
-from imitcli.learn.parallel import WorldPool, free_cores
+from imitcli.learn.parallel import WorldPool
 from imitcli.learn.rollout import Rollout
 from imitcli.runs import atomic_path, write_text
 from imitcli.sim import Autopilot, Pose, SimWorld, load_scene
+from imitcli.threads import choose_threads
 
 EXPERT_FLOOR = 0.01  # the ratio's denominator is at least this: an expert at AEF 0 still gives a finite ratio
 RATIO_MAX = 5.0  # the heatmap's colour scale is fixed at [0, RATIO_MAX]
@@ -161,17 +162,16 @@ def start_poses(world: SimWorld, cfg: Any, scene_index: int) -> list[Pose | None
 
 def evaluate_matrix(cfg: Any, policies: list[tuple[str, Path]], log: Any = print) -> list[Cell]:
     """Every cell of ``policies`` x ``evaluate.scenes`` x conditions (see the module docstring)."""
-    import torch
-
     from imitcli.deploy.policy_file import PolicyLearner, load_policy
 
     e = cfg.evaluate
     scenes = [load_scene(name) for name in e.scenes]
     plan = [(scene, conditions_of(e.conditions, scene.condition_names, scene.name)) for scene in scenes]
     agents = []
+    threads = choose_threads(int(cfg.threads), e.episodes if e.world_processes else 0)
     for name, path in policies:
         try:
-            agent = load_policy(path)  # a .pt, or an exported .onnx run by onnxruntime
+            agent = load_policy(path, threads)  # a .pt, or an exported .onnx run by onnxruntime
         except UserError as exc:
             raise UserError(f"evaluate: {exc}") from None
         shape = agent.manifest.get("frame_shape")
@@ -181,7 +181,6 @@ def evaluate_matrix(cfg: Any, policies: list[tuple[str, Path]], log: Any = print
                 f"{cfg.camera.width}x{cfg.camera.height}; pass camera.width={shape[1]} camera.height={shape[0]}"
             )
         agents.append((name, PolicyLearner(agent)))
-    torch.set_num_threads(int(cfg.threads) or free_cores(e.episodes if e.world_processes else 0))
     settings = DaggerSettings(iterations=1, frames=e.frames, beta0=0.5, eval_episodes=e.episodes, eval_frames=e.frames)
     expert = Autopilot(cfg.expert)
     cells: list[Cell] = []

@@ -25,7 +25,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
 
 from imitcli.commands.train import dagger_settings, load_block, save_block
 from imitcli.config import DeployTrainApp
@@ -37,6 +36,7 @@ from imitcli.learn.parts import OnlineAgent, StartPoseSampler
 from imitcli.learn.policy import Agent, Heads
 from imitcli.learn.rollout import Rollout, World
 from imitcli.runs import METRIC_COLUMNS, RUNNING, RunDir, supervise
+from imitcli.threads import apply_threads
 
 EXTRA_COLUMNS = ("aef_against", "iteration_frames", "ended_early", "estops", "label_lag_s")
 COLUMNS = (*METRIC_COLUMNS, *EXTRA_COLUMNS)
@@ -144,8 +144,7 @@ def train_onrobot(cfg: DeployTrainApp, out: Path, log: Log = _stderr) -> None:
 def _build_agent(cfg: DeployTrainApp, log: Log) -> Agent:
     from imitcli.perception import load_or_pretrain
 
-    if cfg.threads:
-        torch.set_num_threads(cfg.threads)
+    apply_threads(cfg.threads)
     perception = load_or_pretrain(cfg, log=log)
     heads = Heads(perception.hypervector_size, cfg.head, seed=cfg.seed)
     manifest = {"frame_shape": [cfg.camera.height, cfg.camera.width], "scene": cfg.scene.name, "onrobot": True}

@@ -11,6 +11,8 @@ from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
+from imitcli.threads import choose_threads
+
 if TYPE_CHECKING:
     from imitcli.learn.mixed_policy import Action
 
@@ -30,8 +32,11 @@ def is_onnx(path: str | Path) -> bool:
     return Path(path).suffix.lower() == ".onnx"
 
 
-def load_policy(path: str | Path) -> Policy:
+def load_policy(path: str | Path, threads: int = 0) -> Policy:
     """The policy in ``path``: an :class:`~imitcli.deploy.onnx_policy.OnnxPolicy` for ``.onnx``, else an Agent.
+
+    Its CNN runs on ``threads`` threads (onnxruntime's or torch's), or, with 0, on the cores that are
+    free now (:func:`imitcli.threads.choose_threads`).
 
     Raises:
         UserError: a missing, damaged or foreign file, in one line.
@@ -39,9 +44,11 @@ def load_policy(path: str | Path) -> Policy:
     if is_onnx(path):
         from imitcli.deploy.onnx_policy import OnnxPolicy
 
-        return OnnxPolicy(path)
+        return OnnxPolicy(path, threads=choose_threads(threads))
     from imitcli.learn.policy import Agent
+    from imitcli.threads import apply_threads
 
+    apply_threads(threads)
     return Agent.load(path)
 
 

@@ -18,7 +18,6 @@ from __future__ import annotations
 import contextlib
 import ctypes
 import multiprocessing as mp
-import os
 import signal
 import sys
 from collections.abc import Sequence
@@ -47,11 +46,6 @@ class EpisodeSpec:
     constant_throttle: float | None = None
     keep_frames: bool = False
     condition: str | None = None  # the named condition to drive in; None: the world's current one
-
-
-def free_cores(processes: int) -> int:
-    """torch threads for the CNN beside ``processes`` world processes: the cores they leave, at least 1."""
-    return max(1, (os.cpu_count() or 1) - processes)
 
 
 class WorldProcessError(RuntimeError):

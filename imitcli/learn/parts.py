@@ -7,6 +7,7 @@ heads on D. The CNN runs once per visited frame; retraining never re-runs it.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time
 from dataclasses import dataclass, field
@@ -17,13 +18,14 @@ import numpy as np
 import torch
 
 from imitcli.learn.mixed_policy import Action
-from imitcli.learn.parallel import free_cores
 from imitcli.learn.policy import Agent, Heads, head_weight_image, train_heads
 from imitcli.learn.ridge_heads import RidgeHeads, is_linear
 from imitcli.perception import parameter_counts
 from imitcli.report.run_plots import plot_aef, plot_head_images
+from imitcli.runs import RunDir
 from imitcli.sim import Autopilot, Pose, SimWorld, load_scene
 from imitcli.sim.topdown import plot_trajectories
+from imitcli.threads import choose_threads
 
 
 class OnlineAgent:
@@ -173,18 +175,23 @@ def run_conditions(cfg: Any) -> tuple[list[str], list[str]]:
     return training, evaluation
 
 
-def run_threads(cfg: Any) -> int:
-    """torch threads of a train run's CNN: ``threads``, or the cores the world processes leave free.
+def run_threads(cfg: Any, out: Path | None = None) -> int:
+    """torch threads of a train run's CNN: ``threads``, or the free cores (:mod:`imitcli.threads`).
 
-    Measured here (2 cores, MobileNet at 96 px): with 4 world processes rendering, one torch
-    thread drives 1.7x the frames/s of sequential rollouts and two threads are slower than
-    sequential, because the second thread's spin-waits take the core the renderers need.
+    The world processes count as busy: measured here (2 cores, MobileNet at 96 px), with 4 world
+    processes rendering, one torch thread drives 1.7x the frames/s of sequential rollouts and two
+    threads are slower than sequential, because the second thread's spin-waits take the core the
+    renderers need. A resumed run keeps the count its first part recorded (``torch_threads`` in
+    status.json), because the CNN's last bits may depend on it and a resume repeats the run exactly.
     """
     if cfg.threads:
         return int(cfg.threads)
-    if not cfg.dagger.world_processes:
-        return torch.get_num_threads()
-    return free_cores(cfg.dagger.eval_episodes + 1)
+    if out is not None:
+        with contextlib.suppress(Exception):  # a damaged status.json is the run check's to report
+            status = RunDir(out).status()
+            if status.get("last_completed") and status.get("torch_threads"):
+                return int(status["torch_threads"])
+    return choose_threads(0, cfg.dagger.eval_episodes + 1 if cfg.dagger.world_processes else 0)
 
 
 def _hypervector_fps(agent: Agent, frame: np.ndarray, n: int = 20) -> float:
@@ -199,12 +206,11 @@ def build_parts(cfg: Any, out: Path) -> Parts:
     """World, expert, agent (perception found or pretrained by content key) of a train config."""
     from imitcli.perception import load_or_pretrain
 
-    if cfg.threads:
-        torch.set_num_threads(cfg.threads)
+    torch.set_num_threads(choose_threads(cfg.threads))  # pretraining, if it runs, has the free cores
     scene = load_scene(cfg.scene.name)
     world = SimWorld(scene, cfg.camera, condition=cfg.scene.condition, seed=cfg.seed)
-    perception = load_or_pretrain(cfg)  # pretraining, if it runs, has every thread
-    torch.set_num_threads(run_threads(cfg))
+    perception = load_or_pretrain(cfg)
+    torch.set_num_threads(run_threads(cfg, out))
     heads = Heads(perception.hypervector_size, cfg.head, seed=cfg.seed)
     frame = world.reset(start=cfg.scene.start)
     agent = Agent(perception, heads, {"frame_shape": list(frame.shape[:2]), "scene": scene.name})

@@ -10,11 +10,10 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-import torch
-
 from imitcli.perception.cache import find_checkpoint, load_or_pretrain
 from imitcli.perception.describe import describe_model
 from imitcli.storage import write_text
+from imitcli.threads import apply_threads
 
 
 def format_r2(report: dict[str, Any]) -> str:
@@ -45,8 +44,7 @@ def format_r2(report: dict[str, Any]) -> str:
 
 def run_pretrain(cfg: Any, out: Path) -> None:
     """`imitcli pretrain`: find or make the perception checkpoint, print and save its report."""
-    if cfg.threads:
-        torch.set_num_threads(cfg.threads)
+    apply_threads(cfg.threads)
     path, cached = find_checkpoint(cfg)
     perception = load_or_pretrain(cfg)
     report = perception.report
@@ -81,6 +79,7 @@ def _stdout_to_stderr() -> Iterator[None]:
 
 def run_describe(cfg: Any) -> str:
     """`imitcli describe`: the composed model as indented JSON (stdout holds only the JSON)."""
+    apply_threads(cfg.threads)
     with _stdout_to_stderr():
         description = describe_model(cfg)
     return json.dumps(description, indent=2)

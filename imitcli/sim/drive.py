@@ -11,6 +11,7 @@ from __future__ import annotations
 import csv
 import importlib.util
 import json
+import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -28,6 +29,7 @@ from imitcli.sim.topdown import plot_trajectories
 from imitcli.sim.track import track_progress
 from imitcli.sim.world import SimWorld
 from imitcli.storage import atomic_path, write_text
+from imitcli.threads import choose_threads
 
 Actor = Callable[[np.ndarray, SimWorld], tuple[float, float]]
 CSV_COLUMNS = (
@@ -36,8 +38,8 @@ CSV_COLUMNS = (
 _FOURCC = {"avi": "MJPG", "mp4": "mp4v"}
 
 
-def policy_actor(path: str) -> Actor:
-    """An actor that drives a saved policy file (a torch ``Agent``, or an exported ``.onnx``)."""
+def policy_actor(path: str, threads: int = 0) -> Actor:
+    """An actor that drives a saved policy file (a torch ``Agent``, or an exported ``.onnx``) on ``threads``."""
     from imitcli.deploy.policy_file import is_onnx, load_policy
 
     if not is_onnx(path) and importlib.util.find_spec("imitcli.learn.policy") is None:
@@ -46,7 +48,7 @@ def policy_actor(path: str) -> Actor:
             "drive the autopilot with drive.policy=null"
         )
     try:
-        agent = load_policy(path)
+        agent = load_policy(path, threads)
     except UserError as exc:
         raise UserError(f"drive.policy: {exc}") from None
 
@@ -121,19 +123,26 @@ def run_drive(cfg: DriveApp, out: Path, actor: Actor | None = None) -> EpisodeAE
     """`imitcli drive`: drive the configured scene and write the video, CSV, plot and summary to ``out``."""
     scene = load_scene(cfg.scene.name)
     scene.condition(cfg.scene.condition)  # an unknown condition fails before anything is built
+    threads = None
     if actor is None and cfg.drive.policy:
-        actor = policy_actor(cfg.drive.policy)
+        threads = choose_threads(cfg.threads)
+        actor = policy_actor(cfg.drive.policy, threads)
     out.mkdir(parents=True, exist_ok=True)
     world = SimWorld(scene, cfg.camera, condition=cfg.scene.condition, seed=cfg.seed)
     try:
         start = world.start_pose(cfg.scene.start)
         world.reset(pose=start)
+        t0 = time.perf_counter()
         acc = drive_episode(
             world, Autopilot(cfg.expert), cfg.drive.frames, out, actor, cfg.drive.video_format, cfg.drive.video
         )
+        seconds = time.perf_counter() - t0
         xy = np.loadtxt(out / "frames.csv", delimiter=",", skiprows=1, usecols=(2, 3), ndmin=2)
         xy = np.vstack([[start.x, start.y], xy])
         extra: dict[str, Any] = {"progress": track_progress(world.track, xy)}
+        extra["frames_per_s"] = round(acc.frames / seconds, 1) if seconds > 0 else 0.0
+        if threads is not None:
+            extra["threads"] = threads
         if actor is not None:
             # The expert from the same start (no frames needed): the floor and the distance to compare with.
             world.reset(pose=start)
@@ -184,4 +193,7 @@ def print_summary(summary: dict[str, Any], out: Path) -> None:
         )
     elif "progress" in summary:
         console.print(f"progress {summary['progress']:.2f} m along the centreline")
+    if "frames_per_s" in summary:
+        on = f" on {summary['threads']} CNN thread(s)" if "threads" in summary else ""
+        console.print(f"drove {summary['frames_per_s']:.1f} frames/s{on}")
     console.print(f"outputs in {out}")
