@@ -77,7 +77,6 @@ FREE_KEYS = (
     "threads",
     "perception.cache_dir",
     "backbone.download",
-    "dagger.world_processes",
     "onrobot.port",
     "onrobot.camera",
     "onrobot.boot_wait",

@@ -1,4 +1,13 @@
-"""The speed-ups keep the closed loop exact: episodes in world processes equal sequential rollouts, bit for bit."""
+"""The speed-ups keep the closed loop: world processes (one batched CNN call per tick) against sequential rollouts.
+
+Since the CNN runs on a batch of the pool's width, the heads' last bits may differ from batch-1
+calls, so the two modes agree within a tolerance (the frames and hypervectors of the first steps
+exactly, the actions within 1e-6, the AEF within 1e-3), and the batched mode is exact against
+itself: an episode gives the same bits whichever episodes share its ticks (a resumed run drives
+the first training rollout alone, where the uninterrupted run drove it beside the evaluation).
+Frames the expert alone drives have their agent actions computed in batches at the end; that
+changes nothing the loop executes.
+"""
 
 from __future__ import annotations
 
@@ -48,6 +57,7 @@ def _mixers() -> list[Mixer]:
 
 
 def _assert_same(a: Rollout, b: Rollout) -> None:
+    """Bit for bit."""
     assert a.frames is not None and b.frames is not None
     np.testing.assert_array_equal(a.frames, b.frames)
     np.testing.assert_array_equal(a.hypervectors, b.hypervectors)
@@ -59,11 +69,27 @@ def _assert_same(a: Rollout, b: Rollout) -> None:
     assert a.aef() == b.aef() and a.aef_steer() == b.aef_steer()
 
 
-def test_episodes_in_world_processes_equal_sequential_rollouts(world, pool, agent) -> None:
+def _assert_close(a: Rollout, b: Rollout, steps: int = 3) -> None:
+    """The first ``steps`` frames exactly, the rest within a tolerance."""
+    assert a.frames is not None and b.frames is not None
+    np.testing.assert_array_equal(a.frames[:steps], b.frames[:steps])
+    np.testing.assert_array_equal(a.hypervectors[:steps], b.hypervectors[:steps])
+    np.testing.assert_allclose(a.agent, b.agent, atol=1e-6)
+    np.testing.assert_allclose(a.poses, b.poses, atol=1e-4)
+    assert abs(a.aef() - b.aef()) < 1e-3 and abs(a.aef_steer() - b.aef_steer()) < 1e-4
+
+
+def _specs(world, lengths, seed=5, keep=True, mixers=None):
+    starts = evaluation_poses(StartPoseSampler(world, 0.1, 0.3), seed, len(lengths))
+    mixers = mixers or _mixers()
+    return [EpisodeSpec(m, f, s, keep_frames=keep) for m, f, s in zip(mixers, lengths, starts, strict=True)], starts
+
+
+def test_episodes_in_world_processes_match_sequential_rollouts(world, pool, agent) -> None:
     expert = Autopilot()
-    starts = evaluation_poses(StartPoseSampler(world, 0.1, 0.3), 5, EPISODES)
     # Episodes of different lengths, as the evaluation (200 frames) beside a training rollout (300).
     lengths = [FRAMES, FRAMES - 4, FRAMES + 6]
+    specs, starts = _specs(world, lengths)
     sequential = [
         rollout(world, expert, agent, m, f, s, keep_frames=True)
         for m, f, s in zip(_mixers(), lengths, starts, strict=True)
@@ -71,11 +97,42 @@ def test_episodes_in_world_processes_equal_sequential_rollouts(world, pool, agen
     # The episodes really differ from each other and the agent really acts (not the expert's copy).
     assert not np.array_equal(sequential[0].poses, sequential[1].poses)
     assert np.abs(sequential[0].executed - sequential[0].expert).max() > 1e-3
-    specs = [EpisodeSpec(m, f, s, keep_frames=True) for m, f, s in zip(_mixers(), lengths, starts, strict=True)]
     parallel = pool.run(agent, specs)
     assert [e.n for e in parallel] == lengths
     for seq_ep, par_ep in zip(sequential, parallel, strict=True):
-        _assert_same(seq_ep, par_ep)
+        _assert_close(seq_ep, par_ep)
+
+
+def test_an_episode_gives_the_same_bits_alone_or_beside_others(world, pool, agent) -> None:
+    lengths = [FRAMES, FRAMES - 4, FRAMES + 6]
+    together = pool.run(agent, _specs(world, lengths)[0])
+    again = pool.run(agent, _specs(world, lengths)[0])
+    for k in range(len(lengths)):
+        alone = pool.run(agent, [_specs(world, lengths)[0][k]])[0]
+        _assert_same(together[k], alone)
+        _assert_same(together[k], again[k])
+
+
+def test_expert_driven_frames_get_their_agent_actions_afterwards(world, pool, agent) -> None:
+    """beta = 1 and ``sample``'s expert frames: the loop executes the expert; the agent's actions are recorded."""
+    expert = Autopilot()
+    for mode, beta in (("blend", 1.0), ("sample", 0.5)):
+        mixers = [Mixer(mode, beta, rng_for(3, k)) for k in range(2)]
+        specs, starts = _specs(world, [FRAMES, FRAMES], seed=2, mixers=mixers)
+        sequential = [
+            rollout(world, expert, agent, Mixer(mode, beta, rng_for(3, k)), FRAMES, s, keep_frames=True)
+            for k, s in enumerate(starts)
+        ]
+        parallel = pool.run(agent, specs)
+        for seq_ep, par_ep in zip(sequential, parallel, strict=True):
+            by_expert = seq_ep.expert_in_control
+            assert by_expert.any()
+            np.testing.assert_array_equal(seq_ep.executed[by_expert], seq_ep.expert[by_expert])
+            # the agent's recorded action of every frame is the one its hypervector gives
+            s, t = agent.act_hypervectors(seq_ep.hypervectors)
+            np.testing.assert_allclose(seq_ep.agent, np.stack([s, t], axis=1), atol=1e-6)
+            assert np.abs(seq_ep.agent).sum() > 0
+            _assert_close(seq_ep, par_ep)
 
 
 def test_evaluate_with_world_processes_gives_the_sequential_evaluation(world, pool, agent) -> None:
@@ -84,8 +141,8 @@ def test_evaluate_with_world_processes_gives_the_sequential_evaluation(world, po
     for learner in (agent, None):  # the agent's evaluation, and the expert's floor (no CNN)
         plain = evaluate(world, Autopilot(), learner, starts, settings)
         fast = evaluate(world, Autopilot(), learner, starts, settings, pool=pool)
-        assert fast.aef() == plain.aef() and fast.aef_steer() == plain.aef_steer()
+        assert abs(fast.aef() - plain.aef()) < 1e-3 and abs(fast.aef_steer() - plain.aef_steer()) < 1e-4
         for a, b in zip(plain.episodes, fast.episodes, strict=True):
-            np.testing.assert_array_equal(a.agent, b.agent)
-            np.testing.assert_array_equal(a.errors, b.errors)
-            np.testing.assert_array_equal(a.hypervectors, b.hypervectors)
+            np.testing.assert_allclose(a.agent, b.agent, atol=1e-6)
+            np.testing.assert_allclose(a.errors, b.errors, atol=1e-3)
+            np.testing.assert_allclose(a.hypervectors, b.hypervectors, atol=1e-5)

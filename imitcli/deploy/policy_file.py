@@ -66,3 +66,11 @@ class PolicyLearner:
         """A hypervector -> (steer, throttle)."""
         s, t = self.policy.act_hypervectors(h[None])
         return float(s[0]), float(t[0])
+
+    def hypervectors(self, frames: np.ndarray) -> np.ndarray:
+        """Frames (N, H, W, 3) -> hypervectors (N, D), one call."""
+        return self.policy.features(frames)
+
+    def act_hypervectors(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Hypervectors (N, D) -> (steer (N,), throttle (N,))."""
+        return self.policy.act_hypervectors(X)

@@ -88,21 +88,19 @@ class Mixer:
         if self.mode == "gated" and self.envelope is None:
             raise ValueError("mixing=gated needs an envelope")
 
-    def __call__(
-        self, expert: Action, agent: Action, lateral: float = 0.0, heading: float = 0.0
-    ) -> tuple[Action, bool]:
-        if self.beta >= 1.0:
-            return expert, True
-        if self.mode == "blend":
-            b = self.beta
-            mixed = (b * expert[0] + (1 - b) * agent[0], b * expert[1] + (1 - b) * agent[1])
-            return mixed, False
-        if self.mode == "sample":
-            use_expert = bool(self.rng.random() < self.beta)
-            return (expert if use_expert else agent), use_expert
-        return self._gated(expert, agent, lateral, heading)
+    def decide(self, lateral: float = 0.0, heading: float = 0.0) -> bool:
+        """Whether the expert alone drives this frame (then the agent's action is not needed to act).
 
-    def _gated(self, expert: Action, agent: Action, lateral: float, heading: float) -> tuple[Action, bool]:
+        Called once per frame, before :meth:`mix`: it draws ``sample``'s coin and moves ``gated``'s
+        hand-over state, neither of which depends on the agent's action, so a rollout can leave the
+        agent's action of an expert-driven frame to be computed later, in a batch.
+        """
+        if self.beta >= 1.0:
+            return True
+        if self.mode == "blend":
+            return False
+        if self.mode == "sample":
+            return bool(self.rng.random() < self.beta)
         assert self.envelope is not None
         if self._expert_driving:
             if not self.envelope.outside(lateral, heading, scale=0.5):
@@ -110,4 +108,19 @@ class Mixer:
         elif self.envelope.outside(lateral, heading):
             self._expert_driving = True
             self.takeovers += 1
-        return (expert, True) if self._expert_driving else (agent, False)
+        return self._expert_driving
+
+    def mix(self, expert: Action, agent: Action, expert_drives: bool) -> tuple[Action, bool]:
+        """The executed action of a frame :meth:`decide` judged, and whether the expert was in control."""
+        if expert_drives:
+            return expert, True
+        if self.mode == "blend":
+            b = self.beta
+            return (b * expert[0] + (1 - b) * agent[0], b * expert[1] + (1 - b) * agent[1]), False
+        return agent, False
+
+    def __call__(
+        self, expert: Action, agent: Action, lateral: float = 0.0, heading: float = 0.0
+    ) -> tuple[Action, bool]:
+        """Decide and mix one frame."""
+        return self.mix(expert, agent, self.decide(lateral, heading))

@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from imitcli.learn.mixed_policy import Mixer
-from imitcli.learn.rollout import Episode, ExpertLike, Learner, Rollout
+from imitcli.learn.rollout import Episode, ExpertLike, Learner, Rollout, batch_act, merge_hypervectors
 from imitcli.sim import Pose, SimWorld
 
 START_TIMEOUT_S = 60.0
@@ -72,6 +72,7 @@ def _serve(conn: Connection, inherited: list[Connection], world_args: tuple[Any,
         return
     conn.send(("ok", None))
     episode: Episode | None = None
+    with_agent = False
     while True:
         try:
             command, arg = conn.recv()
@@ -79,15 +80,20 @@ def _serve(conn: Connection, inherited: list[Connection], world_args: tuple[Any,
             break
         try:
             if command == "begin":
-                mixer, frames, start, constant_throttle, keep_frames, condition = arg
+                mixer, frames, start, constant_throttle, keep_frames, condition, with_agent = arg
                 episode = Episode(world, expert, mixer, frames, start, constant_throttle, keep_frames, None, condition)
-                reply: Any = None if episode.done else episode.frame
+                reply: Any = _drive_to_agent(episode, with_agent)
             elif command == "advance":
                 assert episode is not None
                 episode.advance(None, arg)
-                reply = None if episode.done else episode.frame
+                reply = _drive_to_agent(episode, with_agent)
+            elif command == "pending":
+                assert episode is not None
+                reply = episode.pending()
             elif command == "result":
                 assert episode is not None
+                if arg is not None:
+                    episode.fill(arg)
                 reply = episode.result()
             else:
                 break
@@ -96,6 +102,22 @@ def _serve(conn: Connection, inherited: list[Connection], world_args: tuple[Any,
             continue
         conn.send(("ok", reply))
     world.close()
+
+
+def _drive_to_agent(episode: Episode, with_agent: bool) -> np.ndarray | None:
+    """Drive the frames that need no agent action; the next frame that does, or None when the episode ends.
+
+    Without an agent (the expert's own episodes) that is the whole episode; with one, the frames
+    the expert alone drives are deferred (their agent actions come in a batch at the end).
+    """
+    while not episode.done:
+        if not with_agent:
+            episode.advance(None, (0.0, 0.0))
+        elif episode.needs_agent():
+            return episode.frame
+        else:
+            episode.advance_deferred()
+    return None
 
 
 class WorldPool:
@@ -165,32 +187,58 @@ class WorldPool:
     def run(self, learner: Learner | None, episodes: Sequence[EpisodeSpec]) -> list[Rollout]:
         """Drive ``episodes`` (at most one per process) in lock-step; their rollouts, in order.
 
-        ``learner`` None drives expert-only episodes (no CNN), as ``rollout`` does.
+        Each tick gathers the current frame of every episode that needs the agent and runs ONE CNN
+        call on them, always as many rows as the pool has processes (finished or expert-driven
+        episodes' rows are zeros), so the batch layout, and with it every bit of a run, does not
+        depend on which episodes happen to share a tick. ``learner`` None drives expert-only
+        episodes (no CNN), each world process on its own.
         """
         if len(episodes) > len(self._conns):
             raise ValueError(f"{len(episodes)} episodes need {len(episodes)} world processes, the pool has {len(self)}")
         conns = self._conns[: len(episodes)]
+        with_agent = learner is not None
         for conn, ep in zip(conns, episodes, strict=True):
-            conn.send(("begin", (ep.mixer, ep.frames, ep.start, ep.constant_throttle, ep.keep_frames, ep.condition)))
+            spec = (ep.mixer, ep.frames, ep.start, ep.constant_throttle, ep.keep_frames, ep.condition, with_agent)
+            conn.send(("begin", spec))
+        frames: list[np.ndarray | None] = [self._reply(conn) for conn in conns]
         hyper: list[list[np.ndarray]] = [[] for _ in episodes]
-        active = list(range(len(episodes)))
+        active = [k for k, frame in enumerate(frames) if frame is not None]
         while active:
-            for k in list(active):
-                frame = self._reply(conns[k])  # episode k's current frame, rendered meanwhile
-                if frame is None:
-                    active.remove(k)
-                    continue
-                action = (0.0, 0.0)
-                if learner is not None:
-                    h = learner.hypervector(frame)
-                    hyper[k].append(h)
-                    action = learner.act_hypervector(h)
-                conns[k].send(("advance", action))
-        results = []
-        for conn, hs in zip(conns, hyper, strict=True):
+            assert learner is not None
+            first = frames[active[0]]
+            assert first is not None
+            batch = np.zeros((len(self._conns), *first.shape), dtype=first.dtype)
+            for k in active:
+                batch[k] = frames[k]
+            H, actions = _act_rows(learner, batch)
+            for k in active:
+                hyper[k].append(H[k])
+                conns[k].send(("advance", (float(actions[k, 0]), float(actions[k, 1]))))
+            for k in active:
+                frames[k] = self._reply(conns[k])  # the next frame that needs the agent, rendered meanwhile
+            active = [k for k in active if frames[k] is not None]
+        return [self._result(conn, learner, hs) for conn, hs in zip(conns, hyper, strict=True)]
+
+    def _result(self, conn: Connection, learner: Learner | None, driven: list[np.ndarray]) -> Rollout:
+        """One episode's rollout; the agent's actions of its expert-driven frames computed here, in batches."""
+        if learner is None:
             conn.send(("result", None))
             result: Rollout = self._reply(conn)
-            if hs:
-                result.hypervectors = np.stack(hs).astype(np.float32)
-            results.append(result)
-        return results
+            return result
+        conn.send(("pending", None))
+        deferred, frames = self._reply(conn)
+        H, actions = batch_act(learner, frames)
+        conn.send(("result", actions))
+        result = self._reply(conn)
+        result.hypervectors = merge_hypervectors(result.n, deferred, driven, H)
+        return result
+
+
+def _act_rows(learner: Learner, batch: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Hypervectors and actions of a tick's frames in one CNN call (one at a time for a learner without batches)."""
+    if hasattr(learner, "hypervectors") and hasattr(learner, "act_hypervectors"):
+        H = np.asarray(learner.hypervectors(batch), np.float32)  # type: ignore[attr-defined]
+        steer, throttle = learner.act_hypervectors(H)  # type: ignore[attr-defined]
+        return H, np.stack([np.asarray(steer, np.float64), np.asarray(throttle, np.float64)], axis=1)
+    H = np.stack([learner.hypervector(frame) for frame in batch]).astype(np.float32)
+    return H, np.array([learner.act_hypervector(h) for h in H], np.float64)

@@ -45,6 +45,14 @@ class OnlineAgent:
         s, t = self.agent.act_hypervectors(h[None])
         return float(s[0]), float(t[0])
 
+    def hypervectors(self, frames: np.ndarray) -> np.ndarray:
+        """Frames (N, H, W, 3) -> hypervectors (N, D), one CNN call."""
+        return self.agent.features(frames)
+
+    def act_hypervectors(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Hypervectors (N, D) -> (steer (N,), throttle (N,)) of the current heads."""
+        return self.agent.act_hypervectors(X)
+
     def fit(self, X: np.ndarray, steer: np.ndarray, throttle: np.ndarray, seed: int) -> None:
         """Retrain both heads on all of D (L-BFGS, or the closed-form incremental ridge solver)."""
         heads = self.agent.heads

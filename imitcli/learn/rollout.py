@@ -42,10 +42,50 @@ class ExpertLike(Protocol):
 
 
 class Learner(Protocol):
-    """The agent as a rollout sees it: a frozen feature map and the heads on top."""
+    """The agent as a rollout sees it: a frozen feature map and the heads on top.
+
+    A learner may also have the batch forms ``hypervectors(frames) -> (N, D)`` and
+    ``act_hypervectors(X) -> (steer (N,), throttle (N,))``; :func:`batch_act` uses them where it can.
+    """
 
     def hypervector(self, frame: np.ndarray) -> np.ndarray: ...
     def act_hypervector(self, h: np.ndarray) -> Action: ...
+
+
+DEFER_BATCH = 32  # frames per CNN call for the agent's actions of expert-driven frames
+
+
+def batch_act(learner: Learner, frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Hypervectors (N, D) float32 and actions (N, 2) of ``frames``, DEFER_BATCH frames per CNN call."""
+    if not len(frames):
+        return np.zeros((0, 0), np.float32), np.zeros((0, 2))
+    batched = hasattr(learner, "hypervectors") and hasattr(learner, "act_hypervectors")
+    H, A = [], []
+    for start in range(0, len(frames), DEFER_BATCH):
+        chunk = frames[start : start + DEFER_BATCH]
+        if batched:
+            h = np.asarray(learner.hypervectors(chunk), np.float32)  # type: ignore[attr-defined]
+            steer, throttle = learner.act_hypervectors(h)  # type: ignore[attr-defined]
+            a = np.stack([np.asarray(steer, np.float64), np.asarray(throttle, np.float64)], axis=1)
+        else:
+            h = np.stack([learner.hypervector(f) for f in chunk]).astype(np.float32)
+            a = np.array([learner.act_hypervector(x) for x in h], np.float64)
+        H.append(h)
+        A.append(a)
+    return np.concatenate(H), np.concatenate(A)
+
+
+def merge_hypervectors(n: int, deferred: np.ndarray, driven: list[np.ndarray], H_deferred: np.ndarray) -> np.ndarray:
+    """The (n, D) hypervectors of an episode: ``driven`` (the agent-driven frames, in order) and the deferred rows."""
+    dims = [h.shape[0] for h in driven[:1]] or [H_deferred.shape[1] if H_deferred.size else 0]
+    out = np.zeros((n, dims[0]), np.float32)
+    mask = np.ones(n, dtype=bool)
+    mask[deferred] = False
+    if driven:
+        out[mask] = np.stack(driven)
+    if len(deferred):
+        out[deferred] = H_deferred
+    return out
 
 
 @dataclass
@@ -91,10 +131,14 @@ class Rollout:
 class Episode:
     """One closed-loop episode advanced a frame at a time; :func:`rollout` and lock-step runs share it.
 
-    ``frame`` is the camera frame of the current state. :meth:`advance` takes the agent's
-    hypervector and action for that frame, has the expert label the state, mixes, records the row
-    (labels, actions, AEF components, pose) and steps the world, which renders the next frame.
-    ``end_early`` (a person's button on the robot) ends the episode after at least one frame.
+    ``frame`` is the camera frame of the current state. :meth:`needs_agent` says whether the mix of
+    that frame needs the agent's action (not when the expert alone drives it: beta = 1, ``sample``'s
+    coin chose the expert, ``gated``'s expert has control). :meth:`advance` takes the agent's
+    hypervector and action for that frame, or :meth:`advance_deferred` leaves them for later (the
+    frame is kept, and :meth:`fill` writes the actions a batched CNN call computed); either has the
+    expert label the state, mixes, records the row (labels, actions, AEF components, pose) and steps
+    the world, which renders the next frame. ``end_early`` (a person's button on the robot) ends the
+    episode after at least one frame.
     """
 
     def __init__(
@@ -122,6 +166,10 @@ class Episode:
         self.rows = np.zeros((frames, 12), dtype=np.float64)
         self.control = np.zeros(frames, dtype=bool)
         self.kept: list[np.ndarray] = []
+        self.deferred: list[int] = []  # frames whose agent action comes later (expert-driven)
+        self.deferred_frames: list[np.ndarray] = []
+        self._decided = -1  # the frame whose mix the mixer has decided
+        self._expert_drives = False
 
     @property
     def done(self) -> bool:
@@ -130,15 +178,41 @@ class Episode:
             return True
         return self.j > 0 and self.end_early is not None and self.end_early()
 
+    def needs_agent(self) -> bool:
+        """Whether frame j's executed action needs the agent's (decides the frame's mix, once)."""
+        if self._decided != self.j:
+            targets = self.world.scene_targets()
+            self._expert_drives = self.mixer.decide(float(targets[0]), float(targets[1]))
+            self._decided = self.j
+        return not self._expert_drives
+
+    def advance_deferred(self) -> None:
+        """Record an expert-driven frame j whose agent action :meth:`fill` writes later, then step."""
+        assert not self.needs_agent(), "the agent drives this frame; its action is needed now"
+        self.deferred.append(self.j)
+        self.deferred_frames.append(self.frame)
+        self.advance(None, (0.0, 0.0))
+
+    def pending(self) -> tuple[np.ndarray, np.ndarray]:
+        """The deferred frames' indices and frames ``(k, H, W, 3)``."""
+        frames = np.stack(self.deferred_frames) if self.deferred_frames else np.zeros((0, 0, 0, 3), np.uint8)
+        return np.asarray(self.deferred, dtype=np.int64), frames
+
+    def fill(self, actions: np.ndarray) -> None:
+        """Write the agent's actions ``(k, 2)`` of the deferred frames (in :meth:`pending`'s order)."""
+        if len(self.deferred):
+            self.rows[np.asarray(self.deferred), 2:4] = actions
+        self.deferred_frames = []
+
     def advance(self, h: np.ndarray | None, agent_action: Action) -> None:
         """Record frame j with the agent's hypervector ``h`` (None: no agent) and action, then step."""
         world, j = self.world, self.j
+        expert_drives = not self.needs_agent()
         expert_action = self.expert.act(world)
         if h is not None:
             self.hyper.append(h)
             self.dim = h.shape[0]
-        targets = world.scene_targets()
-        executed, in_control = self.mixer(expert_action, agent_action, float(targets[0]), float(targets[1]))
+        executed, in_control = self.mixer.mix(expert_action, agent_action, expert_drives)
         if self.constant_throttle is not None:
             executed = (executed[0], self.constant_throttle)
         pose, errors = world.pose, world.errors()
@@ -228,9 +302,26 @@ def rollout(
     """
     episode = Episode(world, expert, mixer, frames, start_pose, constant_throttle, keep_frames, end_early, condition)
     while not episode.done:
-        if learner is not None:
+        if learner is None:
+            episode.advance(None, (0.0, 0.0))
+        elif episode.needs_agent():
             h = learner.hypervector(episode.frame)
             episode.advance(h, learner.act_hypervector(h))
         else:
-            episode.advance(None, (0.0, 0.0))
-    return episode.result()
+            episode.advance_deferred()
+    if learner is None:
+        return episode.result()
+    return complete(episode, learner, episode.hyper)
+
+
+def complete(episode: Episode, learner: Learner, driven: list[np.ndarray]) -> Rollout:
+    """The rollout of a finished ``episode``: the deferred frames' hypervectors and actions computed in batches.
+
+    ``driven`` holds the hypervectors of the agent-driven frames, in order.
+    """
+    deferred, frames = episode.pending()
+    H, actions = batch_act(learner, frames)
+    episode.fill(actions)
+    result = episode.result()
+    result.hypervectors = merge_hypervectors(result.n, deferred, driven, H)
+    return result

@@ -10,9 +10,11 @@ one perception module serves every task.
 from __future__ import annotations
 
 import atexit
+import contextlib
 import multiprocessing as mp
 import os
 import signal
+from collections.abc import Iterator
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from typing import Any
@@ -199,23 +201,31 @@ def generate_scene_images(
         )
     job = _Job(cfg, camera, expert, tuple(conditions), per_condition, seed)
     processes = render_processes(cfg, len(conditions))
-    if processes == 1:
-        try:
-            parts = [_render_condition(job, i) for i in range(len(conditions))]
-        finally:
-            _close_worlds()
-    else:
-        pool = ProcessPoolExecutor(processes, mp_context=mp.get_context("fork"), initializer=_in_render_process)
-        with pool:
-            parts = list(pool.map(_render_condition, [job] * len(conditions), range(len(conditions))))
+    frames: np.ndarray | None = None
+    parts = []
+    with contextlib.ExitStack() as stack:
+        if processes == 1:
+            stack.callback(_close_worlds)
+            rendered: Iterator[Any] = (_render_condition(job, i) for i in range(len(conditions)))
+        else:
+            pool = ProcessPoolExecutor(processes, mp_context=mp.get_context("fork"), initializer=_in_render_process)
+            stack.enter_context(pool)
+            rendered = pool.map(_render_condition, [job] * len(conditions), range(len(conditions)))
+        # Each condition's frames go straight into one array: no list of parts plus their concatenation.
+        for i, (condition_frames, *rest) in enumerate(rendered):
+            if frames is None:
+                frames = np.empty((per_condition * len(conditions), *condition_frames.shape[1:]), np.uint8)
+            frames[i * per_condition : (i + 1) * per_condition] = condition_frames
+            parts.append(rest)
+    assert frames is not None
     return SceneImages(
+        frames,
         np.concatenate([p[0] for p in parts]),
-        np.concatenate([p[1] for p in parts]),
-        np.concatenate([np.full(len(p[0]), i, np.int64) for i, p in enumerate(parts)]),
+        np.concatenate([np.full(per_condition, i, np.int64) for i in range(len(parts))]),
         list(conditions),
         tuple(SimWorld.TARGET_NAMES),
-        np.concatenate([p[2] for p in parts]),
-        np.asarray([look for p in parts for look in p[3]], dtype=str),
+        np.concatenate([p[1] for p in parts]),
+        np.asarray([look for p in parts for look in p[2]], dtype=str),
     )
 
 

@@ -83,17 +83,45 @@ def _batches(n: int, size: int) -> list[slice]:
     return [slice(i, min(i + size, n)) for i in range(0, n, size)]
 
 
+class InputsAsCache:
+    """The "cache" when every layer trains (``start`` 0): the frames themselves, preprocessed per batch.
+
+    Caching the network input would hold a float16 copy of every image beside the uint8 frames
+    (24,000 NatureCNN inputs at 128 px: 2.4 GB against 1.2 GB); preprocessing a batch when it is
+    read costs little beside the convolutions. The values are those the float16 cache held, so the
+    trained weights are the same.
+    """
+
+    def __init__(self, perception: Perception, frames: np.ndarray) -> None:
+        self.perception, self.frames = perception, frames
+        n = len(frames)
+        self.shape = (n, *perception.preprocess(frames[:1]).shape[1:]) if n else (0,)
+
+    def __len__(self) -> int:
+        return len(self.frames)
+
+    @torch.no_grad()
+    def __getitem__(self, index: slice | torch.Tensor) -> torch.Tensor:
+        rows = index if isinstance(index, slice) else np.asarray(index)
+        return self.perception.preprocess(self.frames[rows]).half()
+
+
 @torch.no_grad()
-def frozen_activations(perception: Perception, frames: np.ndarray, start: int, batch_size: int) -> torch.Tensor:
+def frozen_activations(
+    perception: Perception, frames: np.ndarray, start: int, batch_size: int
+) -> torch.Tensor | InputsAsCache:
     """Activations at the input of unit ``start`` for every frame (the cache of step 2), in float16:
-    half the memory of float32 (12,000 NatureCNN inputs: 0.66 GB), read back as float32 per batch."""
+    half the memory of float32, read back as float32 per batch. With ``start`` 0 nothing is frozen
+    and the frames stand in for the cache (:class:`InputsAsCache`)."""
     perception.eval()
+    if start == 0:
+        return InputsAsCache(perception, frames)
     out = [perception.trunk.run_units(x, 0, start).half() for x in perception.input_batches(frames, batch_size)]
     return torch.cat(out)
 
 
 @torch.no_grad()
-def hypervectors_from_cache(part: _TrainedPart, cache: torch.Tensor, batch_size: int) -> np.ndarray:
+def hypervectors_from_cache(part: _TrainedPart, cache: torch.Tensor | InputsAsCache, batch_size: int) -> np.ndarray:
     """Hypervectors of cached activations in eval mode."""
     part.eval()
     return torch.cat([part.hypervector(cache[b].float()) for b in _batches(len(cache), batch_size)]).numpy()
@@ -101,7 +129,7 @@ def hypervectors_from_cache(part: _TrainedPart, cache: torch.Tensor, batch_size:
 
 def _train(
     part: _TrainedPart,
-    cache: torch.Tensor,
+    cache: torch.Tensor | InputsAsCache,
     Y: torch.Tensor,
     rows: torch.Tensor,
     cfg: PerceptionConfig,
@@ -349,7 +377,8 @@ def pretrain(
         rng = np.random.default_rng(cfg.seed)
         rows = np.flatnonzero(train_mask)
         rows = np.sort(rng.choice(rows, size=min(cfg.bn_images, len(rows)), replace=False))
-        bn_frames = reestimate_batchnorm(perception, perception.input_batches(images.frames[rows], cfg.batch_size))
+        batches = (perception.preprocess(images.frames[rows[b]]) for b in _batches(len(rows), cfg.batch_size))
+        bn_frames = reestimate_batchnorm(perception, batches)  # no copy of the chosen frames
         log(
             f"re-estimated BatchNorm statistics on {bn_frames} scene frames"
             if bn_frames
