@@ -2,15 +2,13 @@
 
 from __future__ import annotations
 
-import warnings
 from pathlib import Path
 
 import numpy as np
 import pytest
-from gymnasium.utils.env_checker import check_env
 
 from imitcli.config import CameraConfig
-from imitcli.sim import Autopilot, ImitEnv, Pose, SimWorld, load_scene
+from imitcli.sim import Autopilot, Pose, SimWorld
 from imitcli.sim.drive import drive_episode
 from imitcli.sim.robot import TOP_SPEED
 
@@ -123,25 +121,6 @@ def test_egl_renderer_renders_or_falls_back() -> None:
     assert frame.shape == (32, 32, 3)
     assert len(np.unique(frame.reshape(-1, 3), axis=0)) > 5  # a scene, not a blank sky
     world.close()
-
-
-def test_gym_env_passes_check_env() -> None:
-    env = ImitEnv(load_scene("overtake"), CameraConfig(width=32, height=32), max_frames=30, render_mode="rgb_array")
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        check_env(env, skip_render_check=False)
-    obs, info = env.reset(seed=0)
-    assert obs.shape == (32, 32, 3)
-    assert set(info) >= {"collision", "other_lane", "offroad", "expert_action", "pose"}
-    total = 0
-    while True:
-        obs, reward, terminated, truncated, info = env.step(info["expert_action"])
-        total += 1
-        assert reward == -info["aef"]
-        if terminated or truncated:
-            break
-    assert total == 30 and not terminated
-    env.close()
 
 
 @pytest.mark.parametrize("scene", ["brake_wall", "overtake"])

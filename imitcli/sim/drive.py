@@ -1,9 +1,9 @@
 """`imitcli drive`: one episode in a scene, with the autopilot or another actor, written to a run folder.
 
 Outputs in the run directory: ``drive.avi`` / ``drive.mp4`` (camera frames), ``frames.csv`` (one
-row per frame: pose, executed and expert action, x1 x2 x3), ``trajectory.png`` (top-down plot),
-and ``summary.json`` (the AEF and its components). The expert's action is computed and logged for
-every frame, whoever drives, so the same file serves Eq. 1 and Eq. 2.
+row per frame: the pose and x1 x2 x3 of the state it shows, the executed and expert action),
+``trajectory.png`` (top-down plot), and ``summary.json`` (the AEF and its components). The expert's
+action is computed and logged for every frame, whoever drives, so the same file serves Eq. 1 and Eq. 2.
 """
 
 from __future__ import annotations
@@ -84,8 +84,10 @@ def drive_episode(
 ) -> EpisodeAEF:
     """Drive ``frames`` control steps from the world's current state and write video and CSV to ``out``.
 
-    The actor (default: the expert) sees the frame of the current state and picks the command;
-    each CSV row holds the state reached after the step with its AEF components.
+    The actor (default: the expert) sees the frame of the current state and picks the command.
+    Each CSV row is one frame as imitcli's rollouts record it: the state the frame shows (time,
+    pose, x1 x2 x3), the command taken on it and the expert's label, so frame k's row matches
+    row k of a rollout and step k's ``info`` in :class:`imitcli.sim.env.ImitEnv`.
     """
     acc = EpisodeAEF()
     frame = world.render()
@@ -103,15 +105,14 @@ def drive_episode(
             steer, expert_steer = steer + 0.0, expert_steer + 0.0  # no "-0.00000" in the CSV
             if writer is not None:
                 writer.write(cv2.cvtColor(frame, cv2.COLOR_RGB2BGR))
-            frame_next = world.step(steer, throttle, render=video or actor is not None)
-            err = world.errors()
+            err, pose = world.errors(), world.pose
             acc.add(err, steer, expert_steer)
-            pose = world.pose
             rows.writerow(
                 [i, f"{world.t:.3f}", f"{pose.x:.5f}", f"{pose.y:.5f}", f"{pose.yaw:.5f}", f"{steer:.5f}",
                  f"{throttle:.5f}", f"{expert_steer:.5f}", f"{expert_throttle:.5f}", f"{err.collision:g}",
                  f"{err.other_lane:.5f}", f"{err.offroad:.5f}"]
             )  # fmt: skip
+            frame_next = world.step(steer, throttle, render=video or actor is not None)
             if frame_next is not None:
                 frame = frame_next
     return acc
@@ -132,7 +133,7 @@ def run_drive(cfg: DriveApp, out: Path, actor: Actor | None = None) -> EpisodeAE
             world, Autopilot(cfg.expert), cfg.drive.frames, out, actor, cfg.drive.video_format, cfg.drive.video
         )
         xy = np.loadtxt(out / "frames.csv", delimiter=",", skiprows=1, usecols=(2, 3), ndmin=2)
-        xy = np.vstack([[start.x, start.y], xy])
+        xy = np.vstack([xy, [world.pose.x, world.pose.y]])  # the frames' states and where the last step ended
         extra: dict[str, Any] = {"progress": track_progress(world.track, xy)}
         if actor is not None:
             # The expert from the same start (no frames needed): the floor and the distance to compare with.
@@ -154,13 +155,15 @@ def run_drive(cfg: DriveApp, out: Path, actor: Actor | None = None) -> EpisodeAE
 
 
 def expert_episode(world: SimWorld, expert: Autopilot, frames: int) -> tuple[float, np.ndarray]:
-    """The autopilot from the world's current state, without rendering: (Eq. 1 AEF, path with the start)."""
+    """The autopilot from the world's current state, without rendering: (Eq. 1 AEF, path with the start).
+
+    Each frame's errors are those of the state it shows (before its step), as in the rollouts."""
     acc = EpisodeAEF()
     path = [(world.pose.x, world.pose.y)]
     for _ in range(frames):
         steer, throttle = expert.act(world)
-        world.step(steer, throttle, render=False)
         acc.add(world.errors(), steer, steer)
+        world.step(steer, throttle, render=False)
         path.append((world.pose.x, world.pose.y))
     return float(acc.as_dict()["aef"]), np.asarray(path)
 

@@ -1,0 +1,43 @@
+"""Gymnasium ids for imitcli's scenes: ``imitcli/<Scene>-v0``, one per shipped scene file.
+
+``imitcli/LaneKeep-v0``, ``imitcli/BrakeWall-v0``, ``imitcli/Chicane-v0``, ``imitcli/Obstacle-v0``,
+``imitcli/Overtake-v0`` make :class:`imitcli.sim.env.ImitEnv` on that scene; every keyword of the
+env passes through ``gym.make`` (``condition="dusk"``, ``camera="small"``, ``scene="my.yaml"`` for
+any scene file, ``terminate_on_collision=True``).
+
+How the ids reach gymnasium: the wheel declares :func:`register_envs` under the ``gymnasium.envs``
+entry point, which gymnasium 0.29 calls when it is imported, so ``gym.make("imitcli/Overtake-v0")``
+needs no import of imitcli there. Gymnasium 1.0 dropped that plugin loading; there, import this
+module (``gym.register_envs(imitcli.envs)``) or name it in the id:
+``gym.make("imitcli.envs:imitcli/Overtake-v0")``. Registration is cheap: it reads the scene folder's
+file names and imports nothing heavy (the env module loads at the first ``make``).
+"""
+
+from __future__ import annotations
+
+from imitcli.paths import scenes_dir
+
+NAMESPACE = "imitcli"
+ENTRY_POINT = "imitcli.sim.env:ImitEnv"
+
+
+def env_id(scene: str) -> str:
+    """The gymnasium id of a shipped scene: ``lane_keep`` -> ``imitcli/LaneKeep-v0``."""
+    return f"{NAMESPACE}/{''.join(part.capitalize() for part in scene.split('_'))}-v0"
+
+
+def scene_ids() -> dict[str, str]:
+    """Gymnasium id -> shipped scene name, in file-name order."""
+    return {env_id(path.stem): path.stem for path in sorted(scenes_dir().glob("*.yaml"))}
+
+
+def register_envs() -> None:
+    """Register one id per shipped scene (ids already registered are left as they are)."""
+    from gymnasium.envs.registration import register, registry
+
+    for gym_id, scene in scene_ids().items():
+        if gym_id not in registry:
+            register(id=gym_id, entry_point=ENTRY_POINT, kwargs={"scene": scene})
+
+
+register_envs()
