@@ -29,6 +29,7 @@ from imitcli.learn.dagger import (
 from imitcli.learn.mixed_policy import Envelope
 from imitcli.learn.parallel import WorldPool
 from imitcli.learn.rollout import Rollout
+from imitcli.progress import Bar, echo, task
 from imitcli.runs import RUNNING, RunDir, saved_config, supervise, write_npz
 
 _BLOCK_KEYS = ("hypervectors", "expert", "agent", "executed", "errors", "poses", "expert_in_control")
@@ -124,15 +125,35 @@ class Progress:
     total: int
 
     def show(self, row: dict[str, Any]) -> None:
-        from rich.console import Console
-
-        Console(stderr=True, width=200).print(
+        echo(
             f"[bold]iteration {row['iteration']}/{self.total}[/]  beta={float(row['beta']):.3f}  "
             f"|D|={row['frames_total']}  AEF={float(row['aef']):.4f} (expert {float(row['expert_aef']):.4f})  "
             f"Eq.2={float(row['aef_steer']):.3f}  retrain {float(row['train_seconds']):.2f} s  "
-            f"rollout {float(row['rollout_fps']):.0f} fps",
-            highlight=False,
+            f"rollout {float(row['rollout_fps']):.0f} fps"
         )
+
+
+class CountedLearner:
+    """A learner whose every frame advances a progress bar (the frames within an iteration, on a terminal).
+
+    Every frame an agent drives passes through ``hypervector`` once, here or beside world processes.
+    """
+
+    def __init__(self, learner: Any, bar: Bar) -> None:
+        self.learner, self.bar = learner, bar
+
+    def hypervector(self, frame: np.ndarray) -> np.ndarray:
+        """The learner's hypervector of ``frame``; one frame done."""
+        self.bar.advance()
+        return self.learner.hypervector(frame)
+
+    def act_hypervector(self, h: np.ndarray) -> tuple[float, float]:
+        """The learner's action."""
+        return self.learner.act_hypervector(h)
+
+    def fit(self, X: np.ndarray, steer: np.ndarray, throttle: np.ndarray, seed: int) -> None:
+        """Retrain the learner's heads on D."""
+        self.learner.fit(X, steer, throttle, seed)
 
 
 def train_run(cfg: Any, out: Path) -> None:
@@ -162,9 +183,14 @@ def _train(cfg: Any, run: RunDir, parts: Any, first: int) -> None:
         pool = None
         if cfg.dagger.world_processes:
             pool = stack.enter_context(WorldPool(world, parts.expert, settings.eval_episodes + 1))
-        expert_eval = evaluate(world, parts.expert, None, starts, settings, pool)
+        with task("expert's floor: evaluation episodes"):
+            expert_eval = evaluate(world, parts.expert, None, starts, settings, pool)
         progress = Progress(settings.iterations)
         run.set_status(RUNNING, **parts.describe)
+        # Every iteration drives f training frames and E evaluation episodes with the agent.
+        per_iteration = settings.frames + settings.eval_episodes * settings.eval_frames
+        frames = (settings.iterations - first + 1) * per_iteration
+        bar = stack.enter_context(task(f"iteration {first}/{settings.iterations}", frames, "frames"))
 
         def on_iteration(result: IterationResult) -> None:
             save_block(run.dataset_path(result.i), result.D_i)
@@ -173,8 +199,10 @@ def _train(cfg: Any, run: RunDir, parts: Any, first: int) -> None:
             run.write_metrics(rows)
             run.set_status(RUNNING, last_completed=result.i)
             progress.show(rows[-1])
+            bar.update(description=f"iteration {min(result.i + 1, settings.iterations)}/{settings.iterations}")
 
-        dagger(settings, cfg.seed, world, parts.poses, parts.expert, agent, D, first, on_iteration, pool=pool)
+        learner = CountedLearner(agent, bar)
+        dagger(settings, cfg.seed, world, parts.poses, parts.expert, learner, D, first, on_iteration, pool=pool)
     # From metrics.csv as written: a resumed run (its first rows read back) plots what an
     # uninterrupted one does, to the byte.
     parts.plot(run, run.read_metrics(), expert_eval, starts, settings)

@@ -13,7 +13,11 @@ import atexit
 import multiprocessing as mp
 import os
 import signal
+import sys
+import threading
+from collections.abc import Iterator
 from concurrent.futures import ProcessPoolExecutor
+from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any
 
@@ -22,6 +26,7 @@ import numpy as np
 from imitcli.config import CameraConfig, ExpertConfig, PerceptionConfig
 from imitcli.errors import ConfigError
 from imitcli.perception.augment import sensor_jitter
+from imitcli.progress import enabled, task
 
 
 @dataclass
@@ -86,6 +91,7 @@ class _Job:
 
 
 _WORLDS: list[tuple[_Job, list[Any]]] = []  # a process's worlds, built for its first condition of a job
+_RENDERED: Any = None  # a shared count of rendered images while a progress bar watches it (fork inherits it)
 
 
 def _worlds(job: _Job) -> list[Any]:
@@ -149,6 +155,9 @@ def _render_condition(job: _Job, index: int) -> tuple[np.ndarray, np.ndarray, np
         if randomised and cfg.sensor_jitter:
             frame = sensor_jitter(frame, look_rng)
         frames.append(frame)
+        if _RENDERED is not None:
+            with _RENDERED.get_lock():
+                _RENDERED.value += 1
         targets.append(world.scene_targets())
         drives.append(index * job.per_condition + j // group)
         looks.append(world.condition_name)
@@ -168,6 +177,7 @@ def generate_scene_images(
     conditions: list[str],
     per_condition: int,
     seed: int,
+    label: str = "rendering scene images",
 ) -> SceneImages:
     """Render ``per_condition`` images under each condition, spread evenly over ``cfg.scenes`` and
     ``cfg.random_scenes`` random layouts (:mod:`imitcli.sim.procedural`, with the first scene's
@@ -189,6 +199,7 @@ def generate_scene_images(
         conditions: condition names, all present in every scene.
         per_condition: images per condition.
         seed: seeds the poses; the same arguments give the same images.
+        label: what the progress bar (on a terminal) calls this rendering.
     """
     from imitcli.sim import SimWorld
 
@@ -199,15 +210,8 @@ def generate_scene_images(
         )
     job = _Job(cfg, camera, expert, tuple(conditions), per_condition, seed)
     processes = render_processes(cfg, len(conditions))
-    if processes == 1:
-        try:
-            parts = [_render_condition(job, i) for i in range(len(conditions))]
-        finally:
-            _close_worlds()
-    else:
-        pool = ProcessPoolExecutor(processes, mp_context=mp.get_context("fork"), initializer=_in_render_process)
-        with pool:
-            parts = list(pool.map(_render_condition, [job] * len(conditions), range(len(conditions))))
+    with _watch_rendering(f"{label} ({processes} processes)", per_condition * len(conditions)):
+        parts = _render_all(job, processes)
     return SceneImages(
         np.concatenate([p[0] for p in parts]),
         np.concatenate([p[1] for p in parts]),
@@ -219,7 +223,50 @@ def generate_scene_images(
     )
 
 
+def _render_all(job: _Job, processes: int) -> list[tuple[np.ndarray, np.ndarray, np.ndarray, list[str]]]:
+    """Every condition of ``job``, in order: here, or in ``processes`` forked processes."""
+    conditions = job.conditions
+    if processes == 1:
+        try:
+            parts = [_render_condition(job, i) for i in range(len(conditions))]
+        finally:
+            _close_worlds()
+    else:
+        pool = ProcessPoolExecutor(processes, mp_context=mp.get_context("fork"), initializer=_in_render_process)
+        with pool:
+            parts = list(pool.map(_render_condition, [job] * len(conditions), range(len(conditions))))
+    return parts
+
+
+@contextmanager
+def _watch_rendering(label: str, total: int) -> Iterator[None]:
+    """On a terminal, a bar of the images rendered so far: the render processes (forked after the
+    shared count is made, so they inherit it) count each image, and a thread here reads the count."""
+    global _RENDERED
+    if not enabled():
+        yield
+        return
+    _RENDERED = mp.get_context("fork").Value("q", 0)
+    stop = threading.Event()
+    with task(label, total, "images") as bar:
+
+        def watch() -> None:
+            while not stop.wait(0.2):
+                bar.update(completed=_RENDERED.value)
+
+        watcher = threading.Thread(target=watch, daemon=True)
+        watcher.start()
+        try:
+            yield
+        finally:
+            stop.set()
+            watcher.join()
+            _RENDERED = None
+
+
 def _in_render_process() -> None:
-    """A render process: Ctrl-C is the parent's to handle; the worlds close with the process."""
+    """A render process: Ctrl-C is the parent's to handle; the worlds close with the process; it writes
+    to the real streams, not to the parent's progress display (whose lock a fork may have copied held)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    sys.stdout, sys.stderr = sys.__stdout__, sys.__stderr__
     atexit.register(_close_worlds)

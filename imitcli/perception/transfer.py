@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -28,6 +28,7 @@ from imitcli.perception.batchnorm import batchnorm_layers, reestimate_batchnorm
 from imitcli.perception.model import Perception, build_perception
 from imitcli.perception.ridge import heldout_r2, select_penalty
 from imitcli.perception.scenedata import SceneImages, generate_scene_images, resolve_conditions
+from imitcli.progress import Bar, task, track
 
 Log = Callable[[str], None]
 
@@ -83,12 +84,19 @@ def _batches(n: int, size: int) -> list[slice]:
     return [slice(i, min(i + size, n)) for i in range(0, n, size)]
 
 
+def _input_batches(perception: Perception, frames: np.ndarray, batch_size: int, what: str) -> Iterator[torch.Tensor]:
+    """Preprocessed batches of ``frames``, with a progress bar (on a terminal) labelled ``what``."""
+    total = len(_batches(len(frames), batch_size))
+    return track(perception.input_batches(frames, batch_size), what, total, "batches")
+
+
 @torch.no_grad()
 def frozen_activations(perception: Perception, frames: np.ndarray, start: int, batch_size: int) -> torch.Tensor:
     """Activations at the input of unit ``start`` for every frame (the cache of step 2), in float16:
     half the memory of float32 (12,000 NatureCNN inputs: 0.66 GB), read back as float32 per batch."""
     perception.eval()
-    out = [perception.trunk.run_units(x, 0, start).half() for x in perception.input_batches(frames, batch_size)]
+    batches = _input_batches(perception, frames, batch_size, "caching frozen activations")
+    out = [perception.trunk.run_units(x, 0, start).half() for x in batches]
     return torch.cat(out)
 
 
@@ -121,30 +129,51 @@ def _train(
     looks = cfg.looks_per_pose
     grouped = rows.view(-1, looks)
     losses: list[float] = []
-    for epoch in range(epochs):
-        part.train()
-        order = torch.randperm(len(grouped), generator=generator)
-        total = 0.0
-        for b in _batches(len(grouped), max(1, cfg.batch_size // looks)):
-            idx = grouped[order[b]].reshape(-1)
-            h = part.hypervector(cache[idx].float())
-            out = part.readout(part.drop(h))
-            loss = (
-                nn.functional.mse_loss(out, Y[idx])
-                if cfg.target_weights is None
-                else ((out - Y[idx]) ** 2 * weights).mean()
-            )
-            if cfg.consistency > 0 and looks > 1:
-                hv = h.view(-1, looks, h.shape[1])
-                within = ((hv - hv.mean(dim=1, keepdim=True)) ** 2).sum(dim=2).mean() * looks / (looks - 1)
-                loss = loss + cfg.consistency * within / (h.var(dim=0).sum() + 1e-6)
-            opt.zero_grad()
-            loss.backward()
-            opt.step()
-            total += loss.item() * len(idx)
-        losses.append(total / len(rows))
-        log(f"  epoch {epoch + 1}/{epochs}: train loss {losses[-1]:.4f} (MSE of standardised targets)")
+    batches = _batches(len(grouped), max(1, cfg.batch_size // looks))
+    with task("training", epochs * len(batches), "batches") as bar:
+        for epoch in range(epochs):
+            bar.update(description=f"training epoch {epoch + 1}/{epochs}")
+            losses.append(_epoch(part, opt, cache, Y, grouped, batches, cfg, weights, generator, bar))
+            log(f"  epoch {epoch + 1}/{epochs}: train loss {losses[-1]:.4f} (MSE of standardised targets)")
     return losses
+
+
+def _epoch(
+    part: _TrainedPart,
+    opt: torch.optim.Optimizer,
+    cache: torch.Tensor,
+    Y: torch.Tensor,
+    grouped: torch.Tensor,
+    batches: list[slice],
+    cfg: PerceptionConfig,
+    weights: torch.Tensor,
+    generator: torch.Generator,
+    bar: Bar,
+) -> float:
+    """One epoch over the grouped rows in a fresh order; the mean training loss per row."""
+    looks = cfg.looks_per_pose
+    part.train()
+    order = torch.randperm(len(grouped), generator=generator)
+    total = 0.0
+    for b in batches:
+        idx = grouped[order[b]].reshape(-1)
+        h = part.hypervector(cache[idx].float())
+        out = part.readout(part.drop(h))
+        loss = (
+            nn.functional.mse_loss(out, Y[idx])
+            if cfg.target_weights is None
+            else ((out - Y[idx]) ** 2 * weights).mean()
+        )
+        if cfg.consistency > 0 and looks > 1:
+            hv = h.view(-1, looks, h.shape[1])
+            within = ((hv - hv.mean(dim=1, keepdim=True)) ** 2).sum(dim=2).mean() * looks / (looks - 1)
+            loss = loss + cfg.consistency * within / (h.var(dim=0).sum() + 1e-6)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        total += loss.item() * len(idx)
+        bar.advance()
+    return total / grouped.numel()
 
 
 def _parameters(perception: Perception) -> dict[str, torch.Tensor]:
@@ -215,7 +244,11 @@ def transfer_learn(
     if losses and batchnorm_layers(nn.ModuleList(part.units)):
         # Running statistics that fit the final weights (the frozen part's are untouched).
         chain = nn.Sequential(*part.units)
-        reestimate_batchnorm(chain, (cache[train_rows[b]].float() for b in _batches(len(train_rows), cfg.batch_size)))
+        slices = _batches(len(train_rows), cfg.batch_size)
+        batches = track(
+            (cache[train_rows[b]].float() for b in slices), "re-estimating BatchNorm", len(slices), "batches"
+        )
+        reestimate_batchnorm(chain, batches)
     seconds_train = time.perf_counter() - t1
     perception.freeze()
     H = hypervectors_from_cache(part, cache, cfg.batch_size)
@@ -320,7 +353,9 @@ def heldout_scene_images(cfg: PerceptionConfig, camera: CameraConfig, expert: Ex
         holdout_conditions=0,
     )
     per_condition = max(1, cfg.holdout_scene_images // len(conditions))
-    return generate_scene_images(plain, camera, expert, conditions, per_condition, cfg.seed + 1)
+    return generate_scene_images(
+        plain, camera, expert, conditions, per_condition, cfg.seed + 1, "rendering held-out scenes"
+    )
 
 
 def pretrain(
@@ -349,7 +384,8 @@ def pretrain(
         rng = np.random.default_rng(cfg.seed)
         rows = np.flatnonzero(train_mask)
         rows = np.sort(rng.choice(rows, size=min(cfg.bn_images, len(rows)), replace=False))
-        bn_frames = reestimate_batchnorm(perception, perception.input_batches(images.frames[rows], cfg.batch_size))
+        batches = _input_batches(perception, images.frames[rows], cfg.batch_size, "re-estimating BatchNorm")
+        bn_frames = reestimate_batchnorm(perception, batches)
         log(
             f"re-estimated BatchNorm statistics on {bn_frames} scene frames"
             if bn_frames

@@ -1,0 +1,124 @@
+"""Progress bars on a terminal for the long steps; nothing extra anywhere else.
+
+One decision, made here: bars are drawn only when stderr is a terminal (and ``TERM`` is not
+``dumb`` and ``IMITCLI_PROGRESS`` is not ``0``). Elsewhere :func:`task` hands out a bar whose calls
+do nothing, so CI logs keep exactly the line-per-step messages the commands print anyway. Tasks
+nest in one live display (a sweep's jobs above a run's frames above pretraining's epochs); the
+lines a command prints meanwhile scroll above the bars, and a finished task's bar goes away.
+
+A process started by one that is drawing bars draws none (the terminal is the parent's): the
+owner's pid travels to children in ``IMITCLI_PROGRESS_OWNER``.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import threading
+from collections.abc import Iterable, Iterator
+from contextlib import contextmanager
+from typing import Any, TypeVar
+
+T = TypeVar("T")
+_OWNER = "IMITCLI_PROGRESS_OWNER"
+_lock = threading.RLock()
+_live: Any = None  # the rich Progress while any task is open
+_open = 0
+
+
+def enabled() -> bool:
+    """Whether bars are drawn in this process: stderr is a terminal and no parent is drawing."""
+    if os.environ.get("IMITCLI_PROGRESS", "").strip().lower() in ("0", "off", "false", "no"):
+        return False
+    owner = os.environ.get(_OWNER)
+    if owner and owner != str(os.getpid()):
+        return False
+    return sys.stderr.isatty() and os.environ.get("TERM", "") != "dumb"
+
+
+class Bar:
+    """One task's bar. Without a display (not a terminal) every call does nothing."""
+
+    def __init__(self, progress: Any = None, task_id: Any = None) -> None:
+        self._progress, self._id = progress, task_id
+
+    def advance(self, n: float = 1) -> None:
+        """n more units done."""
+        if self._progress is not None:
+            self._progress.advance(self._id, n)
+
+    def update(self, *, completed: float | None = None, total: float | None = None, description: str | None = None):
+        """Set what is done, the total (ETA follows it) or the label."""
+        if self._progress is not None:
+            fields: dict[str, Any] = {"completed": completed, "total": total, "description": description}
+            self._progress.update(self._id, **{k: v for k, v in fields.items() if v is not None})
+
+
+def echo(markup: str, width: int = 200) -> None:
+    """Print one rich-markup line to stderr: above the bars while they are drawn (another rich Console
+    would write past them onto the bar's line), else as a plain line of at most ``width`` columns."""
+    from rich.console import Console
+
+    with _lock:
+        console = _live.console if _live is not None else Console(stderr=True, width=width)
+        console.print(markup, highlight=False)
+
+
+def _display() -> Any:
+    from rich.console import Console
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
+
+    return Progress(
+        TextColumn("{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("{task.fields[unit]}"),
+        TimeElapsedColumn(),
+        TextColumn("eta"),
+        TimeRemainingColumn(),
+        console=Console(stderr=True),
+        transient=True,
+        refresh_per_second=5,
+    )
+
+
+@contextmanager
+def task(description: str, total: float | None = None, unit: str = "") -> Iterator[Bar]:
+    """A bar for one long step (``total`` None: unknown until :meth:`Bar.update` sets it)."""
+    global _live, _open
+    if not enabled():
+        yield Bar()
+        return
+    with _lock:
+        if _live is None:
+            _live = _display()
+            _live.start()
+            os.environ[_OWNER] = str(os.getpid())
+        progress = _live
+        task_id = progress.add_task(description, total=total, unit=unit)
+        _open += 1
+    try:
+        yield Bar(progress, task_id)
+    finally:
+        with _lock:
+            progress.remove_task(task_id)
+            _open -= 1
+            if _open == 0:
+                progress.stop()
+                _live = None
+                os.environ.pop(_OWNER, None)
+
+
+def track(items: Iterable[T], description: str, total: int | None = None, unit: str = "") -> Iterator[T]:
+    """The items of ``items``, advancing a bar by one per item."""
+    with task(description, total, unit) as bar:
+        for item in items:
+            yield item
+            bar.advance()
