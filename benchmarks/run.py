@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from benchmarks.common import ROOT, Section, Sizes, machine, write_json
+from imitcli.progress import task
 from imitcli.storage import check_writable
 
 NAMES = ("extraction", "rollout", "retraining", "deploy", "memory", "sweep")
@@ -71,12 +72,14 @@ def run_benchmarks(
     desc = machine()
     done: dict[str, Section] = {}
     seconds: dict[str, float] = {}
-    for name in NAMES:
-        if only and name not in only:
-            continue
-        t0 = time.perf_counter()
-        done[name] = runners[name](sizes, done)
-        seconds[name] = round(time.perf_counter() - t0, 2)
+    chosen = [name for name in NAMES if not only or name in only]
+    with task("bench", len(chosen), "benchmarks") as bar:
+        for name in chosen:
+            bar.update(description=f"bench: {name}")
+            t0 = time.perf_counter()
+            done[name] = runners[name](sizes, done)
+            seconds[name] = round(time.perf_counter() - t0, 2)
+            bar.advance()
     sections = list(done.values())
     payload: dict[str, Any] = {
         "date": dt.datetime.now().isoformat(timespec="seconds"),

@@ -25,10 +25,12 @@ from typing import Any
 
 import numpy as np
 
+from imitcli.commands.train import CountedLearner
 from imitcli.errors import UserError
 from imitcli.learn.dagger import DaggerSettings, drive, evaluation_episodes, rng_for
 from imitcli.learn.parallel import WorldPool, free_cores
 from imitcli.learn.rollout import Rollout
+from imitcli.progress import task
 from imitcli.runs import atomic_path, write_text
 from imitcli.sim import Autopilot, Pose, SimWorld, load_scene
 
@@ -185,24 +187,28 @@ def evaluate_matrix(cfg: Any, policies: list[tuple[str, Path]], log: Any = print
     settings = DaggerSettings(iterations=1, frames=e.frames, beta0=0.5, eval_episodes=e.episodes, eval_frames=e.frames)
     expert = Autopilot(cfg.expert)
     cells: list[Cell] = []
-    for index, (scene, conditions) in enumerate(plan):
-        world = SimWorld(scene, cfg.camera, condition=conditions[0], seed=e.seed)
-        with contextlib.ExitStack() as stack:
-            stack.callback(world.close)
-            pool = stack.enter_context(WorldPool(world, expert, e.episodes)) if e.world_processes else None
-            starts = start_poses(world, cfg, index)
-            expert_runs = drive(world, expert, None, evaluation_episodes(None, starts, settings), pool)
-            for name, learner in agents:
-                for condition in conditions:
-                    in_condition = dataclasses.replace(settings, eval_conditions=[condition])
-                    runs = drive(world, expert, learner, evaluation_episodes(learner, starts, in_condition), pool)
-                    cells.append(cell(name, scene.name, condition, runs, expert_runs))
-                    c = cells[-1]
-                    log(
-                        f"{name} {scene.name}/{condition}: AEF {c.aef:.3f} (expert {c.expert_aef:.3f}, "
-                        f"{c.ratio:.2f}x), progress {c.progress_ratio:.2f}x, collisions in {c.collision_episodes} "
-                        f"(expert {c.expert_collision_episodes})"
-                    )
+    frames = len(agents) * sum(len(conditions) for _, conditions in plan) * e.episodes * e.frames
+    with task("evaluate", frames, "frames") as bar:
+        for index, (scene, conditions) in enumerate(plan):
+            world = SimWorld(scene, cfg.camera, condition=conditions[0], seed=e.seed)
+            with contextlib.ExitStack() as stack:
+                stack.callback(world.close)
+                pool = stack.enter_context(WorldPool(world, expert, e.episodes)) if e.world_processes else None
+                starts = start_poses(world, cfg, index)
+                expert_runs = drive(world, expert, None, evaluation_episodes(None, starts, settings), pool)
+                for name, learner in agents:
+                    for condition in conditions:
+                        bar.update(description=f"evaluate {name} {scene.name}/{condition}")
+                        in_condition = dataclasses.replace(settings, eval_conditions=[condition])
+                        counted = CountedLearner(learner, bar)
+                        runs = drive(world, expert, counted, evaluation_episodes(learner, starts, in_condition), pool)
+                        cells.append(cell(name, scene.name, condition, runs, expert_runs))
+                        c = cells[-1]
+                        log(
+                            f"{name} {scene.name}/{condition}: AEF {c.aef:.3f} (expert {c.expert_aef:.3f}, "
+                            f"{c.ratio:.2f}x), progress {c.progress_ratio:.2f}x, collisions in {c.collision_episodes} "
+                            f"(expert {c.expert_collision_episodes})"
+                        )
     return cells
 
 

@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import copy
 import os
+import threading
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -26,7 +28,8 @@ from imitcli.commands.preflight import check_scene_choices
 from imitcli.config import SCHEMAS, validate
 from imitcli.errors import ConfigError, RunDamaged, SceneError, UserError
 from imitcli.paths import conf_dir
-from imitcli.runs import DONE, RunDir, check_identity, check_unlocked
+from imitcli.progress import enabled, task
+from imitcli.runs import DONE, FAILED, INTERRUPTED, RUNNING, RunDir, check_identity, check_unlocked
 
 COMMAND = "train"
 BASIC_SWEEPER = "hydra._internal.core_plugins.basic_sweeper.BasicSweeper"
@@ -237,6 +240,53 @@ def launch(sweep: SweepPlan) -> list[Outcome]:
     return [outcome(job) for job in sweep.jobs]
 
 
+def job_counts(jobs: tuple[Job, ...], since: float) -> dict[str, int]:
+    """How many jobs are done, failed (a status written since ``since``: not a previous attempt's) and running."""
+    counts = {DONE: 0, FAILED: 0, RUNNING: 0}
+    for job in jobs:
+        run = RunDir(job.run_dir)
+        try:
+            state = run.status().get("state") if run.status_path.is_file() else None
+            fresh = state is not None and run.status_path.stat().st_mtime >= since
+        except (UserError, OSError):
+            continue  # being written, or damaged: the outcome at the end says which
+        if state in (DONE, RUNNING):
+            counts[state] += 1
+        elif state in (FAILED, INTERRUPTED) and fresh:
+            counts[FAILED] += 1
+    return counts
+
+
+@contextmanager
+def watch_jobs(jobs: tuple[Job, ...], every_s: float = 1.0) -> Iterator[None]:
+    """On a terminal, a bar of the jobs done, failed and running, read from their status files
+    (the same for every launcher: in this process, in joblib's or on a cluster)."""
+    if not enabled():
+        yield
+        return
+    since = time.time() - 1.0  # file times have a coarser clock than time.time()
+    stop = threading.Event()
+    with task(f"sweep: 0 of {len(jobs)} done", len(jobs), "jobs") as bar:
+
+        def watch() -> None:
+            while True:
+                c = job_counts(jobs, since)
+                bar.update(
+                    completed=c[DONE] + c[FAILED],
+                    description=f"sweep: {c[DONE]} done, {c[FAILED]} failed, {c[RUNNING]} running",
+                )
+                if stop.wait(every_s):
+                    return
+
+        watcher = threading.Thread(target=watch, daemon=True)
+        watcher.start()
+        try:
+            yield
+        finally:
+            stop.set()
+            watcher.join()
+
+
 def summary(outcomes: list[Outcome]) -> list[str]:
     """Lines naming every job that did not finish, with its run directory and error."""
     lines = []
@@ -259,7 +309,8 @@ def run_sweep(args: list[str], resume: Path | None = None) -> list[Outcome]:
     """
     sweep = plan([*resume_args(resume), *args] if resume else args)
     print(f"sweep: {len(sweep.jobs)} jobs validated -> {sweep.sweep_dir}", flush=True)
-    outcomes = launch(sweep)
+    with watch_jobs(sweep.jobs):
+        outcomes = launch(sweep)
     done = sum(o.ok for o in outcomes)
     print(f"sweep: {done} of {len(outcomes)} runs done in {sweep.sweep_dir}")
     bad = summary(outcomes)

@@ -205,7 +205,8 @@ def _train(cfg: Any, run: RunDir, parts: Any, first: int) -> None:
         dagger(settings, cfg.seed, world, parts.poses, parts.expert, learner, D, first, on_iteration, pool=pool)
     # From metrics.csv as written: a resumed run (its first rows read back) plots what an
     # uninterrupted one does, to the byte.
-    parts.plot(run, run.read_metrics(), expert_eval, starts, settings)
+    with task("plots: evaluation trajectories of the first and last policy"):
+        parts.plot(run, run.read_metrics(), expert_eval, starts, settings)
 
 
 def resume_config(run_dir: Path) -> Any:
