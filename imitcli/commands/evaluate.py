@@ -195,6 +195,7 @@ def evaluate_matrix(cfg: Any, policies: list[tuple[str, Path]], log: Any = print
                 stack.callback(world.close)
                 pool = stack.enter_context(WorldPool(world, expert, e.episodes)) if e.world_processes else None
                 starts = start_poses(world, cfg, index)
+                bar.update(description=f"evaluate: the expert on {scene.name}")
                 expert_runs = drive(world, expert, None, evaluation_episodes(None, starts, settings), pool)
                 for name, learner in agents:
                     for condition in conditions:
