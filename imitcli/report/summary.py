@@ -175,15 +175,11 @@ def _load_run(path: Path) -> Run:
 
 def load_runs(paths: Sequence[Path]) -> list[Run]:
     """Load every run under ``paths``, with a progress bar when there are many, and name variants."""
-    from rich.progress import Progress
+    from imitcli.progress import track
 
     dirs = find_runs(paths)
-    runs: list[Run] = []
-    with Progress(transient=True, disable=len(dirs) < 10) as progress:
-        task = progress.add_task("reading runs", total=len(dirs))
-        for path in dirs:
-            runs.append(load_run(path))
-            progress.advance(task)
+    many = track(dirs, "reading runs", len(dirs), "runs") if len(dirs) >= 10 else dirs
+    runs = [load_run(path) for path in many]
     name_variants(runs)
     return runs
 
