@@ -231,8 +231,9 @@ def transfer_learn(
     for unit in part.units:
         unit.requires_grad_(True)
     train_rows = torch.as_tensor(np.flatnonzero(fit))
-    H = hypervectors_from_cache(part, cache, cfg.batch_size)
-    r2_before = _scored(H, Y_np, fit, heldout, _penalty(H, Y_np, fit, images.condition, cfg.ridge))
+    with task("R^2 before training: ridge read-outs"):
+        H = hypervectors_from_cache(part, cache, cfg.batch_size)
+        r2_before = _scored(H, Y_np, fit, heldout, _penalty(H, Y_np, fit, images.condition, cfg.ridge))
     t1 = time.perf_counter()
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(cfg.seed)
@@ -251,19 +252,20 @@ def transfer_learn(
         reestimate_batchnorm(chain, batches)
     seconds_train = time.perf_counter() - t1
     perception.freeze()
-    H = hypervectors_from_cache(part, cache, cfg.batch_size)
-    readout, probe = readout_rows(images.drive, fit, valid, cfg.seed)
-    penalty = _penalty(H, Y_np, readout, images.condition, cfg.ridge)
-    r2_after = _scored(H, Y_np, readout, heldout, penalty)
-    r2_within = _scored(H, Y_np, readout, probe, penalty)
-    # The same read-out fitted on the images the layers trained on, as the report did before.
-    r2_trained_readout = _scored(H, Y_np, fit, heldout, _penalty(H, Y_np, fit, images.condition, cfg.ridge))
-    r2_scene = [float("nan")] * Y_np.shape[1]
-    if scene_images is not None:
-        Hs = perception.features(scene_images.frames, cfg.batch_size)
-        r2_scene = [
-            round(float(v), 4) for v in heldout_r2(H[readout], Y_np[readout], Hs, scene_images.targets, penalty)
-        ]
+    with task("R^2 report: hypervectors and ridge read-outs"):
+        H = hypervectors_from_cache(part, cache, cfg.batch_size)
+        readout, probe = readout_rows(images.drive, fit, valid, cfg.seed)
+        penalty = _penalty(H, Y_np, readout, images.condition, cfg.ridge)
+        r2_after = _scored(H, Y_np, readout, heldout, penalty)
+        r2_within = _scored(H, Y_np, readout, probe, penalty)
+        # The same read-out fitted on the images the layers trained on, as the report did before.
+        r2_trained_readout = _scored(H, Y_np, fit, heldout, _penalty(H, Y_np, fit, images.condition, cfg.ridge))
+        r2_scene = [float("nan")] * Y_np.shape[1]
+        if scene_images is not None:
+            Hs = perception.features(scene_images.frames, cfg.batch_size)
+            r2_scene = [
+                round(float(v), 4) for v in heldout_r2(H[readout], Y_np[readout], Hs, scene_images.targets, penalty)
+            ]
     after = _parameters(perception)
     changed = sorted(k for k in before if not torch.equal(before[k], after[k]))
     frozen_identical = all(torch.equal(before[k], after[k]) for k in before if k not in trained_names)
