@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -28,6 +28,7 @@ from imitcli.perception.batchnorm import batchnorm_layers, reestimate_batchnorm
 from imitcli.perception.model import Perception, build_perception
 from imitcli.perception.ridge import heldout_r2, select_penalty
 from imitcli.perception.scenedata import SceneImages, generate_scene_images, resolve_conditions
+from imitcli.progress import Bar, task, track
 
 Log = Callable[[str], None]
 
@@ -83,6 +84,12 @@ def _batches(n: int, size: int) -> list[slice]:
     return [slice(i, min(i + size, n)) for i in range(0, n, size)]
 
 
+def _input_batches(perception: Perception, frames: np.ndarray, batch_size: int, what: str) -> Iterator[torch.Tensor]:
+    """Preprocessed batches of ``frames``, with a progress bar (on a terminal) labelled ``what``."""
+    total = len(_batches(len(frames), batch_size))
+    return track(perception.input_batches(frames, batch_size), what, total, "batches")
+
+
 class InputsAsCache:
     """The "cache" when every layer trains (``start`` 0): the frames themselves, preprocessed per batch.
 
@@ -116,7 +123,8 @@ def frozen_activations(
     perception.eval()
     if start == 0:
         return InputsAsCache(perception, frames)
-    out = [perception.trunk.run_units(x, 0, start).half() for x in perception.input_batches(frames, batch_size)]
+    batches = _input_batches(perception, frames, batch_size, "caching frozen activations")
+    out = [perception.trunk.run_units(x, 0, start).half() for x in batches]
     return torch.cat(out)
 
 
@@ -149,30 +157,51 @@ def _train(
     looks = cfg.looks_per_pose
     grouped = rows.view(-1, looks)
     losses: list[float] = []
-    for epoch in range(epochs):
-        part.train()
-        order = torch.randperm(len(grouped), generator=generator)
-        total = 0.0
-        for b in _batches(len(grouped), max(1, cfg.batch_size // looks)):
-            idx = grouped[order[b]].reshape(-1)
-            h = part.hypervector(cache[idx].float())
-            out = part.readout(part.drop(h))
-            loss = (
-                nn.functional.mse_loss(out, Y[idx])
-                if cfg.target_weights is None
-                else ((out - Y[idx]) ** 2 * weights).mean()
-            )
-            if cfg.consistency > 0 and looks > 1:
-                hv = h.view(-1, looks, h.shape[1])
-                within = ((hv - hv.mean(dim=1, keepdim=True)) ** 2).sum(dim=2).mean() * looks / (looks - 1)
-                loss = loss + cfg.consistency * within / (h.var(dim=0).sum() + 1e-6)
-            opt.zero_grad()
-            loss.backward()
-            opt.step()
-            total += loss.item() * len(idx)
-        losses.append(total / len(rows))
-        log(f"  epoch {epoch + 1}/{epochs}: train loss {losses[-1]:.4f} (MSE of standardised targets)")
+    batches = _batches(len(grouped), max(1, cfg.batch_size // looks))
+    with task("training", epochs * len(batches), "batches") as bar:
+        for epoch in range(epochs):
+            bar.update(description=f"training epoch {epoch + 1}/{epochs}")
+            losses.append(_epoch(part, opt, cache, Y, grouped, batches, cfg, weights, generator, bar))
+            log(f"  epoch {epoch + 1}/{epochs}: train loss {losses[-1]:.4f} (MSE of standardised targets)")
     return losses
+
+
+def _epoch(
+    part: _TrainedPart,
+    opt: torch.optim.Optimizer,
+    cache: torch.Tensor | InputsAsCache,
+    Y: torch.Tensor,
+    grouped: torch.Tensor,
+    batches: list[slice],
+    cfg: PerceptionConfig,
+    weights: torch.Tensor,
+    generator: torch.Generator,
+    bar: Bar,
+) -> float:
+    """One epoch over the grouped rows in a fresh order; the mean training loss per row."""
+    looks = cfg.looks_per_pose
+    part.train()
+    order = torch.randperm(len(grouped), generator=generator)
+    total = 0.0
+    for b in batches:
+        idx = grouped[order[b]].reshape(-1)
+        h = part.hypervector(cache[idx].float())
+        out = part.readout(part.drop(h))
+        loss = (
+            nn.functional.mse_loss(out, Y[idx])
+            if cfg.target_weights is None
+            else ((out - Y[idx]) ** 2 * weights).mean()
+        )
+        if cfg.consistency > 0 and looks > 1:
+            hv = h.view(-1, looks, h.shape[1])
+            within = ((hv - hv.mean(dim=1, keepdim=True)) ** 2).sum(dim=2).mean() * looks / (looks - 1)
+            loss = loss + cfg.consistency * within / (h.var(dim=0).sum() + 1e-6)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        total += loss.item() * len(idx)
+        bar.advance()
+    return total / grouped.numel()
 
 
 def _parameters(perception: Perception) -> dict[str, torch.Tensor]:
@@ -230,8 +259,9 @@ def transfer_learn(
     for unit in part.units:
         unit.requires_grad_(True)
     train_rows = torch.as_tensor(np.flatnonzero(fit))
-    H = hypervectors_from_cache(part, cache, cfg.batch_size)
-    r2_before = _scored(H, Y_np, fit, heldout, _penalty(H, Y_np, fit, images.condition, cfg.ridge))
+    with task("R^2 before training: ridge read-outs"):
+        H = hypervectors_from_cache(part, cache, cfg.batch_size)
+        r2_before = _scored(H, Y_np, fit, heldout, _penalty(H, Y_np, fit, images.condition, cfg.ridge))
     t1 = time.perf_counter()
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(cfg.seed)
@@ -243,22 +273,27 @@ def transfer_learn(
     if losses and batchnorm_layers(nn.ModuleList(part.units)):
         # Running statistics that fit the final weights (the frozen part's are untouched).
         chain = nn.Sequential(*part.units)
-        reestimate_batchnorm(chain, (cache[train_rows[b]].float() for b in _batches(len(train_rows), cfg.batch_size)))
+        slices = _batches(len(train_rows), cfg.batch_size)
+        batches = track(
+            (cache[train_rows[b]].float() for b in slices), "re-estimating BatchNorm", len(slices), "batches"
+        )
+        reestimate_batchnorm(chain, batches)
     seconds_train = time.perf_counter() - t1
     perception.freeze()
-    H = hypervectors_from_cache(part, cache, cfg.batch_size)
-    readout, probe = readout_rows(images.drive, fit, valid, cfg.seed)
-    penalty = _penalty(H, Y_np, readout, images.condition, cfg.ridge)
-    r2_after = _scored(H, Y_np, readout, heldout, penalty)
-    r2_within = _scored(H, Y_np, readout, probe, penalty)
-    # The same read-out fitted on the images the layers trained on, as the report did before.
-    r2_trained_readout = _scored(H, Y_np, fit, heldout, _penalty(H, Y_np, fit, images.condition, cfg.ridge))
-    r2_scene = [float("nan")] * Y_np.shape[1]
-    if scene_images is not None:
-        Hs = perception.features(scene_images.frames, cfg.batch_size)
-        r2_scene = [
-            round(float(v), 4) for v in heldout_r2(H[readout], Y_np[readout], Hs, scene_images.targets, penalty)
-        ]
+    with task("R^2 report: hypervectors and ridge read-outs"):
+        H = hypervectors_from_cache(part, cache, cfg.batch_size)
+        readout, probe = readout_rows(images.drive, fit, valid, cfg.seed)
+        penalty = _penalty(H, Y_np, readout, images.condition, cfg.ridge)
+        r2_after = _scored(H, Y_np, readout, heldout, penalty)
+        r2_within = _scored(H, Y_np, readout, probe, penalty)
+        # The same read-out fitted on the images the layers trained on, as the report did before.
+        r2_trained_readout = _scored(H, Y_np, fit, heldout, _penalty(H, Y_np, fit, images.condition, cfg.ridge))
+        r2_scene = [float("nan")] * Y_np.shape[1]
+        if scene_images is not None:
+            Hs = perception.features(scene_images.frames, cfg.batch_size)
+            r2_scene = [
+                round(float(v), 4) for v in heldout_r2(H[readout], Y_np[readout], Hs, scene_images.targets, penalty)
+            ]
     after = _parameters(perception)
     changed = sorted(k for k in before if not torch.equal(before[k], after[k]))
     frozen_identical = all(torch.equal(before[k], after[k]) for k in before if k not in trained_names)
@@ -348,7 +383,9 @@ def heldout_scene_images(cfg: PerceptionConfig, camera: CameraConfig, expert: Ex
         holdout_conditions=0,
     )
     per_condition = max(1, cfg.holdout_scene_images // len(conditions))
-    return generate_scene_images(plain, camera, expert, conditions, per_condition, cfg.seed + 1)
+    return generate_scene_images(
+        plain, camera, expert, conditions, per_condition, cfg.seed + 1, "rendering held-out scenes"
+    )
 
 
 def pretrain(
@@ -377,7 +414,8 @@ def pretrain(
         rng = np.random.default_rng(cfg.seed)
         rows = np.flatnonzero(train_mask)
         rows = np.sort(rng.choice(rows, size=min(cfg.bn_images, len(rows)), replace=False))
-        batches = (perception.preprocess(images.frames[rows[b]]) for b in _batches(len(rows), cfg.batch_size))
+        chosen = (perception.preprocess(images.frames[rows[b]]) for b in _batches(len(rows), cfg.batch_size))
+        batches = track(chosen, "re-estimating BatchNorm", len(_batches(len(rows), cfg.batch_size)), "batches")
         bn_frames = reestimate_batchnorm(perception, batches)  # no copy of the chosen frames
         log(
             f"re-estimated BatchNorm statistics on {bn_frames} scene frames"
