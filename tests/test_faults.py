@@ -394,7 +394,11 @@ def test_a_damaged_file_a_resume_needs_is_named_in_one_line_and_nothing_is_writt
     assert message.startswith(str(run)), message
     expected = NEEDED[name].format(run=run, err="{err}")
     head, _, tail = expected.partition("{err}")
-    assert head in message and tail.split(";")[0] in message, message
+    if name == "metrics.csv" and "metrics.csv (iteration " in message:
+        # a cut that lands on a row boundary leaves a readable table that lacks rows
+        assert "the row of iteration" in message and "resume_from=" in message, message
+    else:
+        assert head in message and tail.split(";")[0] in message, message
     if name.endswith((".pt", ".npz")):
         assert "(unreadable: " in message and "resume_from=" in message
     assert tree_hashes(run) == before
