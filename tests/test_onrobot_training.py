@@ -152,8 +152,8 @@ def test_scripted_person_on_the_virtual_pad_drives_the_simulator_and_the_board(
 
     # the e-stop button: ESTOP sent in the same poll, the board in ESTOP within a frame or two
     sent_at = next(t for t, m in said if m.startswith("ESTOP (e-stop button) sent"))
-    # (the log line is written just after the send, so the board may see it a moment before: 10 ms)
-    assert -0.01 <= watch.first_estop - sent_at < 2.0 / RATE
+    # (the log line is written just after the send, so under load the board may see it a moment before)
+    assert -0.05 <= watch.first_estop - sent_at < 2.0 / RATE
     assert any(m == "re-armed" for _, m in said)
     block1 = load_block(out / "dataset" / "iter_001.npz")
     gaps = np.diff(block1.meta["frame_time"])
