@@ -181,14 +181,23 @@ def deploy(
 
 @app.command()
 def export(
-    policy: Path = typer.Argument(..., help="a saved policy (runs/<run>/policies/pi_N.pt)"),
+    policy: Path = typer.Argument(
+        ..., help="a saved policy (runs/<run>/policies/pi_N.pt) or a perception checkpoint (runs/perception_cache/)"
+    ),
     fmt: str = typer.Option("onnx", "--format", help="onnx (for deploy without torch) or torchscript"),
     out: Path | None = typer.Option(None, "--out", help="the file to write (default: POLICY with .onnx / .ts)"),
+    quantize: str | None = typer.Option(
+        None, "--quantize", help="int8: onnxruntime static quantisation, calibrated on simulator frames"
+    ),
+    frame_shape: str | None = typer.Option(
+        None, "--frame-shape", help="perception checkpoint only: the camera's HEIGHTxWIDTH (default: camera config)"
+    ),
+    calibration_frames: int = typer.Option(64, "--calibration-frames", help="--quantize: scene frames to calibrate on"),
 ) -> None:
-    """Export a policy (perception + heads) as one graph: uint8 frames in, steer, throttle, hypervector out."""
+    """Export a policy as one graph (uint8 frames in; steer, throttle, hypervector out), or a perception."""
     from imitcli.commands.export import run_export
 
-    print(_guard(lambda: run_export(policy, fmt, out)))
+    print(_guard(lambda: run_export(policy, fmt, out, quantize, frame_shape, calibration_frames)))
 
 
 @weights_app.command("convert")

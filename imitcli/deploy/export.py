@@ -13,15 +13,18 @@ from __future__ import annotations
 
 import copy
 import json
+from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import torch
 import torch.nn.functional as F
 from torch import nn
 
-from imitcli.deploy.onnx_policy import MANIFEST_KEY, ONNX_FORMAT
+from imitcli.deploy.onnx_policy import MANIFEST_KEY, ONNX_FORMAT, PERCEPTION_FORMAT
 from imitcli.errors import UserError
 from imitcli.learn.policy import Agent
+from imitcli.perception.model import Perception
 from imitcli.perception.preprocess import PER_FRAME_STD_FLOOR
 from imitcli.runs import atomic_path
 
@@ -89,20 +92,19 @@ def _fix_adaptive_pools(module: nn.Module, example: torch.Tensor) -> None:
         setattr(parent, child, FixedAdaptivePool(in_hw, out_hw))
 
 
-class PolicyGraph(nn.Module):
-    """uint8 frames -> (steer, throttle, hypervector), the Agent's computation in exportable operations."""
+class PerceptionGraph(nn.Module):
+    """uint8 frames -> hypervector: preprocessing and the frozen perception in exportable operations."""
 
     rows: torch.Tensor
     cols: torch.Tensor
     mean: torch.Tensor
     std: torch.Tensor
 
-    def __init__(self, agent: Agent, frame_shape: tuple[int, int]) -> None:
+    def __init__(self, perception: Perception, frame_shape: tuple[int, int]) -> None:
         super().__init__()
-        # A copy: the export swaps modules and must leave the agent as it was.
-        p = copy.deepcopy(agent.perception)
+        # A copy: the export swaps modules and must leave the perception as it was.
+        p = copy.deepcopy(perception)
         self.perception = p
-        self.heads = copy.deepcopy(agent.heads)
         height, width = frame_shape
         size = p.input_size
         self.resize = (height, width) != (size, size)
@@ -125,7 +127,19 @@ class PolicyGraph(nn.Module):
             return (x - m) / var.sqrt().clamp_min(PER_FRAME_STD_FLOOR)
         return (x - self.mean) / self.std
 
-    def forward(self, frames: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    def forward(self, frames: torch.Tensor) -> torch.Tensor:  # type: ignore[override]
+        """Frames -> hypervector ``(N, D)``."""
+        return self.perception(self.preprocess(frames))
+
+
+class PolicyGraph(PerceptionGraph):
+    """uint8 frames -> (steer, throttle, hypervector), the Agent's computation in exportable operations."""
+
+    def __init__(self, agent: Agent, frame_shape: tuple[int, int]) -> None:
+        super().__init__(agent.perception, frame_shape)
+        self.heads = copy.deepcopy(agent.heads)
+
+    def forward(self, frames: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:  # type: ignore[override]
         """Frames -> steer ``(N,)``, throttle ``(N,)``, hypervector ``(N, D)``."""
         h = self.perception(self.preprocess(frames))
         steer, throttle = self.heads(h)
@@ -142,42 +156,60 @@ def graph_of(agent: Agent) -> PolicyGraph:
     return graph
 
 
-def _example(agent: Agent) -> torch.Tensor:
-    height, width = agent.manifest["frame_shape"]
-    return torch.zeros((2, int(height), int(width), 3), dtype=torch.uint8)
+def _example(frame_shape: Sequence[int]) -> torch.Tensor:
+    return torch.zeros((2, int(frame_shape[0]), int(frame_shape[1]), 3), dtype=torch.uint8)
 
 
-def export_onnx(agent: Agent, out: Path) -> Path:
-    """Write ``agent`` as an ONNX model with its manifest in the metadata; checked by ``onnx.checker``."""
+def _onnx_model(
+    graph: nn.Module, frame_shape: Sequence[int], outputs: list[str], meta: dict[str, str], doc: str
+) -> Any:
+    """``graph`` traced to ONNX with a dynamic batch, ``meta`` in its metadata; checked by ``onnx.checker``."""
     import io
 
     import onnx
 
-    graph = graph_of(agent)
     buffer = io.BytesIO()
     with torch.no_grad():
         torch.onnx.export(
             graph,
-            (_example(agent),),
+            (_example(frame_shape),),
             buffer,  # type: ignore[arg-type]  # the TorchScript exporter writes to any binary file object
             input_names=["frames"],
-            output_names=["steer", "throttle", "hypervector"],
-            dynamic_axes={
-                "frames": {0: "batch"},
-                "steer": {0: "batch"},
-                "throttle": {0: "batch"},
-                "hypervector": {0: "batch"},
-            },
+            output_names=outputs,
+            dynamic_axes={name: {0: "batch"} for name in ["frames", *outputs]},
             opset_version=OPSET,
             dynamo=False,
         )
     model = onnx.load_from_string(buffer.getvalue())
-    for key, value in (("imitcli_format", ONNX_FORMAT), (MANIFEST_KEY, json.dumps(agent.manifest, sort_keys=True))):
+    for key, value in meta.items():
         entry = model.metadata_props.add()
         entry.key, entry.value = key, value
     model.producer_name = "imitcli"
-    model.doc_string = "imitcli policy: uint8 frames (N, H, W, 3) -> steer, throttle, hypervector"
+    model.doc_string = doc
     onnx.checker.check_model(model, full_check=True)
+    return model
+
+
+def policy_onnx(agent: Agent) -> Any:
+    """``agent`` as an ONNX model: frames -> steer, throttle, hypervector, its manifest in the metadata."""
+    meta = {"imitcli_format": ONNX_FORMAT, MANIFEST_KEY: json.dumps(agent.manifest, sort_keys=True)}
+    doc = "imitcli policy: uint8 frames (N, H, W, 3) -> steer, throttle, hypervector"
+    return _onnx_model(graph_of(agent), agent.manifest["frame_shape"], ["steer", "throttle", "hypervector"], meta, doc)
+
+
+def perception_onnx(perception: Perception, frame_shape: tuple[int, int]) -> Any:
+    """A perception as an ONNX model: frames of ``frame_shape`` -> hypervector (the torch-free ``deploy --train``)."""
+    graph = PerceptionGraph(perception, frame_shape).eval()
+    graph.requires_grad_(False)
+    manifest = {**perception.manifest(), "frame_shape": [int(frame_shape[0]), int(frame_shape[1])]}
+    meta = {"imitcli_format": PERCEPTION_FORMAT, MANIFEST_KEY: json.dumps(manifest, sort_keys=True)}
+    doc = "imitcli perception: uint8 frames (N, H, W, 3) -> hypervector"
+    return _onnx_model(graph, frame_shape, ["hypervector"], meta, doc)
+
+
+def export_onnx(agent: Agent, out: Path) -> Path:
+    """Write ``agent`` as an ONNX model with its manifest in the metadata; checked by ``onnx.checker``."""
+    model = policy_onnx(agent)
     with atomic_path(out) as tmp:
         tmp.write_bytes(model.SerializeToString())
     return out
@@ -187,23 +219,87 @@ def export_torchscript(agent: Agent, out: Path) -> Path:
     """Write ``agent`` as a traced TorchScript module; ``imitcli_manifest.json`` rides as an extra file."""
     graph = graph_of(agent)
     with torch.no_grad():
-        traced = torch.jit.trace(graph, (_example(agent),), check_trace=False)
+        traced = torch.jit.trace(graph, (_example(agent.manifest["frame_shape"]),), check_trace=False)
     extra = {f"{MANIFEST_KEY}.json": json.dumps(agent.manifest, sort_keys=True)}
     with atomic_path(out) as tmp:
         torch.jit.save(traced, str(tmp), _extra_files=extra)
     return out
 
 
-def export_policy(policy: Path, fmt: str, out: Path | None = None) -> Path:
-    """Export the policy file ``policy`` in ``fmt`` to ``out`` (default: beside it, ``.onnx`` / ``.ts``).
+def parse_frame_shape(text: str) -> tuple[int, int]:
+    """``HxW`` (e.g. ``128x128``) -> (height, width).
 
     Raises:
-        UserError: an unknown format, a file that is not a policy, or an output path of another type.
+        UserError: anything else, in one line.
     """
+    parts = text.lower().split("x")
+    if len(parts) != 2 or not all(p.strip().isdigit() and int(p) > 0 for p in parts):
+        raise UserError(f"export: --frame-shape {text}: give HEIGHTxWIDTH in pixels, e.g. 128x128")
+    return int(parts[0]), int(parts[1])
+
+
+def is_perception_checkpoint(path: Path) -> bool:
+    """Whether ``path`` is a perception checkpoint (``runs/perception_cache/<backbone>-<key>.pt``)."""
+    from imitcli.perception.checkpoint import CHECKPOINT_FORMAT, load_tensors
+
+    if not path.is_file():
+        return False
+    try:
+        payload = load_tensors(path)
+    except Exception:  # not a torch file: Agent.load names it in one line
+        return False
+    return isinstance(payload, dict) and payload.get("format") == CHECKPOINT_FORMAT
+
+
+def export_policy(
+    policy: Path,
+    fmt: str,
+    out: Path | None = None,
+    frame_shape: tuple[int, int] | None = None,
+    quantize: str | None = None,
+    calibration_frames: int = 64,
+) -> Path:
+    """Export the policy (or perception checkpoint) ``policy`` in ``fmt`` to ``out`` (default: beside it).
+
+    A perception checkpoint (``runs/perception_cache/<backbone>-<key>.pt``) becomes a hypervector-only
+    ONNX graph for frames of ``frame_shape`` (default: the camera config's). ``quantize="int8"``
+    writes the ONNX graph with onnxruntime's static int8 quantisation, calibrated on scene frames
+    rendered by the simulator (:mod:`imitcli.deploy.quantize`).
+
+    Raises:
+        UserError: an unknown format, a file that is neither a policy nor a perception checkpoint, or an
+            output path of another type.
+    """
+    from imitcli.perception.checkpoint import load_perception
+
     if fmt not in FORMATS:
         raise UserError(f"export: --format {fmt} is not one of {', '.join(FORMATS)}")
-    target = out if out is not None else policy.with_suffix(SUFFIX[fmt])
+    if quantize not in (None, "int8"):
+        raise UserError(f"export: --quantize {quantize} is not supported; use --quantize int8 (or leave it out)")
+    if quantize and fmt != "onnx":
+        raise UserError("export: --quantize int8 is for --format onnx (onnxruntime's static quantisation)")
+    suffix = ".int8.onnx" if quantize else SUFFIX[fmt]
+    target = out if out is not None else policy.with_suffix(suffix)
     if target.suffix != SUFFIX[fmt]:
         raise UserError(f"export: --out {target} must end in {SUFFIX[fmt]} for --format {fmt}")
-    agent = Agent.load(policy)
-    return export_onnx(agent, target) if fmt == "onnx" else export_torchscript(agent, target)
+    if is_perception_checkpoint(policy):
+        if fmt != "onnx":
+            raise UserError("export: a perception checkpoint exports as --format onnx only (hypervector output)")
+        from imitcli.config import CameraConfig
+
+        shape = frame_shape or (CameraConfig().height, CameraConfig().width)
+        model = perception_onnx(load_perception(policy), shape)
+    else:
+        if frame_shape is not None:
+            raise UserError("export: --frame-shape is for a perception checkpoint; a policy keeps its own frame shape")
+        agent = Agent.load(policy)
+        if fmt == "torchscript":
+            return export_torchscript(agent, target)
+        model = policy_onnx(agent)
+    if quantize:
+        from imitcli.deploy.quantize import quantize_int8
+
+        model = quantize_int8(model, calibration_frames)
+    with atomic_path(target) as tmp:
+        tmp.write_bytes(model.SerializeToString())
+    return target

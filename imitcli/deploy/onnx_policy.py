@@ -19,8 +19,10 @@ import numpy as np
 from imitcli.errors import UserError
 
 ONNX_FORMAT = "imitcli-policy-onnx/1"
+PERCEPTION_FORMAT = "imitcli-perception-onnx/1"  # frames -> hypervector only (the torch-free `deploy --train`)
 MANIFEST_KEY = "imitcli_manifest"
 HINT = "export one with `imitcli export runs/<run>/policies/pi_N.pt --format onnx`"
+PERCEPTION_HINT = "export one with `imitcli export runs/perception_cache/<backbone>-<key>.pt --format onnx`"
 
 
 def _session(model_bytes: bytes, threads: int) -> Any:
@@ -33,6 +35,90 @@ def _session(model_bytes: bytes, threads: int) -> Any:
     return ort.InferenceSession(model_bytes, options, providers=["CPUExecutionProvider"])
 
 
+def read_model(path: Path, fmt: str, what: str, hint: str) -> tuple[Any, dict[str, Any]]:
+    """(the ONNX model in ``path``, its imitcli manifest), for an imitcli ONNX file of format ``fmt``.
+
+    Raises:
+        UserError: onnx or onnxruntime missing, a missing file, a file that is not ONNX, or an ONNX
+            model of another kind (``what`` names the kind wanted, ``hint`` how to make one).
+    """
+    try:
+        import onnx
+        import onnxruntime  # noqa: F401
+    except ModuleNotFoundError as exc:
+        raise UserError(f"{what} {path}: running ONNX needs {exc.name}; pip install 'imitcli[robot]'") from None
+    if not path.is_file():
+        raise UserError(f"{what} {path} not found; {hint}")
+    try:
+        model = onnx.load(str(path))
+    except Exception as exc:  # truncated, not protobuf, not ONNX: one line, whatever onnx raised
+        raise UserError(f"cannot read ONNX {what} {path} ({type(exc).__name__}); {hint}") from None
+    meta = {p.key: p.value for p in model.metadata_props}
+    found = meta.get("imitcli_format")
+    if found != fmt or MANIFEST_KEY not in meta:
+        kinds = {ONNX_FORMAT: "an imitcli policy", PERCEPTION_FORMAT: "an imitcli perception (hypervector only)"}
+        got = f"it is {kinds[found]}" if found in kinds else "no imitcli manifest"
+        raise UserError(f"{path} is an ONNX model but not an imitcli {what} ({got}); {hint}")
+    return model, json.loads(meta[MANIFEST_KEY])
+
+
+def check_frames(manifest: dict[str, Any], frames: np.ndarray) -> None:
+    """Refuse frames of another size than the file was exported for, or not uint8 ``(N, H, W, 3)``."""
+    shape = manifest.get("frame_shape")
+    got = list(frames.shape[-3:-1])
+    if shape and got != list(shape):
+        raise UserError(f"frames are {got[0]}x{got[1]}; this policy was trained on {shape[0]}x{shape[1]}")
+    if frames.dtype != np.uint8 or frames.ndim != 4 or frames.shape[-1] != 3:
+        raise ValueError(f"frames must be uint8 (N, H, W, 3), got {frames.dtype} {frames.shape}")
+
+
+def sessions(model: Any, path: Path, hint: str, threads: int, *cuts: tuple[list[str], list[str]]) -> list[Any]:
+    """An onnxruntime session of ``model``, and one of each sub-graph ``(inputs, outputs)`` in ``cuts``.
+
+    Raises:
+        UserError: onnxruntime refuses the graph (e.g. a damaged initializer).
+    """
+    import onnx
+
+    try:
+        out = [_session(model.SerializeToString(), threads)]
+        for inputs, outputs in cuts:
+            part = onnx.utils.Extractor(model).extract_model(inputs, outputs)
+            out.append(_session(part.SerializeToString(), threads))
+    except Exception as exc:
+        reason = f"{type(exc).__name__}: {exc}".splitlines()[0][:200]
+        raise UserError(f"onnxruntime cannot run ONNX file {path} ({reason}); {hint}") from None
+    return out
+
+
+class OnnxPerception:
+    """An ONNX perception (``imitcli export PERCEPTION.pt --format onnx``): uint8 frames -> hypervectors."""
+
+    def __init__(self, path: str | Path, threads: int = 0) -> None:
+        """Read and check ``path``; ``threads`` > 0 caps onnxruntime's threads (0: its default).
+
+        Raises:
+            UserError: a missing or damaged file, or an ONNX model that is no imitcli perception.
+        """
+        self.path = Path(path).expanduser()
+        self.model, self.manifest = read_model(self.path, PERCEPTION_FORMAT, "perception", PERCEPTION_HINT)
+        if [o.name for o in self.model.graph.output] != ["hypervector"]:
+            raise UserError(f"ONNX perception {self.path} has outputs other than one hypervector; {PERCEPTION_HINT}")
+        (self.session,) = sessions(self.model, self.path, PERCEPTION_HINT, threads)
+        self.hypervector_size = int(self.manifest["hypervector_size"])
+
+    def features(self, frames: np.ndarray, batch_size: int = 64) -> np.ndarray:
+        """uint8 frames ``(N, H, W, 3)`` -> hypervectors ``(N, D)`` float32."""
+        frames = np.asarray(frames)
+        check_frames(self.manifest, frames)
+        parts = [
+            self.session.run(None, {"frames": frames[i : i + batch_size]})[0] for i in range(0, len(frames), batch_size)
+        ]
+        if not parts:
+            return np.zeros((0, self.hypervector_size), np.float32)
+        return np.concatenate(parts).astype(np.float32, copy=False)
+
+
 class OnnxPolicy:
     """An ONNX policy file: uint8 frames -> hypervectors -> (steer, throttle)."""
 
@@ -43,49 +129,21 @@ class OnnxPolicy:
             UserError: a missing file, a file that is not ONNX, or an ONNX model that is no imitcli policy.
         """
         self.path = Path(path)
-        try:
-            import onnx
-            import onnxruntime  # noqa: F401
-        except ModuleNotFoundError as exc:
-            raise UserError(
-                f"policy {self.path}: running an ONNX policy needs {exc.name}; pip install 'imitcli[robot]'"
-            ) from None
-        if not self.path.is_file():
-            raise UserError(f"policy {self.path} not found; {HINT}")
-        try:
-            model = onnx.load(str(self.path))
-        except Exception as exc:  # truncated, not protobuf, not ONNX: one line, whatever onnx raised
-            raise UserError(f"cannot read ONNX policy {self.path} ({type(exc).__name__}); {HINT}") from None
-        meta = {p.key: p.value for p in model.metadata_props}
-        if meta.get("imitcli_format") != ONNX_FORMAT or MANIFEST_KEY not in meta:
-            raise UserError(f"{self.path} is an ONNX model but not an imitcli policy (no imitcli manifest); {HINT}")
-        self.manifest: dict[str, Any] = json.loads(meta[MANIFEST_KEY])
-        outputs = [o.name for o in model.graph.output]
-        if outputs != ["steer", "throttle", "hypervector"] or [i.name for i in model.graph.input] != ["frames"]:
+        self.model, self.manifest = read_model(self.path, ONNX_FORMAT, "policy", HINT)
+        outputs = [o.name for o in self.model.graph.output]
+        if outputs != ["steer", "throttle", "hypervector"] or [i.name for i in self.model.graph.input] != ["frames"]:
             raise UserError(f"ONNX policy {self.path} has inputs/outputs other than an imitcli policy's; {HINT}")
-        try:
-            self.session = _session(model.SerializeToString(), threads)
-            heads = onnx.utils.Extractor(model).extract_model(["hypervector"], ["steer", "throttle"])
-            self.heads_session = _session(heads.SerializeToString(), threads)
-        except Exception as exc:  # onnxruntime refuses the graph (e.g. a damaged initializer)
-            reason = f"{type(exc).__name__}: {exc}".splitlines()[0][:200]
-            raise UserError(f"onnxruntime cannot run ONNX policy {self.path} ({reason}); {HINT}") from None
+        self.session, self.heads_session = sessions(
+            self.model, self.path, HINT, threads, (["hypervector"], ["steer", "throttle"])
+        )
         self.hypervector_size = int(self.manifest["hypervector_size"])
-
-    def _check_frames(self, frames: np.ndarray) -> None:
-        shape = self.manifest.get("frame_shape")
-        got = list(frames.shape[-3:-1])
-        if shape and got != list(shape):
-            raise UserError(f"frames are {got[0]}x{got[1]}; this policy was trained on {shape[0]}x{shape[1]}")
-        if frames.dtype != np.uint8 or frames.ndim != 4 or frames.shape[-1] != 3:
-            raise ValueError(f"frames must be uint8 (N, H, W, 3), got {frames.dtype} {frames.shape}")
 
     def run(self, frames: np.ndarray, batch_size: int = 64) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """uint8 frames ``(N, H, W, 3)`` -> (steer ``(N,)``, throttle ``(N,)``, hypervectors ``(N, D)``)."""
         frames = np.asarray(frames)
         if frames.ndim == 3:
             frames = frames[None]
-        self._check_frames(frames)
+        check_frames(self.manifest, frames)
         parts = [
             self.session.run(None, {"frames": frames[i : i + batch_size]}) for i in range(0, len(frames), batch_size)
         ]

@@ -54,6 +54,20 @@ class StartPoses(Protocol):
 
 
 @dataclass
+class StartPoseSampler:
+    """Start poses along the track with the config's perturbation (``dagger.start_*``)."""
+
+    world: SimWorld
+    lateral_sigma: float
+    heading_sigma: float
+    ahead_m: float = 0.0  # road left ahead on an open track (see SimWorld.random_pose)
+
+    def random_pose(self, rng: np.random.Generator) -> Pose:
+        """A collision-free perturbed pose near the right-lane centre."""
+        return self.world.random_pose(rng, self.lateral_sigma, self.heading_sigma, ahead_m=self.ahead_m)
+
+
+@dataclass
 class DaggerSettings:
     """The numbers of Algorithm 1 and its evaluation (from ``conf/dagger``)."""
 

@@ -16,13 +16,14 @@ from typing import Any
 import numpy as np
 import torch
 
+from imitcli.learn.dagger import StartPoseSampler
 from imitcli.learn.mixed_policy import Action
 from imitcli.learn.parallel import free_cores
 from imitcli.learn.policy import Agent, Heads, head_weight_image, train_heads
 from imitcli.learn.ridge_heads import RidgeHeads, is_linear
 from imitcli.perception import parameter_counts
 from imitcli.report.run_plots import plot_aef, plot_head_images
-from imitcli.sim import Autopilot, Pose, SimWorld, load_scene
+from imitcli.sim import Autopilot, SimWorld, load_scene
 from imitcli.sim.topdown import plot_trajectories
 
 
@@ -59,20 +60,6 @@ class OnlineAgent:
         """Continue from the heads of a saved policy (resume)."""
         saved = Agent.load(path, expected=self.agent.manifest)
         self.agent.heads.load_state_dict(saved.heads.state_dict())
-
-
-@dataclass
-class StartPoseSampler:
-    """Start poses along the track with the config's perturbation (``dagger.start_*``)."""
-
-    world: SimWorld
-    lateral_sigma: float
-    heading_sigma: float
-    ahead_m: float = 0.0  # road left ahead on an open track (see SimWorld.random_pose)
-
-    def random_pose(self, rng: np.random.Generator) -> Pose:
-        """A collision-free perturbed pose near the right-lane centre."""
-        return self.world.random_pose(rng, self.lateral_sigma, self.heading_sigma, ahead_m=self.ahead_m)
 
 
 def expert_distance(cfg: Any, frames: int) -> float:

@@ -422,17 +422,10 @@ class Agent:
         return cls(perception, heads, manifest)
 
 
-def weight_image(weights: np.ndarray) -> np.ndarray:
-    """Lay D head weights out as an image (32x32 for D = 1024; the squarest factorisation otherwise)."""
-    w = np.asarray(weights, dtype=np.float32).ravel()
-    rows = int(np.sqrt(len(w)))
-    while len(w) % rows:
-        rows -= 1
-    return w.reshape(rows, len(w) // rows)
-
-
 def head_weight_image(heads: Heads, which: str = "steer") -> np.ndarray:
     """The paper's Figs. 12-13: the steering (or throttle) head's per-feature weights as an image."""
+    from imitcli.report.run_plots import weight_image
+
     if which not in ("steer", "throttle"):
         raise ValueError(f"which={which!r}: steer or throttle")
     return weight_image(heads.input_weights(which))

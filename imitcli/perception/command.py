@@ -32,9 +32,7 @@ def format_r2(report: dict[str, Any]) -> str:
         "; "
         "(b*) is (b) with the read-out fitted on the trained layers' own images"
     ]
-    lines.append(
-        f"{'target':<20}{'(b) before':>12}{'(b) after':>12}{'(a) known':>12}{'(c) new scene':>15}{'(b*)':>8}"
-    )
+    lines.append(f"{'target':<20}{'(b) before':>12}{'(b) after':>12}{'(a) known':>12}{'(c) new scene':>15}{'(b*)':>8}")
     for name, value in report.get("r2_heldout", {}).items():
         lines.append(
             f"{name:<20}{before.get(name, nan):>12.3f}{value:>12.3f}{within.get(name, nan):>12.3f}"

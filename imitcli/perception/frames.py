@@ -203,5 +203,3 @@ def reader_source(read: Callable[[], np.ndarray | None], name: str) -> FrameSour
             yield frame
 
     return FrameSource(name, frames(), f"{name} gave no frame; check that it is plugged in")
-
-

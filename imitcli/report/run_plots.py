@@ -61,3 +61,12 @@ def plot_head_images(images: Sequence[tuple[str, np.ndarray]], path: Path) -> No
         ax.set_yticks([])
         fig.colorbar(shown, ax=ax, fraction=0.046)
     _save(fig, path)
+
+
+def weight_image(weights: np.ndarray) -> np.ndarray:
+    """Lay D head weights out as an image (32x32 for D = 1024; the squarest factorisation otherwise)."""
+    w = np.asarray(weights, dtype=np.float32).ravel()
+    rows = int(np.sqrt(len(w)))
+    while len(w) % rows:
+        rows -= 1
+    return w.reshape(rows, len(w) // rows)
