@@ -519,6 +519,18 @@ class DeployTrainApp:
             raise ConfigError(
                 "config error: dagger.mixing=gated needs the simulator's ground-truth envelope; use blend or sample"
             )
+        checkpoint = str(self.perception.checkpoint or "")
+        if checkpoint.lower().endswith(".onnx"):
+            if self.head.solver != "ridge" or self.head.hidden:
+                raise ConfigError(
+                    f"config error: perception.checkpoint={checkpoint}: an ONNX perception retrains numpy heads "
+                    "in closed form; add head=linear head.solver=ridge"
+                )
+            if o.adapt_frames:
+                raise ConfigError(
+                    "config error: onrobot.adapt_frames re-estimates BatchNorm in torch, not in an ONNX perception; "
+                    "adapt the .pt perception, then export it"
+                )
 
 
 # --------------------------------------------------------------------- end of on-robot training

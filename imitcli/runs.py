@@ -89,9 +89,14 @@ FREE_KEYS = (
 
 @dataclass
 class RunDir:
-    """One training run's folder."""
+    """One training run's folder.
+
+    ``policy_suffix``: ``.pt`` (torch policies) or ``.onnx`` (the torch-free on-robot run's); left
+    empty, it is read from the folder (``.onnx`` where ``policies/pi_0.onnx`` is, else ``.pt``).
+    """
 
     root: Path
+    policy_suffix: str = ""
 
     @property
     def metrics_path(self) -> Path:
@@ -107,7 +112,8 @@ class RunDir:
 
     def policy_path(self, i: int) -> Path:
         """Where the policy trained after iteration ``i`` lives."""
-        return self.root / "policies" / f"pi_{i}.pt"
+        suffix = self.policy_suffix or (".onnx" if (self.root / "policies" / "pi_0.onnx").is_file() else ".pt")
+        return self.root / "policies" / f"pi_{i}{suffix}"
 
     def dataset_path(self, i: int) -> Path:
         """Where the frames aggregated in iteration ``i`` live."""

@@ -37,8 +37,8 @@ def check_scene_choices(cfg: Any) -> None:
                 f"the scene has {n} (scene.start=0..{n - 1})"
             )
     perception = getattr(cfg, "perception", None)
-    if perception is None:
-        return
+    if perception is None or str(perception.checkpoint or "").lower().endswith(".onnx"):
+        return  # an ONNX perception (the torch-free robot) is fixed by its file: no scenes to draw
     if scene_cfg is not None and getattr(cfg, "dagger", None) is not None:
         from imitcli.learn.parts import run_conditions
 

@@ -40,6 +40,8 @@ def _policy_problem(path: Path) -> str:
     # itself does not check), without importing torch, so that a refusal stays quick.
     if not path.is_file():
         return "missing"
+    if path.suffix == ".onnx":
+        return _onnx_problem(path)
     try:
         with zipfile.ZipFile(path) as archive:
             bad = archive.testzip()
@@ -50,6 +52,21 @@ def _policy_problem(path: Path) -> str:
         return f"unreadable: {bad} fails its checksum"
     if not any(name.endswith("/data.pkl") for name in names):
         return "not a torch file"
+    return ""
+
+
+def _onnx_problem(path: Path) -> str:
+    # An on-robot run's ONNX policy (no torch there): it must parse and carry the imitcli manifest.
+    from imitcli.deploy.onnx_policy import ONNX_FORMAT
+
+    try:
+        import onnx
+
+        model = onnx.load(str(path))
+    except Exception as exc:  # truncated or not protobuf: whatever onnx raised
+        return f"unreadable: {type(exc).__name__}"
+    if {p.key: p.value for p in model.metadata_props}.get("imitcli_format") != ONNX_FORMAT:
+        return "not an imitcli ONNX policy"
     return ""
 
 
@@ -166,7 +183,8 @@ def rewind(run: RunDir, i: int) -> Path | None:
 
 
 def _iteration_files(run: RunDir) -> list[Path]:
-    return [*run.root.glob("policies/pi_*.pt"), *run.root.glob("dataset/iter_*.npz")]
+    policies = [*run.root.glob("policies/pi_*.pt"), *run.root.glob("policies/pi_*.onnx")]
+    return [*policies, *run.root.glob("dataset/iter_*.npz")]
 
 
 def _iteration(path: Path) -> int:

@@ -35,8 +35,11 @@ _BLOCK_KEYS = ("hypervectors", "expert", "agent", "executed", "errors", "poses",
 _META = "meta_"  # prefix of the extra per-frame columns (the on-robot log) in a block
 
 
-def dagger_settings(cfg: Any) -> DaggerSettings:
-    """The algorithm's numbers from the validated ``dagger`` config section."""
+def dagger_settings(cfg: Any, conditions: bool = True) -> DaggerSettings:
+    """The algorithm's numbers from the validated ``dagger`` config section.
+
+    ``conditions=False``: no rollout or evaluation conditions (a robot has the one look it sees).
+    """
     d = cfg.dagger
     return DaggerSettings(
         iterations=d.iterations,
@@ -49,7 +52,7 @@ def dagger_settings(cfg: Any) -> DaggerSettings:
         eval_frames=d.eval_frames,
         constant_throttle=d.constant_throttle if d.throttle == "constant" else None,
         keep_frames=d.keep_frames,
-        **_conditions(cfg),
+        **(_conditions(cfg) if conditions else {}),
     )
 
 

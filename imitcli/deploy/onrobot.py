@@ -11,6 +11,11 @@ filtered human labels; the ``aef_against`` column says which.
 The run directory has the layout of a simulated run (``dataset/iter_<i>.npz`` with the per-frame
 log as ``meta_*`` columns, ``policies/pi_<i>.pt``, ``metrics.csv``, ``plots/``, ``status.json``),
 and resumes the same way: a crash or a dropped link loses at most the current iteration.
+
+The learner is the torch :class:`~imitcli.learn.parts.OnlineAgent`, or, with an ONNX perception
+(``perception.checkpoint=<perception>.onnx``), the torch-free
+:class:`~imitcli.deploy.onnx_learner.NumpyLearner` whose policies are ``policies/pi_<i>.onnx``.
+Nothing here imports torch at the top: the torch parts load only for a torch perception.
 """
 
 from __future__ import annotations
@@ -22,21 +27,24 @@ import time
 from collections.abc import Callable
 from contextlib import ExitStack, suppress
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
-import torch
 
 from imitcli.commands.train import dagger_settings, load_block, save_block
 from imitcli.config import DeployTrainApp
 from imitcli.deploy.gamepad import Gamepad, GamepadExpert
+from imitcli.deploy.onnx_learner import NumpyLearner, is_onnx_perception
+from imitcli.deploy.policy_file import load_policy
 from imitcli.deploy.robot_world import CameraSource, LoopWorld, Operator, StandStill
 from imitcli.errors import UserError
-from imitcli.learn.dagger import Dataset, IterationResult, dagger
-from imitcli.learn.parts import OnlineAgent, StartPoseSampler
-from imitcli.learn.policy import Agent, Heads
+from imitcli.learn.dagger import Dataset, IterationResult, StartPoseSampler, Trainable, dagger
+from imitcli.learn.mixed_policy import Action
 from imitcli.learn.rollout import Rollout, World
 from imitcli.runs import METRIC_COLUMNS, RUNNING, RunDir, supervise
+
+if TYPE_CHECKING:
+    from imitcli.learn.policy import Agent
 
 EXTRA_COLUMNS = ("aef_against", "iteration_frames", "ended_early", "estops", "label_lag_s")
 COLUMNS = (*METRIC_COLUMNS, *EXTRA_COLUMNS)
@@ -49,30 +57,52 @@ def _stderr(message: str) -> None:
     print(message, file=sys.stderr, flush=True)
 
 
-class RetrainingAgent(OnlineAgent):
-    """The online agent that tells the person it is retraining, and how long it took."""
+class Learner(Trainable, Protocol):
+    """What the on-robot run asks of its learner (the torch OnlineAgent or the numpy one)."""
 
-    def __init__(self, agent: Agent, log: Log, max_iter: int | None = None) -> None:
-        super().__init__(agent, max_iter)
-        self.log = log
+    def save(self, path: Path) -> None: ...
+    def load_heads(self, path: Path) -> None: ...
+
+
+class RetrainingAgent:
+    """The learner that tells the person it is retraining, and how long it took."""
+
+    def __init__(self, learner: Learner, log: Log) -> None:
+        self.learner, self.log = learner, log
+
+    def hypervector(self, frame: np.ndarray) -> np.ndarray:
+        """One frame -> its hypervector (D,)."""
+        return self.learner.hypervector(frame)
+
+    def act_hypervector(self, h: np.ndarray) -> Action:
+        """A hypervector -> (steer, throttle) of the current heads."""
+        return self.learner.act_hypervector(h)
 
     def fit(self, X: np.ndarray, steer: np.ndarray, throttle: np.ndarray, seed: int) -> None:
         """Retrain both heads on all of D (the robot stands meanwhile) and print the time."""
         self.log(f"retraining the heads on |D| = {len(X)} frames (the robot stands) ...")
         t0 = time.perf_counter()
-        super().fit(X, steer, throttle, seed)
+        self.learner.fit(X, steer, throttle, seed)
         self.log(f"retrained on |D| = {len(X)} frames in {time.perf_counter() - t0:.2f} s")
+
+    def save(self, path: Path) -> None:
+        """Write the current policy."""
+        self.learner.save(path)
+
+    def load_heads(self, path: Path) -> None:
+        """Continue from the heads of a saved policy (resume)."""
+        self.learner.load_heads(path)
 
 
 class Reference:
-    """``onrobot.reference_policy``: its steering on the iteration's frames, for Eq. 2."""
+    """``onrobot.reference_policy``: its steering on the iteration's frames, for Eq. 2 (a .pt or an .onnx)."""
 
-    def __init__(self, path: Path, agent: Agent) -> None:
+    def __init__(self, path: Path, manifest: dict[str, Any]) -> None:
         self.path = path
-        self.agent = Agent.load(path)
+        self.agent = load_policy(path)
         key = self.agent.manifest.get("perception_key")
         # Same frozen perception: its heads on our hypervectors, no second CNN pass.
-        self.shares_perception = bool(key) and key == agent.manifest.get("perception_key")
+        self.shares_perception = bool(key) and key == manifest.get("perception_key")
 
     def steer(self, D_i: Rollout, frames: list[np.ndarray]) -> np.ndarray:
         """The reference's steering on each frame of ``D_i``."""
@@ -132,7 +162,7 @@ def metrics_row(result: IterationResult, aef: float, against: str, estops: int, 
 
 def train_onrobot(cfg: DeployTrainApp, out: Path, log: Log = _stderr) -> None:
     """Run (or resume, or skip when done) the on-robot DAgger run of ``cfg`` in ``out``."""
-    run = RunDir(out)
+    run = RunDir(out, ".onnx" if is_onnx_perception(cfg) else ".pt")
 
     def body(first: int) -> None:
         with ExitStack() as stack:  # closes the board link (ESTOP), the camera and the gamepad
@@ -142,6 +172,9 @@ def train_onrobot(cfg: DeployTrainApp, out: Path, log: Log = _stderr) -> None:
 
 
 def _build_agent(cfg: DeployTrainApp, log: Log) -> Agent:
+    import torch
+
+    from imitcli.learn.policy import Agent, Heads
     from imitcli.perception import load_or_pretrain
 
     if cfg.threads:
@@ -271,18 +304,34 @@ def _build_world(
     return world, GamepadExpert(operator, o.cutoff_hz), operator
 
 
+def _build_learner(cfg: DeployTrainApp, run: RunDir, source: World, log: Log) -> tuple[Learner, dict[str, Any]]:
+    """(the learner, its policy manifest): numpy heads on an ONNX perception, or the torch agent."""
+    if is_onnx_perception(cfg):
+        if cfg.onrobot.adapt_frames:
+            raise UserError(
+                "--adapt-frames re-estimates BatchNorm in torch; adapt the perception checkpoint "
+                "(imitcli adapt), then export it, or train with the .pt perception"
+            )
+        numpy_learner = NumpyLearner.from_config(cfg)
+        log(f"perception: ONNX {cfg.perception.checkpoint} (onnxruntime; numpy heads, closed-form ridge)")
+        return numpy_learner, numpy_learner.manifest
+    from imitcli.learn.parts import OnlineAgent
+
+    model = _adapt_perception(cfg, run, _build_agent(cfg, log), source, log)
+    return OnlineAgent(model, cfg.head.max_iter), model.manifest
+
+
 def _train(cfg: DeployTrainApp, run: RunDir, first: int, stack: ExitStack, log: Log) -> None:
-    settings = dataclasses.replace(dagger_settings(cfg), eval_episodes=0, conditions=None, eval_conditions=None)
-    model = _build_agent(cfg, log)
+    settings = dataclasses.replace(dagger_settings(cfg, conditions=False), eval_episodes=0)
     source, poses = _frame_source(cfg, stack)
-    model = _adapt_perception(cfg, run, model, source, log)
-    reference = Reference(Path(cfg.onrobot.reference_policy), model) if cfg.onrobot.reference_policy else None
+    learner, manifest = _build_learner(cfg, run, source, log)
+    reference = Reference(Path(cfg.onrobot.reference_policy), manifest) if cfg.onrobot.reference_policy else None
     against = "reference_policy" if reference is not None else "filtered_labels"
     link = _open_board(cfg, stack, log)
     world, expert, operator = _build_world(
         cfg, stack, source, link, reference is not None and not reference.shares_perception, log
     )
-    agent = RetrainingAgent(model, log, cfg.head.max_iter)
+    agent = RetrainingAgent(learner, log)
     D = Dataset([load_block(run.dataset_path(i)) for i in range(1, first)])
     if first > 1:
         agent.load_heads(run.policy_path(first - 1))

@@ -8,6 +8,7 @@ policy, Figs. 12-13) and, in the simulator, ``plots/trajectories.png`` (the iter
 from __future__ import annotations
 
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
 
 import matplotlib
@@ -16,8 +17,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from imitcli.learn.policy import Agent, head_weight_image  # noqa: E402
-from imitcli.report.run_plots import _save, plot_head_images  # noqa: E402
+from imitcli.report.run_plots import _save, plot_head_images, weight_image  # noqa: E402
 from imitcli.runs import RunDir  # noqa: E402
 
 
@@ -48,6 +48,20 @@ def plot_retrain(rows: Sequence[dict[str, Any]], path: Any) -> None:
     _save(fig, path)
 
 
+def head_weights(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """(steering, throttle) per-feature weights in hypervector units of a saved policy (.onnx or .pt)."""
+    if path.suffix.lower() == ".onnx":
+        from imitcli.deploy.numpy_heads import NumpyHeads
+        from imitcli.deploy.onnx_policy import OnnxPolicy
+
+        heads = NumpyHeads.from_onnx(OnnxPolicy(path).model, f"policy {path}")
+        return heads.input_weights("steer"), heads.input_weights("throttle")
+    from imitcli.learn.policy import Agent
+
+    torch_heads = Agent.load(path).heads
+    return torch_heads.input_weights("steer"), torch_heads.input_weights("throttle")
+
+
 def plot_run(run: RunDir, rows: Sequence[dict[str, Any]], sim: Any | None) -> None:
     """All plots of the run into ``run/plots``; ``sim`` is the SimWorld of a rehearsal (None on a robot)."""
     if not rows:
@@ -56,13 +70,13 @@ def plot_run(run: RunDir, rows: Sequence[dict[str, Any]], sim: Any | None) -> No
     plot_aef_eq2(rows, plots / "aef.png", "On-robot DAgger: AEF per iteration")
     plot_retrain(rows, plots / "retrain.png")
     last = len(rows)
-    before, after = Agent.load(run.policy_path(0)).heads, Agent.load(run.policy_path(last)).heads
+    before, after = head_weights(run.policy_path(0)), head_weights(run.policy_path(last))
     plot_head_images(
         [
-            ("steering head, pi_0", head_weight_image(before, "steer")),
-            (f"steering head, pi_{last}", head_weight_image(after, "steer")),
-            ("throttle head, pi_0", head_weight_image(before, "throttle")),
-            (f"throttle head, pi_{last}", head_weight_image(after, "throttle")),
+            ("steering head, pi_0", weight_image(before[0])),
+            (f"steering head, pi_{last}", weight_image(after[0])),
+            ("throttle head, pi_0", weight_image(before[1])),
+            (f"throttle head, pi_{last}", weight_image(after[1])),
         ],
         plots / "head_weights.png",
     )
