@@ -19,12 +19,20 @@ from typing import Any
 from benchmarks.common import ROOT, Section, Sizes, machine, write_json
 from imitcli.storage import check_writable
 
-NAMES = ("extraction", "rollout", "retraining", "deploy", "memory", "sweep")
+NAMES = ("extraction", "rollout", "retraining", "deploy", "runtimes", "memory", "sweep")
 RESULTS = ROOT / "benchmarks" / "results"
 
 
 def _runners() -> dict[str, Callable[[Sizes, dict[str, Section]], Section]]:
-    from benchmarks import deploy_latency, extract_speed, memory, retrain_speed, rollout_speed, sweep_speed
+    from benchmarks import (
+        deploy_latency,
+        deploy_runtimes,
+        extract_speed,
+        memory,
+        retrain_speed,
+        rollout_speed,
+        sweep_speed,
+    )
 
     def mem(sizes: Sizes, done: dict[str, Section]) -> Section:
         deploy = done.get("deploy")
@@ -35,6 +43,7 @@ def _runners() -> dict[str, Callable[[Sizes, dict[str, Section]], Section]]:
         "rollout": lambda s, _: rollout_speed.run(s),
         "retraining": lambda s, _: retrain_speed.run(s),
         "deploy": lambda s, _: deploy_latency.run(s),
+        "runtimes": lambda s, _: deploy_runtimes.run(s),
         "memory": mem,
         "sweep": lambda s, _: sweep_speed.run(s),
     }

@@ -126,10 +126,12 @@ def bench(
     def call() -> None:
         try:
             from benchmarks.run import run_benchmarks
-        except ModuleNotFoundError:
+        except ModuleNotFoundError as exc:
+            if exc.name is None or exc.name.split(".")[0] != "benchmarks":
+                raise UserError(f"imitcli bench needs {exc.name}; pip install -e '.[dev]' (make setup)") from None
             raise UserError(
-                "imitcli bench needs the benchmarks/ folder of a source checkout; "
-                "run it from an editable install of the repository (make setup)"
+                "imitcli bench needs the benchmarks/ folder of a source checkout (a wheel has none); "
+                "run `make bench` in a clone of the repository"
             ) from None
         try:
             run_benchmarks(quick, only, out)
