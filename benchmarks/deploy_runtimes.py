@@ -113,9 +113,13 @@ def run(sizes: Sizes) -> Section:
             for r in ("onnx", "int8"):
                 ratio = med[r]["p50_ms"] / med["torch"]["p50_ms"]
                 section.add(f"{where}: ratio p50 {r} / torch", ratio, "x", "<= 1.0", ratio <= 1.0)
-                rss = med[r]["peak_rss_bytes"] / MIB
+                rss_mib = med[r]["peak_rss_bytes"] / MIB
                 section.add(
-                    f"{where}: {r} peak RSS (target)", rss, "MiB", f"<= {RSS_TARGET_MIB:g}", rss <= RSS_TARGET_MIB
+                    f"{where}: {r} peak RSS (target)",
+                    rss_mib,
+                    "MiB",
+                    f"<= {RSS_TARGET_MIB:g}",
+                    rss_mib <= RSS_TARGET_MIB,
                 )
             sizes_on_disk = {r: policies[r].stat().st_size for r in RUNTIMES}
             details[backbone] = {"median": med, "runs": runs, "file_bytes": sizes_on_disk}
