@@ -182,3 +182,22 @@ def test_int8_export_runs_and_stays_near_float32(tmp_path: Path) -> None:
     assert rel < 0.25
     assert np.corrcoef(h8.ravel(), h32.ravel())[0, 1] > 0.98
     assert int8.stat().st_size < 0.5 * fp32.stat().st_size
+
+
+def test_export_options_that_do_not_fit_are_one_line(perception_pt: Path, tmp_path: Path) -> None:
+    from imitcli.deploy.export import parse_frame_shape
+    from imitcli.errors import UserError
+
+    assert parse_frame_shape("48x64") == (48, 64)
+    for bad in ("128", "0x5", "axb", "1x2x3"):
+        with pytest.raises(UserError, match="give HEIGHTxWIDTH in pixels"):
+            parse_frame_shape(bad)
+    with pytest.raises(UserError, match="a perception checkpoint exports as --format onnx only"):
+        export_policy(perception_pt, "torchscript", tmp_path / "p.ts")
+    with pytest.raises(UserError, match="--quantize int8 is for --format onnx"):
+        export_policy(perception_pt, "torchscript", quantize="int8")
+    with pytest.raises(UserError, match="--quantize int4 is not supported"):
+        export_policy(perception_pt, "onnx", quantize="int4")
+    result = run_cli("export", str(perception_pt), "--frame-shape", "tall")
+    assert result.returncode == 2 and result.stderr.strip().count("\n") == 0, result.stderr
+    assert "--frame-shape tall: give HEIGHTxWIDTH" in result.stderr
