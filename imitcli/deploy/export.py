@@ -7,6 +7,11 @@ size; then the fixed mean/std or the per-frame standardisation), the perception 
 come ``steer`` ``(N,)``, ``throttle`` ``(N,)`` and ``hypervector`` ``(N, D)``. The policy's manifest
 (backbone, weights, preprocessing, input size, normalisation, perception key, frame shape, head)
 travels in the ONNX metadata (``imitcli_manifest``) and in the TorchScript file's extra files.
+
+A perception checkpoint (``runs/perception_cache/<backbone>-<key>.pt``) exports as the perception
+part alone: uint8 frames of ``--frame-shape`` in, ``hypervector`` out (format
+``imitcli-perception-onnx/1``), the ONNX perception of the torch-free ``deploy --train``.
+``--quantize int8`` runs :mod:`imitcli.deploy.quantize` on the ONNX graph before it is written.
 """
 
 from __future__ import annotations
