@@ -126,10 +126,12 @@ def bench(
     def call() -> None:
         try:
             from benchmarks.run import run_benchmarks
-        except ModuleNotFoundError:
+        except ModuleNotFoundError as exc:
+            if exc.name is None or exc.name.split(".")[0] != "benchmarks":
+                raise UserError(f"imitcli bench needs {exc.name}; pip install -e '.[dev]' (make setup)") from None
             raise UserError(
-                "imitcli bench needs the benchmarks/ folder of a source checkout; "
-                "run it from an editable install of the repository (make setup)"
+                "imitcli bench needs the benchmarks/ folder of a source checkout (a wheel has none); "
+                "run `make bench` in a clone of the repository"
             ) from None
         try:
             run_benchmarks(quick, only, out)
@@ -181,14 +183,23 @@ def deploy(
 
 @app.command()
 def export(
-    policy: Path = typer.Argument(..., help="a saved policy (runs/<run>/policies/pi_N.pt)"),
+    policy: Path = typer.Argument(
+        ..., help="a saved policy (runs/<run>/policies/pi_N.pt) or a perception checkpoint (runs/perception_cache/)"
+    ),
     fmt: str = typer.Option("onnx", "--format", help="onnx (for deploy without torch) or torchscript"),
     out: Path | None = typer.Option(None, "--out", help="the file to write (default: POLICY with .onnx / .ts)"),
+    quantize: str | None = typer.Option(
+        None, "--quantize", help="int8: onnxruntime static quantisation, calibrated on simulator frames"
+    ),
+    frame_shape: str | None = typer.Option(
+        None, "--frame-shape", help="perception checkpoint only: the camera's HEIGHTxWIDTH (default: camera config)"
+    ),
+    calibration_frames: int = typer.Option(64, "--calibration-frames", help="--quantize: scene frames to calibrate on"),
 ) -> None:
-    """Export a policy (perception + heads) as one graph: uint8 frames in, steer, throttle, hypervector out."""
+    """Export a policy as one graph (uint8 frames in; steer, throttle, hypervector out), or a perception."""
     from imitcli.commands.export import run_export
 
-    print(_guard(lambda: run_export(policy, fmt, out)))
+    print(_guard(lambda: run_export(policy, fmt, out, quantize, frame_shape, calibration_frames)))
 
 
 @weights_app.command("convert")
