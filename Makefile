@@ -3,20 +3,22 @@ PY      ?= python3
 VENV    := .venv
 BIN     := $(VENV)/bin
 STAMP   := $(VENV)/.installed
-APT_PKGS := gcc-avr avr-libc arduino-core-avr simavr libsimavr-dev libelf-dev pkg-config make gcc libc6-dev
+APT_PKGS := gcc-avr avr-libc arduino-core-avr simavr libsimavr-dev libelf-dev pkg-config make gcc libc6-dev \
+            munge slurmctld slurmd slurm-client chromium
 
 .PHONY: setup apt train test lint typecheck pytest drive firmware bench bench-quick clean
 
 setup: apt $(STAMP)
 
-# Debian packages the firmware build and the simavr tests need; installed only when root and missing.
+# Debian packages the firmware build and the simavr tests need, the single-node SLURM cluster of
+# tests/test_slurm.py and the headless browser of the MLflow UI test; installed only when root and missing.
 apt:
 	@missing=""; for p in $(APT_PKGS); do dpkg -s $$p >/dev/null 2>&1 || missing="$$missing $$p"; done; \
 	if [ -n "$$missing" ]; then \
 	  if [ "$$(id -u)" = "0" ]; then \
 	    echo "apt-get install$$missing"; \
 	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $$missing >/dev/null; \
-	  else echo "note: Debian packages missing ($$missing); firmware tests will be skipped unless installed"; fi; \
+	  else echo "note: Debian packages missing ($$missing); the firmware, SLURM and MLflow UI tests will be skipped unless installed"; fi; \
 	fi
 
 $(STAMP): pyproject.toml
