@@ -24,7 +24,7 @@ apt:
 $(STAMP): pyproject.toml
 	@test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
-	$(BIN)/pip install -q -e ".[dev,sweep]"
+	$(BIN)/pip install -q -e ".[dev,sweep,track]"
 	@touch $(STAMP)
 
 train: setup

@@ -11,6 +11,7 @@ defaults:
   - head: 1024-8
   - perception: default
   - dagger: default
+  - tracking: none
   - _self_
 
 seed: 0

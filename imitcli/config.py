@@ -363,6 +363,15 @@ class AdaptApp:
 
 # ------------------------------------------------------------------------------------------- train
 @dataclass
+class TrackingConfig:
+    """Where a run is tracked besides its run directory (``tracking=mlflow``; see imitcli.tracking)."""
+
+    kind: str = spec("none", choices=("none", "mlflow"), doc="none, or log each run (and sweep) to MLflow")
+    uri: str | None = spec(None, doc="MLflow tracking URI; null: sqlite:///<runs folder>/mlflow.db")
+    experiment: str = spec("imitcli", doc="MLflow experiment the runs go to")
+
+
+@dataclass
 class TrainApp:
     """Top-level config of `imitcli train` (and of every job of `imitcli sweep`)."""
 
@@ -380,6 +389,7 @@ class TrainApp:
     head: HeadConfig = spec(factory=HeadConfig)
     perception: PerceptionConfig = spec(factory=PerceptionConfig)
     dagger: DaggerConfig = spec(factory=DaggerConfig)
+    tracking: TrackingConfig = spec(factory=TrackingConfig)
 
 
 @dataclass

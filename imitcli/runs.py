@@ -84,6 +84,9 @@ FREE_KEYS = (
     "onrobot.arm",
     "onrobot.dry_run",
     "onrobot.gamepad_wait_s",
+    "tracking.kind",
+    "tracking.uri",
+    "tracking.experiment",
 )
 
 

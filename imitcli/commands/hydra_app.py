@@ -43,6 +43,7 @@ from imitcli.runs import (
     stored_identity,
 )
 from imitcli.storage import check_writable
+from imitcli.tracking import check_available
 
 CONF = str(conf_dir())
 register_resolvers()
@@ -163,6 +164,7 @@ def run(command: str, args: list[str], multirun: bool = False) -> None:
         run_app(command, args, multirun)
         return
     cfg, run_dir = compose_run(command, overrides)
+    check_available(cfg)
     # Pinned: Hydra writes where the preflight looked, even when the clock ticks over in between.
     pinned = [*(a for a in args if not a.startswith("hydra.run.dir=")), f"hydra.run.dir={_quote(str(run_dir))}"]
     check_writable(run_dir, "hydra.run.dir=DIR")

@@ -27,6 +27,7 @@ from imitcli.config import SCHEMAS, validate
 from imitcli.errors import ConfigError, RunDamaged, SceneError, UserError
 from imitcli.paths import conf_dir
 from imitcli.runs import DONE, RunDir, check_identity, check_unlocked
+from imitcli.tracking import SweepTracker, check_available
 
 COMMAND = "train"
 BASIC_SWEEPER = "hydra._internal.core_plugins.basic_sweeper.BasicSweeper"
@@ -147,6 +148,7 @@ def _job(hydra: Any, master: DictConfig, num: int, overrides: list[str], total: 
     try:
         config = validate(task, SCHEMAS[COMMAND])
         check_scene_choices(config)
+        check_available(config)
     except (ConfigError, SceneError) as exc:
         raise type(exc)(f"{exc}; in {where}; nothing was launched") from None
     return Job(num=num, overrides=tuple(overrides), run_dir=run_dir, config=config)
@@ -259,7 +261,10 @@ def run_sweep(args: list[str], resume: Path | None = None) -> list[Outcome]:
     """
     sweep = plan([*resume_args(resume), *args] if resume else args)
     print(f"sweep: {len(sweep.jobs)} jobs validated -> {sweep.sweep_dir}", flush=True)
+    # tracking=mlflow: the sweep's parent run, made before the jobs so that each finds its id
+    tracker = SweepTracker(sweep.jobs[0].config, sweep.sweep_dir, list(sweep.args), len(sweep.jobs))
     outcomes = launch(sweep)
+    tracker.finish([o.state for o in outcomes])
     done = sum(o.ok for o in outcomes)
     print(f"sweep: {done} of {len(outcomes)} runs done in {sweep.sweep_dir}")
     bad = summary(outcomes)

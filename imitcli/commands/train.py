@@ -10,6 +10,7 @@ from __future__ import annotations
 import contextlib
 import math
 import zipfile
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -136,14 +137,36 @@ class Progress:
 
 
 def train_run(cfg: Any, out: Path) -> None:
-    """Run (or resume, or skip when done) the DAgger run of ``cfg`` in ``out``."""
+    """Run (or resume, or skip when done) the DAgger run of ``cfg`` in ``out`` (tracked with
+    ``tracking=mlflow``: the MLflow run opens once supervise has accepted the run directory)."""
     from imitcli.learn.parts import build_parts
+    from imitcli.tracking import RunTracker
 
     run = RunDir(out)
-    supervise(run, lambda first: _train(cfg, run, build_parts(cfg, out), first), f"imitcli train resume={out}", cfg)
+    tracker = RunTracker(cfg, run, _sweep_dir())
+
+    def body(first: int) -> None:
+        tracker.sync()
+        _train(cfg, run, build_parts(cfg, out), first, tracker.sync)
+
+    try:
+        supervise(run, body, f"imitcli train resume={out}", cfg)
+    finally:
+        tracker.finish()
 
 
-def _train(cfg: Any, run: RunDir, parts: Any, first: int) -> None:
+def _sweep_dir() -> Path | None:
+    """The sweep folder when this run is a job of a sweep (Hydra multirun), else None."""
+    from hydra.core.hydra_config import HydraConfig
+    from hydra.types import RunMode
+
+    if not HydraConfig.initialized():
+        return None
+    hydra = HydraConfig.get()
+    return Path(str(hydra.sweep.dir)) if hydra.mode == RunMode.MULTIRUN else None
+
+
+def _train(cfg: Any, run: RunDir, parts: Any, first: int, on_saved: Callable[[], None] = lambda: None) -> None:
     settings = dagger_settings(cfg)
     world, agent = parts.world, parts.agent
     rows: list[dict[str, Any]] = list(run.read_metrics()[: first - 1])
@@ -173,6 +196,7 @@ def _train(cfg: Any, run: RunDir, parts: Any, first: int) -> None:
             run.write_metrics(rows)
             run.set_status(RUNNING, last_completed=result.i)
             progress.show(rows[-1])
+            on_saved()
 
         dagger(settings, cfg.seed, world, parts.poses, parts.expert, agent, D, first, on_iteration, pool=pool)
     # From metrics.csv as written: a resumed run (its first rows read back) plots what an
