@@ -209,7 +209,8 @@ def mlflow_ui(tracked_sweep: Path, tmp_path: Path) -> Iterator[str]:
     ui = shutil.which("mlflow", path=str(Path(sys.executable).parent)) or "mlflow"
     log = open(tmp_path / "mlflow_ui.log", "wb")  # noqa: SIM115 (the server keeps it)
     server = subprocess.Popen(
-        [ui, "ui", "--backend-store-uri", db_uri(tracked_sweep.parent), "--host", "127.0.0.1", "--port", str(port)],
+        [ui, "ui", "--backend-store-uri", db_uri(tracked_sweep.parent), "--host", "127.0.0.1", "--port", str(port),
+         "--workers", "1"],
         stdout=log, stderr=subprocess.STDOUT, start_new_session=True,
     )  # fmt: skip
     log.close()
@@ -249,15 +250,20 @@ def test_the_mlflow_ui_shows_the_runs(tracked_sweep: Path, mlflow_ui: str, tmp_p
     parent_id = json.loads((tracked_sweep / ID_FILE).read_text())["run_id"]
     experiment = store.get_run(parent_id).info.experiment_id
     jobs = sorted(p for p in tracked_sweep.iterdir() if (p / ".hydra").is_dir())
-    names = [tracked_sweep.name, *(job.name for job in jobs)]
     # The UI is a JS app: the DOM after Chromium has run it (virtual time lets its fetches finish).
+    # The runs table lists the sweep's parent run (its children are folded under it) ...
     dom = chromium("--virtual-time-budget=30000", "--dump-dom", f"{mlflow_ui}/#/experiments/{experiment}/runs")
-    missing = [name for name in names if name not in dom]
-    assert not missing, f"not in the experiment page: {missing}"
-    # The compare view of the two children: the picture in the README (docs/mlflow_compare.png).
+    assert f">{tracked_sweep.name}</span></a>" in dom, "the sweep's run is not in the experiment page"
+    # ... and the compare view of the two children names both, with their params and metrics.
     children = [json.loads((job / ID_FILE).read_text())["run_id"] for job in jobs]
     compare = f"{mlflow_ui}/#/compare-runs?runs={json.dumps(children)}&experiments={json.dumps([experiment])}"
+    dom = chromium("--virtual-time-budget=30000", "--dump-dom", compare)
+    missing = [name for name in (*(job.name for job in jobs), "dagger.beta0", "aef_steer") if name not in dom]
+    assert not missing, f"not in the compare page: {missing}"
+    # The picture in the README (docs/mlflow_compare.png) is this screenshot.
     shot = tmp_path / "mlflow_compare.png"
-    chromium("--virtual-time-budget=30000", "--window-size=1400,1100", f"--screenshot={shot}", compare)
+    chromium(
+        "--virtual-time-budget=30000", "--hide-scrollbars", "--window-size=1400,1800", f"--screenshot={shot}", compare
+    )
     assert shot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     print(f"\nmlflow compare view: {shot}")
