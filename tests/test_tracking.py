@@ -192,6 +192,24 @@ def test_imitcli_imports_without_mlflow() -> None:
     assert done.stdout.strip() == "False", done.stderr
 
 
+def test_tracking_without_mlflow_installed_is_refused_in_one_line(tmp_path: Path) -> None:
+    run = tmp_path / "run"
+    # sys.modules["mlflow"] = None: this interpreter cannot import mlflow, as if it were not installed
+    code = (
+        "import sys; sys.modules['mlflow'] = None; from imitcli.cli import app; "
+        f"app(['train', '+experiment=smoke', 'tracking=mlflow', 'hydra.run.dir={run}'])"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=REPO, timeout=120)
+    assert done.returncode != 0
+    lines = (done.stdout + done.stderr).strip().splitlines()
+    assert lines[-1].endswith(
+        "tracking=mlflow needs MLflow, which is not installed; pip install 'imitcli[track]' "
+        "(make setup installs it), or drop tracking=mlflow"
+    ), done.stderr
+    assert "Traceback" not in done.stderr
+    assert not run.exists()  # nothing was made
+
+
 # --------------------------------------------------------------------------- the UI in a browser
 CHROMIUM = shutil.which("chromium")
 
