@@ -11,6 +11,7 @@ Layout (see DESIGN.md)::
       status.json              running / done / failed / interrupted, last completed iteration
       identity.json            the run's identity: its config less the keys that cannot change results
       .lock                    pid and host of the process writing the run (only while it does)
+      mlflow.json              the run's MLflow run id and store (tracking=mlflow only; imitcli.tracking)
 
 Every file is written through :func:`imitcli.storage.atomic_path` (a temporary name in the same
 folder, renamed into place), so a run killed at any moment (even with kill -9) never leaves a
