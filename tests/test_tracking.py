@@ -249,7 +249,7 @@ def mlflow_ui(tracked_sweep: Path, tmp_path: Path) -> Iterator[str]:
     finally:
         os.killpg(server.pid, signal.SIGTERM)  # its session: the server and its workers
         try:
-            server.wait(timeout=20)
+            server.wait(timeout=5)  # uvicorn drains connections that headless Chromium left open
         except subprocess.TimeoutExpired:
             os.killpg(server.pid, signal.SIGKILL)
             server.wait(timeout=20)
