@@ -10,6 +10,7 @@ from __future__ import annotations
 import contextlib
 import math
 import zipfile
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -139,7 +140,7 @@ class Progress:
 class CountedLearner:
     """A learner whose every frame advances a progress bar (the frames within an iteration, on a terminal).
 
-    Every frame an agent drives passes through ``hypervector`` once, here or beside world processes.
+    Every frame an agent drives passes through ``hypervector`` or ``hypervectors`` once.
     """
 
     def __init__(self, learner: Any, bar: Bar) -> None:
@@ -154,20 +155,55 @@ class CountedLearner:
         """The learner's action."""
         return self.learner.act_hypervector(h)
 
+    def hypervectors(self, frames: np.ndarray) -> np.ndarray:
+        """The learner's hypervectors of a batch (one CNN call); its real frames done.
+
+        A lock-step tick's batch has a row per world process, and the rows of finished or
+        expert-driven episodes are zeros, which no render is; they are not counted.
+        """
+        self.bar.advance(int(frames.reshape(len(frames), -1).any(axis=1).sum()))
+        return self.learner.hypervectors(frames)
+
+    def act_hypervectors(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The learner's actions of a batch."""
+        return self.learner.act_hypervectors(X)
+
     def fit(self, X: np.ndarray, steer: np.ndarray, throttle: np.ndarray, seed: int) -> None:
         """Retrain the learner's heads on D."""
         self.learner.fit(X, steer, throttle, seed)
 
 
 def train_run(cfg: Any, out: Path) -> None:
-    """Run (or resume, or skip when done) the DAgger run of ``cfg`` in ``out``."""
+    """Run (or resume, or skip when done) the DAgger run of ``cfg`` in ``out`` (tracked with
+    ``tracking=mlflow``: the MLflow run opens once supervise has accepted the run directory)."""
     from imitcli.learn.parts import build_parts
+    from imitcli.tracking import RunTracker
 
     run = RunDir(out)
-    supervise(run, lambda first: _train(cfg, run, build_parts(cfg, out), first), f"imitcli train resume={out}", cfg)
+    tracker = RunTracker(cfg, run, _sweep_dir())
+
+    def body(first: int) -> None:
+        tracker.sync()
+        _train(cfg, run, build_parts(cfg, out), first, tracker.sync)
+
+    try:
+        supervise(run, body, f"imitcli train resume={out}", cfg)
+    finally:
+        tracker.finish()
 
 
-def _train(cfg: Any, run: RunDir, parts: Any, first: int) -> None:
+def _sweep_dir() -> Path | None:
+    """The sweep folder when this run is a job of a sweep (Hydra multirun), else None."""
+    from hydra.core.hydra_config import HydraConfig
+    from hydra.types import RunMode
+
+    if not HydraConfig.initialized():
+        return None
+    hydra = HydraConfig.get()
+    return Path(str(hydra.sweep.dir)) if hydra.mode == RunMode.MULTIRUN else None
+
+
+def _train(cfg: Any, run: RunDir, parts: Any, first: int, on_saved: Callable[[], None] = lambda: None) -> None:
     settings = dagger_settings(cfg)
     world, agent = parts.world, parts.agent
     rows: list[dict[str, Any]] = list(run.read_metrics()[: first - 1])
@@ -203,6 +239,7 @@ def _train(cfg: Any, run: RunDir, parts: Any, first: int) -> None:
             run.set_status(RUNNING, last_completed=result.i)
             progress.show(rows[-1])
             bar.update(description=f"iteration {min(result.i + 1, settings.iterations)}/{settings.iterations}")
+            on_saved()
 
         learner = CountedLearner(agent, bar)
         dagger(settings, cfg.seed, world, parts.poses, parts.expert, learner, D, first, on_iteration, pool=pool)
