@@ -52,6 +52,8 @@ class Bar:
         if self._progress is not None:
             fields: dict[str, Any] = {"completed": completed, "total": total, "description": description}
             self._progress.update(self._id, **{k: v for k, v in fields.items() if v is not None})
+            if description is not None:
+                self._progress.refresh()  # a new step is drawn at once, however short it is
 
 
 def echo(markup: str, width: int = 200) -> None:
@@ -108,6 +110,7 @@ def task(description: str, total: float | None = None, unit: str = "") -> Iterat
         yield Bar(progress, task_id)
     finally:
         with _lock:
+            progress.refresh()  # the final count is drawn once, however fast the last steps went
             progress.remove_task(task_id)
             _open -= 1
             if _open == 0:

@@ -91,7 +91,8 @@ def test_pretraining_on_a_terminal_shows_a_bar_for_every_step(cache: tuple[Path,
     # 12 conditions x 8 images, counted as the render processes finish them; then the other steps.
     assert b"rendering scene images (2 processes)" in shown or b"rendering scene images (1 processes)" in shown
     assert b"/96 images" in shown and b"96/96 images" in shown
-    steps = (b"rendering held-out scenes", b"re-estimating BatchNorm", b"caching frozen activations", b"R^2 report")
+    # (no "caching frozen activations": every NatureCNN layer trains, so the frames are the cache)
+    steps = (b"rendering held-out scenes", b"re-estimating BatchNorm", b"R^2 report")
     for step in steps:
         assert step in shown, step
     assert b"training epoch 1/2" in shown and b"training epoch 2/2" in shown and b"eta" in shown

@@ -273,6 +273,7 @@ def _watch_rendering(label: str, total: int) -> Iterator[None]:
         finally:
             stop.set()
             watcher.join()
+            bar.update(completed=_RENDERED.value)  # the last images, rendered since the last look
             _RENDERED = None
 
 

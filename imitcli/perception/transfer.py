@@ -245,7 +245,10 @@ def transfer_learn(
     t0 = time.perf_counter()
     cache = frozen_activations(perception, images.frames, start, cfg.batch_size)
     seconds_cache = time.perf_counter() - t0
-    log(f"cached frozen activations {tuple(cache.shape)} in {seconds_cache:.1f} s")
+    if isinstance(cache, InputsAsCache):
+        log(f"every layer trains: the {len(cache)} frames are preprocessed per batch (no activation cache)")
+    else:
+        log(f"cached frozen activations {tuple(cache.shape)} in {seconds_cache:.1f} s")
     Y_np = images.targets
     valid = validation_drives(images.drive, train_mask, cfg.seed)
     fit = train_mask & ~valid
