@@ -1,51 +1,137 @@
-"""Rendering speed of the simulator camera, in frames per second (a measurement, not a test).
+"""Rendering speed of the simulator camera: the tiled scene geometry beside the old one, in one run.
 
-Usage: python -m benchmarks.render_speed [--size 128] [--frames 300] [--scene overtake] [--renderer tiny]
+Usage: python -m benchmarks.render_speed [--size 128] [--frames 300] [--scene overtake]
+       [--renderer tiny] [--looks 6] [--image side_by_side.png]
 
-Prints frames/s for rendering alone and for a full control step (autopilot + kinematics +
-AEF + render), on the machine it runs on.
+Both geometries (imitcli.sim.ground.GEOMETRIES: "tiles", the default, and "quad", the scene
+before issue 13) render the same autopilot drive, in alternating rounds so that a busy machine
+slows both alike; the best round of each is reported, in ms per frame (wall and CPU time), with
+the ratio. Then the two are compared pixel by pixel on the same poses under every condition of
+the scene and ``--looks`` random looks: the max and mean absolute difference (0-255) and the
+share of pixels that differ by more than 8. ``--image`` writes old | new | 8 x |difference| for
+a few poses. A full control step (autopilot + kinematics + AEF + render) is timed at the end.
 """
 
 from __future__ import annotations
 
 import argparse
 import time
+from pathlib import Path
+
+import cv2
+import numpy as np
 
 from imitcli.config import CameraConfig
 from imitcli.sim import Autopilot, SimWorld
+from imitcli.sim.looks import random_look
+from imitcli.sim.robot import Pose
+
+ROUNDS = 5
 
 
-def measure(scene: str, size: int, frames: int, renderer: str) -> tuple[float, float]:
-    """(render-only fps, full-step fps) over ``frames`` frames after a short warm-up."""
-    world = SimWorld(scene, CameraConfig(width=size, height=size, renderer=renderer))
+def drive_poses(world: SimWorld, frames: int) -> list[Pose]:
+    """The poses of an autopilot drive from the scene's start, one per control step."""
     expert = Autopilot()
-    for _ in range(10):
-        world.step(*expert.act(world))
-    t0 = time.perf_counter()
+    world.reset()
+    poses = []
     for _ in range(frames):
-        world.render()
-    render_fps = frames / (time.perf_counter() - t0)
+        world.step(*expert.act(world), render=False)
+        poses.append(world.pose)
+    return poses
+
+
+def time_renders(worlds: dict[str, SimWorld], poses: list[Pose]) -> dict[str, tuple[float, float]]:
+    """Best-round (wall ms, CPU ms) per frame of each world over ``poses``, rounds alternating."""
+    best = {name: (float("inf"), float("inf")) for name in worlds}
+    for _ in range(ROUNDS):
+        for name, world in worlds.items():
+            t0, c0 = time.perf_counter(), time.process_time()
+            for pose in poses:
+                world.reset(pose)  # places the robot there (its own body must not be in view) and renders
+            wall = (time.perf_counter() - t0) * 1e3 / len(poses)
+            cpu = (time.process_time() - c0) * 1e3 / len(poses)
+            best[name] = (min(best[name][0], wall), min(best[name][1], cpu))
+    return best
+
+
+def compare(old: SimWorld, new: SimWorld, poses: list[Pose], looks: int) -> list[tuple[str, int, float, float]]:
+    """(condition, max, mean, share > 8) of |old - new| over ``poses`` for each condition and look."""
+    rows = []
+    names = list(old.scene.conditions) + [f"look {i}" for i in range(looks)]
+    for name in names:
+        for world in (old, new):
+            if name.startswith("look "):
+                world.set_look(random_look(np.random.default_rng(int(name.split()[1]))))
+            else:
+                world.set_condition(name)
+        d = np.stack([np.abs(_frame(old, q) - _frame(new, q)) for q in poses])
+        rows.append((name, int(d.max()), float(d.mean()), float((d.max(axis=3) > 8).mean())))
+    return rows
+
+
+def _frame(world: SimWorld, pose: Pose) -> np.ndarray:
+    return world.reset(pose).astype(np.int16)
+
+
+def side_by_side(old: SimWorld, new: SimWorld, poses: list[Pose], path: Path) -> None:
+    """Write old | new | 8 x |difference| for each pose, scaled 3x, one row per pose."""
+    rows = []
+    for pose in poses:
+        a, b = _frame(old, pose), _frame(new, pose)
+        diff = np.clip(8 * np.abs(a - b), 0, 255)
+        rows.append(np.hstack([a, b, diff]).astype(np.uint8))
+    image = np.vstack(rows)
+    image = cv2.resize(image, None, fx=3, fy=3, interpolation=cv2.INTER_NEAREST)
+    cv2.imwrite(str(path), cv2.cvtColor(image, cv2.COLOR_RGB2BGR))
+
+
+def full_step_fps(world: SimWorld, frames: int) -> float:
+    """Frames/s of full control steps (autopilot + kinematics + AEF + render)."""
+    expert = Autopilot()
+    world.reset()
     t0 = time.perf_counter()
     for _ in range(frames):
         world.step(*expert.act(world), render=True)
         world.errors()
-    step_fps = frames / (time.perf_counter() - t0)
-    world.close()
-    return render_fps, step_fps
+    return frames / (time.perf_counter() - t0)
 
 
 def main() -> None:
-    """Parse the arguments, measure, print one line per measurement."""
+    """Parse the arguments, measure, print the table."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--size", type=int, default=128)
     parser.add_argument("--frames", type=int, default=300)
     parser.add_argument("--scene", default="overtake")
     parser.add_argument("--renderer", default="tiny", choices=("tiny", "egl"))
+    parser.add_argument("--looks", type=int, default=6, help="random looks in the pixel comparison")
+    parser.add_argument("--image", type=Path, default=None, help="write a side-by-side PNG here")
     args = parser.parse_args()
-    render_fps, step_fps = measure(args.scene, args.size, args.frames, args.renderer)
-    label = f"{args.scene} {args.size}x{args.size} {args.renderer}"
-    print(f"render only : {render_fps:8.1f} frames/s  ({label})")
-    print(f"full step   : {step_fps:8.1f} frames/s  (autopilot + kinematics + AEF + render)")
+    cfg = CameraConfig(width=args.size, height=args.size, renderer=args.renderer)
+    worlds = {g: SimWorld(args.scene, cfg, geometry=g) for g in ("quad", "tiles")}
+    poses = drive_poses(worlds["tiles"], args.frames)
+    best = time_renders(worlds, poses)
+    label = f"{args.scene} {args.size}x{args.size} {args.renderer}, {args.frames} autopilot poses, best of {ROUNDS}"
+    print(f"render only ({label})")
+    for name, (wall, cpu) in best.items():
+        print(f"  {name:6s}: {wall:6.2f} ms wall ({1e3 / wall:6.1f} frames/s), {cpu:6.2f} ms CPU")
+    ratio_wall = best["quad"][0] / best["tiles"][0]
+    ratio_cpu = best["quad"][1] / best["tiles"][1]
+    print(f"  speed-up tiles / quad: {ratio_wall:.2f}x wall, {ratio_cpu:.2f}x CPU")
+    sample = poses[:: max(1, len(poses) // 60)]
+    print(f"pixel difference |quad - tiles| on {len(sample)} poses (0-255)")
+    rows = compare(worlds["quad"], worlds["tiles"], sample, args.looks)
+    for name, mx, mean, share in rows:
+        print(f"  {name:14s} max {mx:3d}  mean {mean:.3f}  pixels > 8: {100 * share:.2f}%")
+    print(f"  all            max {max(r[1] for r in rows):3d}  mean {np.mean([r[2] for r in rows]):.3f}")
+    for world in worlds.values():
+        world.set_condition("noon")
+    if args.image is not None:
+        side_by_side(worlds["quad"], worlds["tiles"], poses[:: max(1, len(poses) // 4)][:4], args.image)
+        print(f"side by side (old | new | 8 x difference): {args.image}")
+    fps = full_step_fps(worlds["tiles"], args.frames)
+    print(f"full step (tiles): {fps:.1f} frames/s (autopilot + kinematics + AEF + render)")
+    for world in worlds.values():
+        world.close()
 
 
 if __name__ == "__main__":

@@ -14,13 +14,15 @@ from pathlib import Path
 import numpy as np
 import pybullet as p
 
+from imitcli.sim.boxmesh import needs_pieces, write_box_obj
+from imitcli.sim.ground import GEOMETRIES, UV_TILE, Mesh, ground_quad, ground_tiles
 from imitcli.sim.scene import SURFACES, TEXTURES, Scene
 from imitcli.sim.textures import write_texture
 from imitcli.sim.track import Track
 
 MESH_STEP = 0.05  # spacing of road mesh vertices along s; the camera cannot tell 5 cm chords from arcs
-UV_TILE = 0.5  # metres of road per texture repeat
-Z_VERGE, Z_ROAD, Z_MARK = 0.0, 0.002, 0.004  # stacked a few mm apart so the depth test never flickers
+STRAIGHT_STEP = 0.2  # piece length along straights: few triangles, yet small boxes near the camera
+Z_ROAD, Z_MARK = 0.002, 0.004  # above the verge (z = 0), a few mm apart so the depth test never flickers
 
 
 @dataclass
@@ -32,45 +34,102 @@ class Built:
     textures: dict[str, int] = field(default_factory=dict)
 
 
-def build_scene(cid: int, scene: Scene, folder: Path) -> Built:
-    """Create every body of ``scene`` in the pybullet client ``cid``; textures are written to ``folder``."""
+def build_scene(cid: int, scene: Scene, folder: Path, geometry: str = "tiles") -> Built:
+    """Create every body of ``scene`` in the pybullet client ``cid``; textures are written to ``folder``.
+
+    TinyRenderer draws bodies in the order they were made, tests every pixel of each triangle's
+    screen bounding box and shades those that pass the depth test. So with ``geometry='tiles'``
+    the bodies come nearest-first (what stands on the road, the markings, the road, then the
+    ground: imitcli.sim.ground), and flat meshes are cut into pieces with small boxes: the road
+    in its two lanes, in STRAIGHT_STEP pieces along straights (5 cm along bends, as before).
+    ``'quad'`` is the geometry before issue 13: one ground quad made first, then the road as one
+    strip of 5 cm pieces; benchmarks.render_speed measures it beside the tiles.
+    """
+    if geometry not in GEOMETRIES:
+        raise ValueError(f"unknown scene geometry {geometry!r}; choose one of {', '.join(GEOMETRIES)}")
     built = Built()
-    track = scene.track
-    _visual(cid, built, "verge", _ground(track, scene), folder)
-    _visual(cid, built, "road", _strip(track, -track.lane_width, track.lane_width, Z_ROAD), folder)
-    mk = scene.markings
-    if mk.edges:
-        for edge in (-track.lane_width, track.lane_width):
-            _visual(cid, built, "markings", _strip(track, edge - mk.width / 2, edge + mk.width / 2, Z_MARK), folder)
-    if mk.centre:
-        _visual(cid, built, "markings", _dashes(track, mk.width, mk.dash, mk.gap), folder)
-    for wall in scene.walls:
-        x, y, h = track.point_at(wall.s)
-        half_span = track.lane_width + wall.extend
-        _box(cid, built, "walls", (x, y, h), (wall.thickness / 2, half_span, wall.height / 2))
-    if scene.arena is not None:
-        _arena(cid, built, track, scene)
-    for ob in scene.obstacles:
-        x, y, h = track.point_at(ob.s, ob.lateral(track.lane_width))
-        _box(cid, built, "obstacles", (x, y, h), (ob.length / 2, ob.width / 2, ob.height / 2))
-    for obj in scene.objects:
-        x, y, h = track.point_at(obj.s, obj.lateral(track.lane_width))
-        if obj.shape == "box":
-            _box(cid, built, "objects", (x, y, h), (obj.size[0] / 2, obj.size[1] / 2, obj.size[2] / 2))
-        else:
-            _cylinder(cid, built, (x, y), obj.size[0] / 2, obj.size[2])
+    if geometry == "quad":
+        _visual(cid, built, "verge", ground_quad(scene), folder)
+        _road(cid, built, scene, folder, tiled=False)
+        _markings(cid, built, scene, folder, straight_step=None)
+        _solids(cid, built, scene, None)
+    else:
+        _solids(cid, built, scene, folder)
+        _markings(cid, built, scene, folder, straight_step=STRAIGHT_STEP)
+        _road(cid, built, scene, folder, tiled=True)
+        ground = ground_tiles(scene, _mesh_samples(scene.track, straight_step=STRAIGHT_STEP))
+        _visual(cid, built, "verge", ground, folder)
     # Every kind, so that any condition or random look (imitcli.sim.looks) can use any of them.
     for kind in TEXTURES:
         built.textures[kind] = p.loadTexture(str(write_texture(folder, kind)), physicsClientId=cid)
     return built
 
 
-Mesh = tuple[list[list[float]], list[int], list[list[float]]]
+def _road(cid: int, built: Built, scene: Scene, folder: Path, tiled: bool) -> None:
+    """The road as one mesh: one strip of MESH_STEP pieces, or (``tiled``) piece by segment.
+
+    Tiled, a straight is cut into its two lanes and STRAIGHT_STEP pieces, which map the texture
+    exactly as the 5 cm strip did (a rectangle's texture coordinates are affine). A bend keeps its
+    one 5 cm strip: halving its trapezoids at the centre line would save a tenth of a render, but
+    it maps the texture differently (by up to a texel of the noise), in 2% of the pixels.
+    """
+    track = scene.track
+    w = track.lane_width
+    if not tiled:
+        _visual(cid, built, "road", _strip(track, -w, w, Z_ROAD, _mesh_samples(track)), folder)
+        return
+    vertices: list[list[float]] = []
+    indices: list[int] = []
+    uvs: list[list[float]] = []
+    start = 0.0
+    for seg in track.segments:
+        idx = _mesh_samples(track, start, start + seg.length, STRAIGHT_STEP)
+        for low, high in ((-w, 0.0), (0.0, w)) if seg.kind == "straight" else ((-w, w),):
+            v, i, u = _strip(track, low, high, Z_ROAD, idx)
+            indices += [k + len(vertices) for k in i]
+            vertices += v
+            uvs += u
+        start += seg.length
+    _visual(cid, built, "road", (vertices, indices, uvs), folder)
 
 
-def _strip(track: Track, lat_low: float, lat_high: float, z: float) -> Mesh:
-    """A triangle strip between two lateral offsets along the whole track."""
-    idx = _mesh_samples(track)
+def _markings(cid: int, built: Built, scene: Scene, folder: Path, straight_step: float | None) -> None:
+    """The edge lines and the dashed centre line."""
+    track, mk = scene.track, scene.markings
+    if mk.edges:
+        idx = _mesh_samples(track, straight_step=straight_step)
+        for edge in (-track.lane_width, track.lane_width):
+            strip = _strip(track, edge - mk.width / 2, edge + mk.width / 2, Z_MARK, idx)
+            _visual(cid, built, "markings", strip, folder)
+    if mk.centre:
+        _visual(cid, built, "markings", _dashes(track, mk.width, mk.dash, mk.gap, straight_step), folder)
+
+
+def _solids(cid: int, built: Built, scene: Scene, pieces: Path | None) -> None:
+    """Walls across the road, the arena, obstacles and roadside objects.
+
+    With a ``pieces`` folder, long boxes are drawn as meshes cut into pieces (imitcli.sim.boxmesh).
+    """
+    track = scene.track
+    for wall in scene.walls:
+        x, y, h = track.point_at(wall.s)
+        half_span = track.lane_width + wall.extend
+        _box(cid, built, "walls", (x, y, h), (wall.thickness / 2, half_span, wall.height / 2), pieces)
+    if scene.arena is not None:
+        _arena(cid, built, track, scene, pieces)
+    for ob in scene.obstacles:
+        x, y, h = track.point_at(ob.s, ob.lateral(track.lane_width))
+        _box(cid, built, "obstacles", (x, y, h), (ob.length / 2, ob.width / 2, ob.height / 2), pieces)
+    for obj in scene.objects:
+        x, y, h = track.point_at(obj.s, obj.lateral(track.lane_width))
+        if obj.shape == "box":
+            _box(cid, built, "objects", (x, y, h), (obj.size[0] / 2, obj.size[1] / 2, obj.size[2] / 2), pieces)
+        else:
+            _cylinder(cid, built, (x, y), obj.size[0] / 2, obj.size[2])
+
+
+def _strip(track: Track, lat_low: float, lat_high: float, z: float, idx: np.ndarray) -> Mesh:
+    """A triangle strip between two lateral offsets, through the centreline samples ``idx``."""
     low, high = track.offset(lat_low)[idx], track.offset(lat_high)[idx]
     s = track.s[idx]
     vertices: list[list[float]] = []
@@ -86,26 +145,46 @@ def _strip(track: Track, lat_low: float, lat_high: float, z: float) -> Mesh:
     return vertices, _upward(indices, vertices), uvs
 
 
-def _mesh_samples(track: Track, s0: float = 0.0, s1: float | None = None) -> np.ndarray:
-    """Indices of centreline samples about MESH_STEP apart in [s0, s1], both ends included."""
+def _mesh_samples(
+    track: Track, s0: float = 0.0, s1: float | None = None, straight_step: float | None = None
+) -> np.ndarray:
+    """Indices of centreline samples in [s0, s1], both ends included.
+
+    MESH_STEP apart along arcs; along straights, where a longer piece is exactly as straight,
+    ``straight_step`` apart, with a sample at every joint between segments. With no
+    ``straight_step``, MESH_STEP apart throughout (the geometry before issue 13).
+    """
     s1 = track.length if s1 is None else s1
     i0 = int(np.searchsorted(track.s, s0))
     i1 = int(np.searchsorted(track.s, s1, side="right")) - 1
-    step = max(1, round(MESH_STEP / (track.s[1] - track.s[0])))
-    idx = list(range(i0, i1 + 1, step))
+    ds = track.s[1] - track.s[0]
+    if straight_step is None:
+        idx = list(range(i0, i1 + 1, max(1, round(MESH_STEP / ds))))
+        if idx[-1] != i1:
+            idx.append(i1)
+        return np.array(idx)
+    idx = [i0]
+    start = 0.0
+    for seg in track.segments:
+        end = start + seg.length
+        step = max(1, round((MESH_STEP if seg.kind == "arc" else straight_step) / ds))
+        joint = min(int(np.searchsorted(track.s, end - 1e-9)), i1)
+        while idx[-1] < joint:
+            idx.append(min(idx[-1] + step, joint))
+        start = end
     if idx[-1] != i1:
         idx.append(i1)
     return np.array(idx)
 
 
-def _dashes(track: Track, width: float, dash: float, gap: float) -> Mesh:
+def _dashes(track: Track, width: float, dash: float, gap: float, straight_step: float | None) -> Mesh:
     """One mesh holding every dash of the centre line."""
     vertices: list[list[float]] = []
     indices: list[int] = []
     uvs: list[list[float]] = []
     s = 0.0
     while s + dash <= track.length + 1e-9:
-        idx = _mesh_samples(track, s, s + dash)
+        idx = _mesh_samples(track, s, s + dash, straight_step)
         if len(idx) >= 2:
             low, high = track.offset(-width / 2)[idx], track.offset(width / 2)[idx]
             base = len(vertices)
@@ -128,20 +207,6 @@ def _upward(indices: list[int], vertices: list[list[float]]) -> list[int]:
         cross = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
         out += [a, b, c] if cross >= 0 else [a, c, b]
     return out
-
-
-def _ground(track: Track, scene: Scene) -> Mesh:
-    """The verge: one large textured quad under everything."""
-    margin = (scene.arena.margin if scene.arena else 0.5) + 3.0
-    x0, y0, x1, y1 = track.bounds(margin)
-    vertices = [[x0, y0, Z_VERGE], [x1, y0, Z_VERGE], [x1, y1, Z_VERGE], [x0, y1, Z_VERGE]]
-    uvs = [
-        [x0 / UV_TILE, y0 / UV_TILE],
-        [x1 / UV_TILE, y0 / UV_TILE],
-        [x1 / UV_TILE, y1 / UV_TILE],
-        [x0 / UV_TILE, y1 / UV_TILE],
-    ]
-    return vertices, [0, 1, 2, 0, 2, 3], uvs
 
 
 def _visual(cid: int, built: Built, surface: str, mesh: Mesh, folder: Path) -> None:
@@ -167,12 +232,21 @@ def _visual(cid: int, built: Built, surface: str, mesh: Mesh, folder: Path) -> N
 
 
 def _box(
-    cid: int, built: Built, surface: str, pose: tuple[float, float, float], half: tuple[float, float, float]
+    cid: int,
+    built: Built,
+    surface: str,
+    pose: tuple[float, float, float],
+    half: tuple[float, float, float],
+    pieces: Path | None,
 ) -> None:
-    """A static box standing on the ground at (x, y) with yaw ``pose[2]``."""
+    """A static box standing on the ground at (x, y) with yaw ``pose[2]``; drawn in pieces if long."""
     x, y, yaw = pose
     col = p.createCollisionShape(p.GEOM_BOX, halfExtents=half, physicsClientId=cid)
-    vis = p.createVisualShape(p.GEOM_BOX, halfExtents=half, physicsClientId=cid)
+    if pieces is not None and needs_pieces(half):
+        path = write_box_obj(pieces / f"box_{surface}_{len(built.surfaces[surface])}.obj", half)
+        vis = p.createVisualShape(p.GEOM_MESH, fileName=str(path), physicsClientId=cid)
+    else:
+        vis = p.createVisualShape(p.GEOM_BOX, halfExtents=half, physicsClientId=cid)
     orn = p.getQuaternionFromEuler([0.0, 0.0, yaw])
     body = p.createMultiBody(0, col, vis, [x, y, half[2]], orn, physicsClientId=cid)
     built.surfaces[surface].append(body)
@@ -187,7 +261,7 @@ def _cylinder(cid: int, built: Built, xy: tuple[float, float], radius: float, he
     built.collidable.append(body)
 
 
-def _arena(cid: int, built: Built, track: Track, scene: Scene) -> None:
+def _arena(cid: int, built: Built, track: Track, scene: Scene, pieces: Path | None) -> None:
     """Four walls on a rectangle ``arena.margin`` outside the road's bounding box."""
     arena = scene.arena
     assert arena is not None
@@ -201,7 +275,7 @@ def _arena(cid: int, built: Built, track: Track, scene: Scene) -> None:
         ((x0 - t, cy, 0.0), (t, hy, hz)),
         ((x1 + t, cy, 0.0), (t, hy, hz)),
     ):
-        _box(cid, built, "arena", pose, half)
+        _box(cid, built, "arena", pose, half, pieces)
 
 
 def wall_segments(scene: Scene) -> list[tuple[tuple[float, float], tuple[float, float]]]:

@@ -48,6 +48,7 @@ class SimWorld:
         camera_cfg: CameraConfig | None = None,
         condition: str = "noon",
         seed: int = 0,
+        geometry: str = "tiles",
     ) -> None:
         self.scene = scene if isinstance(scene, Scene) else load_scene(scene)
         self.cfg = camera_cfg or CameraConfig()
@@ -59,7 +60,7 @@ class SimWorld:
         folder = Path(self._tmp.name)
         # The camera first: the EGL plugin only draws bodies created after it was loaded.
         self.camera = Camera(self.cid, self.cfg)
-        self.built = build_scene(self.cid, self.scene, folder)
+        self.built = build_scene(self.cid, self.scene, folder, geometry)
         self.robot = p.loadURDF(str(write_urdf(folder, self.cfg.mount_height_m)), physicsClientId=self.cid)
         self.lanes = LaneAreas(self.scene.track)
         self.condition_name = ""
