@@ -74,14 +74,14 @@ def _frame(world: SimWorld, pose: Pose) -> np.ndarray:
 
 
 def side_by_side(old: SimWorld, new: SimWorld, poses: list[Pose], path: Path) -> None:
-    """Write old | new | 8 x |difference| for each pose, scaled 3x, one row per pose."""
+    """Write old | new | 8 x |difference| for each pose, scaled 2x, one row per pose."""
     rows = []
     for pose in poses:
         a, b = _frame(old, pose), _frame(new, pose)
         diff = np.clip(8 * np.abs(a - b), 0, 255)
         rows.append(np.hstack([a, b, diff]).astype(np.uint8))
     image = np.vstack(rows)
-    image = cv2.resize(image, None, fx=3, fy=3, interpolation=cv2.INTER_NEAREST)
+    image = cv2.resize(image, None, fx=2, fy=2, interpolation=cv2.INTER_NEAREST)
     cv2.imwrite(str(path), cv2.cvtColor(image, cv2.COLOR_RGB2BGR))
 
 
@@ -121,8 +121,8 @@ def main() -> None:
     print(f"pixel difference |quad - tiles| on {len(sample)} poses (0-255)")
     rows = compare(worlds["quad"], worlds["tiles"], sample, args.looks)
     for name, mx, mean, share in rows:
-        print(f"  {name:14s} max {mx:3d}  mean {mean:.3f}  pixels > 8: {100 * share:.2f}%")
-    print(f"  all            max {max(r[1] for r in rows):3d}  mean {np.mean([r[2] for r in rows]):.3f}")
+        print(f"  {name:14s} max {mx:3d}  mean {mean:.4f}  pixels > 8: {100 * share:.2f}%")
+    print(f"  all            max {max(r[1] for r in rows):3d}  mean {np.mean([r[2] for r in rows]):.4f}")
     for world in worlds.values():
         world.set_condition("noon")
     if args.image is not None:
