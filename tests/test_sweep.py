@@ -51,18 +51,19 @@ def test_default_sweep_dir_is_pinned_once() -> None:
 @pytest.mark.parametrize(
     ("preset", "jobs", "first"),
     [
-        ("fig6_backbones", 9, ("backbone=mobilenet", "seed=0", "+experiment=fig6_backbones")),
-        ("fig7_heads", 12, ("head=linear", "seed=0", "+experiment=fig7_heads")),
-        ("fig8_pooling", 6, ("pooling=avg", "seed=0", "+experiment=fig8_pooling")),
-        ("fig9_beta0", 9, ("dagger.beta0=0.5", "seed=0", "+experiment=fig9_beta0")),
-        ("mixing_modes", 9, ("dagger.mixing=blend", "seed=0", "+experiment=mixing_modes")),
+        ("fig6_backbones", 15, ("backbone=mobilenet", "seed=0", "+experiment=fig6_backbones")),
+        ("fig7_heads", 20, ("head=linear", "seed=0", "+experiment=fig7_heads")),
+        ("fig8_pooling", 10, ("pooling=avg", "seed=0", "+experiment=fig8_pooling")),
+        ("fig9_beta0", 15, ("dagger.beta0=0.5", "seed=0", "+experiment=fig9_beta0")),
+        ("mixing_modes", 15, ("dagger.mixing=blend", "seed=0", "+experiment=mixing_modes")),
     ],
 )
-def test_presets_sweep_over_three_seeds(preset: str, jobs: int, first: tuple[str, ...]) -> None:
+def test_presets_sweep_over_five_seeds_with_six_episodes(preset: str, jobs: int, first: tuple[str, ...]) -> None:
     sweep = plan([f"+experiment={preset}"])
     assert len(sweep.jobs) == jobs
     assert sweep.jobs[0].overrides == first
-    assert {j.overrides[1] for j in sweep.jobs} == {"seed=0", "seed=1", "seed=2"}
+    assert {j.overrides[1] for j in sweep.jobs} == {f"seed={s}" for s in range(5)}
+    assert all(j.config.dagger.eval_episodes >= 6 for j in sweep.jobs)
 
 
 def test_command_line_narrows_a_preset() -> None:

@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from imitcli.errors import RunDamaged
+from imitcli.eval_log import episode_rows, read_episode_rows, write_episode_rows
 from imitcli.learn.dagger import (
     DaggerSettings,
     Dataset,
@@ -152,6 +153,7 @@ def _train(cfg: Any, run: RunDir, parts: Any, first: int) -> None:
             f"{run.metrics_path} is damaged ({len(rows)} rows, but status.json says iteration {first - 1} "
             "was completed); this run cannot be continued; start a new one in another folder"
         )
+    episodes: list[dict[str, Any]] = list(read_episode_rows(run.root, first))
     D = Dataset([_load_block(run.dataset_path(i)) for i in range(1, first)])
     if first > 1:
         agent.load_heads(run.policy_path(first - 1))
@@ -171,6 +173,9 @@ def _train(cfg: Any, run: RunDir, parts: Any, first: int) -> None:
             agent.save(run.policy_path(result.i))
             rows.append(metrics_row(result, expert_eval))
             run.write_metrics(rows)
+            if settings.eval_episodes:
+                episodes.extend(episode_rows(result.i, result.evaluation.episodes, expert_eval.episodes, starts))
+                write_episode_rows(run.root, episodes)
             run.set_status(RUNNING, last_completed=result.i)
             progress.show(rows[-1])
 

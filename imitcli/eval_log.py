@@ -1,0 +1,94 @@
+"""The per-episode evaluation record of a run: ``eval_episodes.csv``.
+
+``metrics.csv`` keeps one mean per iteration; this file keeps what the mean is made of, one row per
+(iteration, evaluation episode): the start pose, the pure agent's AEF (Eq. 1 and Eq. 2), its
+collision frames and progress, and the expert's AEF and progress from the same start. Every variant
+of a sweep draws its evaluation start poses from the seed alone, so episode ``k`` of seed ``s`` is
+the same start for all of them: the report pairs variants on these (seed, episode) units.
+
+The file is rewritten atomically (:mod:`imitcli.storage`) after each iteration, before the status
+commits it; a resumed run keeps the rows of its completed iterations, read back as written, so it
+ends byte-identical to an uninterrupted one.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from imitcli.storage import write_text
+
+EPISODES_FILE = "eval_episodes.csv"
+EPISODE_COLUMNS = (
+    "iteration",
+    "episode",
+    "start_x",
+    "start_y",
+    "start_yaw",
+    "condition",
+    "aef",
+    "aef_steer",
+    "collision_frames",
+    "progress",
+    "expert_aef",
+    "expert_collision_frames",
+    "expert_progress",
+)
+
+
+def episode_rows(i: int, agent: Sequence[Any], expert: Sequence[Any], starts: Sequence[Any]) -> list[dict[str, Any]]:
+    """The rows of iteration ``i``: agent episode ``k`` beside the expert's episode ``k`` from ``starts[k]``.
+
+    ``agent`` and ``expert`` are :class:`imitcli.learn.rollout.Rollout` s; a start is a
+    :class:`imitcli.sim.Pose` (or None where the episode started where the robot stood).
+    """
+    rows = []
+    for k, (a, e, start) in enumerate(zip(agent, expert, starts, strict=True)):
+        rows.append(
+            {
+                "iteration": i,
+                "episode": k,
+                "start_x": float("nan") if start is None else float(start.x),
+                "start_y": float("nan") if start is None else float(start.y),
+                "start_yaw": float("nan") if start is None else float(start.yaw),
+                "condition": a.condition,
+                "aef": a.aef(),
+                "aef_steer": a.aef_steer(),
+                "collision_frames": int(np.count_nonzero(a.errors[:, 0] > 0)),
+                "progress": float(a.progress),
+                "expert_aef": e.aef(),
+                "expert_collision_frames": int(np.count_nonzero(e.errors[:, 0] > 0)),
+                "expert_progress": float(e.progress),
+            }
+        )
+    return rows
+
+
+def read_episode_rows(root: Path, before: int) -> list[dict[str, str]]:
+    """The rows of iterations ``1 .. before - 1`` as written (strings), for a resume; [] when none."""
+    path = root / EPISODES_FILE
+    if not path.exists():
+        return []
+    with open(path, newline="") as fh:
+        return [row for row in csv.DictReader(fh) if row.get("iteration", "").isdigit() and int(row["iteration"]) < before]
+
+
+def write_episode_rows(root: Path, rows: Sequence[dict[str, Any]]) -> None:
+    """Rewrite ``eval_episodes.csv`` atomically with ``rows``."""
+    out = io.StringIO()
+    writer = csv.DictWriter(out, fieldnames=list(EPISODE_COLUMNS), lineterminator="\n")
+    writer.writeheader()
+    for row in rows:
+        writer.writerow({k: _fmt(row[k]) for k in EPISODE_COLUMNS})
+    write_text(root / EPISODES_FILE, out.getvalue())
+
+
+def _fmt(value: Any) -> str:
+    if isinstance(value, float | np.floating):
+        return f"{float(value):.6g}"
+    return str(value)
