@@ -75,7 +75,8 @@ def read_episode_rows(root: Path, before: int) -> list[dict[str, str]]:
     if not path.exists():
         return []
     with open(path, newline="") as fh:
-        return [row for row in csv.DictReader(fh) if row.get("iteration", "").isdigit() and int(row["iteration"]) < before]
+        rows = list(csv.DictReader(fh))
+    return [row for row in rows if row.get("iteration", "").isdigit() and int(row["iteration"]) < before]
 
 
 def write_episode_rows(root: Path, rows: Sequence[dict[str, Any]]) -> None:
