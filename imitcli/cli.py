@@ -108,11 +108,14 @@ def sweep(
 def report(
     paths: list[Path] = typer.Argument(..., help="a sweep directory, or run directories"),
     out: Path | None = typer.Option(None, help="where to write (default: <sweep dir>/report)"),
+    power: float | None = typer.Option(
+        None, "--power", help="a difference in AEF: how many seeds and episodes would detect it (power.md)"
+    ),
 ) -> None:
-    """AEF curves with 95% bands over seeds, a summary table and the unfinished runs of a sweep."""
+    """AEF curves with 95% bands over seeds, paired verdicts, a summary table and the unfinished runs."""
     from imitcli.report import summary as reports
 
-    print(_guard(lambda: reports.describe(reports.write_report(paths, out))))
+    print(_guard(lambda: reports.describe(reports.write_report(paths, out, power))))
 
 
 @app.command()

@@ -310,6 +310,9 @@ class Report:
     summary: pd.DataFrame
     unfinished: tuple[Run, ...]
     files: tuple[Path, ...]
+    pairs: pd.DataFrame = field(default_factory=pd.DataFrame)
+    warnings: tuple[str, ...] = ()
+    power: str = ""
 
 
 def _fmt(value: Any, ci: Any = None, digits: int = 3) -> str:
@@ -323,8 +326,16 @@ def _fmt(value: Any, ci: Any = None, digits: int = 3) -> str:
     return text
 
 
-def markdown(summary: pd.DataFrame, unfinished: Sequence[Run], title: str, mixed: dict[str, int] | None = None) -> str:
-    """The summary table and the list of unfinished runs as Markdown."""
+def markdown(
+    summary: pd.DataFrame,
+    unfinished: Sequence[Run],
+    title: str,
+    mixed: dict[str, int] | None = None,
+    paired: str = "",
+    winner: str | None = None,
+) -> str:
+    """The summary table, the pairwise verdicts (``paired``; ``winner`` is starred) and the
+    unfinished runs as Markdown."""
     head = (
         "| variant | runs | final AEF (Eq. 1) | final AEF (Eq. 2) | expert AEF | first i ≤ 1.2× expert "
         "| area under AEF | trainable params | conv params | hypervector fps | wall s |"
@@ -334,7 +345,7 @@ def markdown(summary: pd.DataFrame, unfinished: Sequence[Run], title: str, mixed
     for row in summary.to_dict("records"):
         first = row["first_within_1.2x_expert"]
         cells = [
-            f"`{row['variant']}`",
+            f"`{row['variant']}`" + (" ★" if row["variant"] == winner else ""),
             str(row["runs"]),
             _fmt(row["final_aef"], row["final_aef_ci95"]),
             _fmt(row["final_aef_steer"], row["final_aef_steer_ci95"]),
@@ -349,6 +360,8 @@ def markdown(summary: pd.DataFrame, unfinished: Sequence[Run], title: str, mixed
         lines.append("| " + " | ".join(cells) + " |")
     for variant, n in (mixed or {}).items():
         lines.append(f"\nWarning: the runs of `{variant}` used {n} different perception checkpoints.")
+    if paired:
+        lines += ["", paired.rstrip("\n")]
     lines += ["", f"## Failed, damaged or incomplete runs ({len(unfinished)})", ""]
     for run in unfinished:
         last = run.status.get("last_completed", 0)
@@ -396,14 +409,19 @@ def default_out(paths: Sequence[Path]) -> Path:
     return Path(os.path.commonpath(parents)) / "report"
 
 
-def write_report(paths: Sequence[Path], out: Path | None = None) -> Report:
+def write_report(paths: Sequence[Path], out: Path | None = None, power: float | None = None) -> Report:
     """Read the runs under ``paths`` and write figures, tables and the unfinished list to ``out``.
+
+    Beside them: ``floor.png`` (AEF relative to the expert's on the same starts), the pairwise
+    verdicts (``pairwise.csv`` and a section of ``summary.md``) and, with ``power`` (a difference
+    in AEF), ``power.md``: the seeds and episodes needed to detect it.
 
     Raises:
         UserError: a path is not a run or sweep directory, or no run has finished.
         DiskError: ``out`` cannot be written (read-only, forbidden, full).
     """
-    from imitcli.report.figures import plot_metric
+    from imitcli.report import pairwise as paired
+    from imitcli.report.figures import plot_floor_relative, plot_metric
 
     missing = [p for p in paths if not p.exists()]
     if missing:
@@ -417,21 +435,37 @@ def write_report(paths: Sequence[Path], out: Path | None = None) -> Report:
     unfinished = tuple(not_finished(runs))
     title = paths[0].resolve().name if len(paths) == 1 else f"{len(runs)} runs"
     files = []
+    units = [paired.variant_units(runs, v) for v in variants if v in set(summary.get("variant", []))]
+    pairs = paired.pairwise(units)
+    warnings = paired.wide_intervals(pairs) if len(pairs) else []
+    winner = paired.best(pairs, [u.variant for u in units]) if len(pairs) else None
+    section = paired.markdown(pairs, winner, warnings) if len(pairs) else ""
     if not summary.empty:
         for metric in ("aef", "aef_steer"):
             files.append(out / f"{metric}.png")
             plot_metric(runs, variants, metric, files[-1], f"{title}: mean and 95% band over seeds")
+        files.append(out / "floor.png")
+        plot_floor_relative(units, variants, files[-1], f"{title}: relative to the expert on the same starts")
+    power_text = ""
+    if power is not None and units:
+        power_text = paired.power_markdown(paired.power(units, power), power, all(u.per_episode for u in units))
+        write_text(out / "power.md", power_text)
+        files.append(out / "power.md")
     write_text(out / "summary.csv", summary.to_csv(index=False))
     write_text(out / "runs.csv", runs_table(runs).to_csv(index=False))
-    write_text(out / "summary.md", markdown(summary, unfinished, title, mixed_perception(runs)))
-    files += [out / "summary.csv", out / "runs.csv", out / "summary.md"]
-    return Report(out=out, summary=summary, unfinished=unfinished, files=tuple(files))
+    write_text(out / "pairwise.csv", pairs.to_csv(index=False))
+    write_text(out / "summary.md", markdown(summary, unfinished, title, mixed_perception(runs), section, winner))
+    files += [out / "summary.csv", out / "runs.csv", out / "pairwise.csv", out / "summary.md"]
+    return Report(out, summary, unfinished, tuple(files), pairs, tuple(warnings), power_text)
 
 
 def describe(report: Report) -> str:
     """What `imitcli report` prints: where the files went and which runs did not finish."""
     lines = [f"report: {len(report.summary)} variants -> {report.out}"]
     lines += [f"  {p}" for p in report.files]
+    lines += [f"report: {w}" for w in report.warnings]
+    if report.power:
+        lines.append(report.power.rstrip("\n"))
     lines.append(f"report: {len(report.unfinished)} failed or incomplete runs")
     lines += [f"  {r.path} [{r.state}] {r.status.get('error', '')}".rstrip() for r in report.unfinished]
     return "\n".join(lines)
