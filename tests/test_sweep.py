@@ -199,6 +199,28 @@ def check_sweep_and_report(root: Path, cache: Path) -> None:
         floor = [sum(float(metrics(p)[i]["expert_aef"]) for p in pair) / 2 for i in (0, 1)]
         expected = next((i + 1 for i in (0, 1) if means[i] <= 1.2 * floor[i]), math.nan)
         assert first == expected or (math.isnan(first) and math.isnan(expected))
+    check_pairwise(root, runs)
+
+
+def check_pairwise(root: Path, runs: list[Path]) -> None:
+    """The pairwise table of the 2x2 sweep: beta0 0.5 - 0.7 on the units of seeds 0 and 1."""
+    for run in runs:  # one evaluation episode, 2 iterations: 2 per-episode rows beside the metrics
+        episodes = pd.read_csv(run / "eval_episodes.csv")
+        assert list(episodes["iteration"]) == [1, 2] and list(episodes["episode"]) == [0, 0]
+        assert list(episodes["aef"]) == pytest.approx([float(r["aef"]) for r in metrics(run)], abs=1e-5)
+    pairs = pd.read_csv(root / "report" / "pairwise.csv").set_index("metric")
+    assert list(pairs.index) == ["area under AEF", "final AEF"]
+    assert set(pairs["a"]) == {"dagger.beta0=0.5"} and set(pairs["b"]) == {"dagger.beta0=0.7"}
+    final = [float(metrics(p)[-1]["aef"]) for p in runs]
+    d = [final[0] - final[2], final[1] - final[3]]  # seed 0, seed 1
+    row = pairs.loc["final AEF"]
+    assert row["difference"] == pytest.approx(sum(d) / 2, abs=1e-5)
+    half = 12.7062 * abs(d[0] - d[1]) / 2  # t(0.975, 1) x sd of two / sqrt(2)
+    assert row["hi95"] - row["lo95"] == pytest.approx(2 * half, abs=1e-4)
+    assert (row["seeds"], row["episodes"]) == (2, 1)
+    assert row["verdict"] in ("better", "worse", "can't tell")
+    assert "## Pairwise verdicts" in (root / "report" / "summary.md").read_text()
+    assert (root / "report" / "floor.png").read_bytes()[:4] == b"\x89PNG"
 
 
 def test_basic_launcher(basic: Path, cache: Path) -> None:

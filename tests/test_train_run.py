@@ -148,6 +148,8 @@ def test_kill_9_in_iteration_3_then_resume_gives_the_uninterrupted_metrics(
     assert json.loads((out / "status.json").read_text())["state"] == "done"
     assert not list(out.rglob("*.tmp"))
     assert deterministic_rows(out) == deterministic_rows(full_run)
+    # the per-episode record of the completed iterations is read back and kept, to the byte
+    assert (out / "eval_episodes.csv").read_bytes() == (full_run / "eval_episodes.csv").read_bytes()
 
 
 def test_resume_of_a_missing_run_is_one_line(tmp_path: Path) -> None:
