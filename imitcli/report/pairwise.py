@@ -226,6 +226,9 @@ def power_markdown(table: pd.DataFrame, delta: float, per_episode: bool) -> str:
         lines += ["Some runs have no eval_episodes.csv: the spread is not split into seeds and episodes, "
                   "so more episodes are assumed not to help.", ""]  # fmt: skip
     for r in table.to_dict("records"):
+        if math.isnan(r["sd_between_seeds"]):
+            lines.append(f"- {r['metric']}: fewer than 2 paired seeds, so the spread is unknown; run at least 2")
+            continue
         counts = ", ".join(
             f"{k.split('_')[2]} episodes: {'> 10000' if v > 10_000 else v}"
             for k, v in ((str(k), v) for k, v in r.items())
