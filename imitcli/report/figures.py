@@ -48,8 +48,9 @@ def plot_floor_relative(units: Sequence[Units], variants: Sequence[str], path: P
         agent = np.stack([u.agent[s][:e, : u.iterations.size] for s in seeds])
         expert = np.stack([u.expert[s][:e] for s in seeds])
         x = u.iterations.astype(float)
-        for ax, per_seed in zip(axes, relative_to_floor(agent, expert), strict=True):
+        for ax, per_seed, floor in zip(axes, relative_to_floor(agent, expert), (-AEF_MAX, 0.0), strict=True):
             mean, lo, hi = band(per_seed)
+            lo = np.maximum(lo, floor)  # neither can go below its floor: a few seeds' t band would
             label = f"{u.variant} ({len(seeds)} seeds x {e} episodes)"
             ax.plot(x, mean, "o-", ms=3, lw=1.5, color=palette.get(u.variant, "k"), label=label)
             ax.fill_between(x, lo, hi, color=palette.get(u.variant, "k"), alpha=0.18, lw=0)
