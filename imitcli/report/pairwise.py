@@ -142,18 +142,20 @@ def best(table: pd.DataFrame, variants: Sequence[str], metric: str = METRICS[0])
 
 
 def wide_intervals(table: pd.DataFrame) -> list[str]:
-    """A warning per metric whose intervals are wider than the largest difference they compare."""
+    """A warning per metric whose intervals reach further from their mean, on each side, than the
+    largest difference between the variants: the runs cannot resolve effects of the size they show."""
     lines = []
     for metric in METRICS:
         rows = table[(table["metric"] == metric) & np.isfinite(table["lo95"]) & np.isfinite(table["hi95"])]
         if rows.empty:
             continue
         largest = float(rows["difference"].abs().max())
-        wide = rows[(rows["hi95"] - rows["lo95"]) > largest]
+        # Half-width beyond the largest difference: even an effect that large would be "can't tell".
+        wide = rows[(rows["hi95"] - rows["lo95"]) / 2 > largest]
         if len(wide):
             lines.append(
                 f"Warning ({metric}): {len(wide)} of {len(rows)} intervals are wider than the largest difference "
-                f"between variants ({largest:.3g}): these runs cannot tell effects of that size apart; "
+                f"between variants ({largest:.3g}) on each side: these runs cannot tell effects of that size apart; "
                 "`imitcli report --power DELTA` says how many seeds and episodes would"
             )
     unpaired = table[~(np.isfinite(table["lo95"]) & np.isfinite(table["hi95"]))]
