@@ -147,6 +147,19 @@ class DaggerConfig:
         "random", doc="training rollouts' looks: random (a draw per rollout, never a held-out one), a name or a list"
     )
     eval_conditions: Any = spec(None, doc="evaluation episodes' looks: null (scene.condition), a name or a list")
+    scenes: list[str] = spec(
+        factory=list, doc="scenes of one run (names or files, imitcli.learn.multiscene); empty: the one scene.name"
+    )
+    scene_order: str = spec(
+        "interleaved",
+        choices=("interleaved", "sequential"),
+        doc="with dagger.scenes: one rollout per scene per iteration, or N iterations per scene in turn",
+    )
+    anchor: float = spec(
+        0.0,
+        low=0.0,
+        doc="sequential: EWC-style anchor lambda on each finished scene's linear heads (0: plain; head.solver=ridge)",
+    )
 
 
 # ---------------------------------------------------- perception and learning module (issue 3)

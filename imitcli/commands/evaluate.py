@@ -37,7 +37,7 @@ RATIO_MAX = 5.0  # the heatmap's colour scale is fixed at [0, RATIO_MAX]
 COLUMNS = (
     "policy", "scene", "condition", "episodes", "frames", "aef", "aef_collision", "aef_other_lane", "aef_offroad",
     "aef_steer", "progress", "expert_aef", "expert_progress", "ratio", "progress_ratio", "collision_episodes",
-    "expert_collision_episodes",
+    "expert_collision_episodes", "stop_distance", "expert_stop_distance",
 )  # fmt: skip
 _POLICY = re.compile(r"^pi_(\d+)\.pt$")
 
@@ -63,14 +63,40 @@ class Cell:
     progress_ratio: float
     collision_episodes: int
     expert_collision_episodes: int  # the autopilot's own, from the same starts: a scene may force one
+    stop_distance: float = float("nan")  # metres from where the episode ended to the nearest wall's face; nan: no wall
+    expert_stop_distance: float = float("nan")
 
 
 def _collided(episodes: list[Rollout]) -> int:
     return int(sum(bool(e.errors[:, 0].any()) for e in episodes))
 
 
-def cell(policy: str, scene: str, condition: str, agent: list[Rollout], expert: list[Rollout]) -> Cell:
-    """The cell of a policy's episodes beside the expert's from the same starts."""
+def stop_distance(world: SimWorld, episodes: list[Rollout]) -> float:
+    """Mean metres from each episode's last pose to the face of the wall nearest it along the road.
+
+    Positive: the robot stands before the wall (``brake_wall``: it stopped in time); nan in a scene
+    without walls across the road.
+    """
+    walls = world.scene.walls
+    if not walls or not episodes:
+        return float("nan")
+    gaps = []
+    for e in episodes:
+        x, y = e.poses[-1, :2]
+        s = world.track.project(float(x), float(y)).s
+        gaps.append(min((w.s - w.thickness / 2 - s for w in walls), key=abs))
+    return float(np.mean(gaps))
+
+
+def cell(
+    policy: str,
+    scene: str,
+    condition: str,
+    agent: list[Rollout],
+    expert: list[Rollout],
+    stops: tuple[float, float] = (float("nan"), float("nan")),
+) -> Cell:
+    """The cell of a policy's episodes beside the expert's from the same starts (``stops``: their stop distances)."""
     x = np.mean([e.aef_components() for e in agent], axis=0)
     aef = float(np.mean([e.aef() for e in agent]))
     expert_aef = float(np.mean([e.aef() for e in expert]))
@@ -94,6 +120,8 @@ def cell(policy: str, scene: str, condition: str, agent: list[Rollout], expert: 
         progress_ratio=progress / expert_progress if expert_progress > 0 else float("nan"),
         collision_episodes=_collided(agent),
         expert_collision_episodes=_collided(expert),
+        stop_distance=stops[0],
+        expert_stop_distance=stops[1],
     )
 
 
@@ -196,12 +224,18 @@ def evaluate_matrix(cfg: Any, policies: list[tuple[str, Path]], log: Any = print
                 for condition in conditions:
                     in_condition = dataclasses.replace(settings, eval_conditions=[condition])
                     runs = drive(world, expert, learner, evaluation_episodes(learner, starts, in_condition), pool)
-                    cells.append(cell(name, scene.name, condition, runs, expert_runs))
+                    stops = (stop_distance(world, runs), stop_distance(world, expert_runs))
+                    cells.append(cell(name, scene.name, condition, runs, expert_runs, stops))
                     c = cells[-1]
+                    wall = (
+                        f", stops {c.stop_distance:.2f} m before the wall (expert {c.expert_stop_distance:.2f} m)"
+                        if not math.isnan(c.stop_distance)
+                        else ""
+                    )
                     log(
                         f"{name} {scene.name}/{condition}: AEF {c.aef:.3f} (expert {c.expert_aef:.3f}, "
                         f"{c.ratio:.2f}x), progress {c.progress_ratio:.2f}x, collisions in {c.collision_episodes} "
-                        f"(expert {c.expert_collision_episodes})"
+                        f"(expert {c.expert_collision_episodes}){wall}"
                     )
     return cells
 
@@ -220,14 +254,14 @@ def markdown(cells: list[Cell]) -> str:
     """``evaluation.md``: the matrix as a table, one row per cell."""
     lines = [
         "| policy | scene | condition | AEF | expert AEF | ratio | x1 collision | progress (m) | progress ratio "
-        "| collision episodes (expert) |",
-        "|---|---|---|---:|---:|---:|---:|---:|---:|---:|",
+        "| collision episodes (expert) | stop distance (m) (expert) |",
+        "|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for c in cells:
         lines.append(
             f"| {c.policy} | {c.scene} | {c.condition} | {c.aef:.3f} | {c.expert_aef:.3f} | {c.ratio:.2f} | "
             f"{c.aef_collision:.3f} | {c.progress:.2f} | {c.progress_ratio:.2f} | "
-            f"{c.collision_episodes}/{c.episodes} ({c.expert_collision_episodes}) |"
+            f"{c.collision_episodes}/{c.episodes} ({c.expert_collision_episodes}) | {_stop(c)} |"
         )
     worst = max(cells, key=lambda c: c.ratio)
     lines.append("")
@@ -237,6 +271,11 @@ def markdown(cells: list[Cell]) -> str:
         f"lowest progress ratio {min(c.progress_ratio for c in cells):.2f}"
     )
     return "\n".join(lines) + "\n"
+
+
+def _stop(c: Cell) -> str:
+    """The stop distance column: '-' in a scene without a wall across the road."""
+    return "-" if math.isnan(c.stop_distance) else f"{c.stop_distance:.2f} ({c.expert_stop_distance:.2f})"
 
 
 def plot_heatmap(cells: list[Cell], path: Path) -> None:

@@ -43,6 +43,9 @@ def check_scene_choices(cfg: Any) -> None:
         from imitcli.learn.parts import run_conditions
 
         run_conditions(cfg)  # the perception's scenes and conditions too
+        from imitcli.commands.train_scenes import scene_run_dir_check
+
+        scene_run_dir_check(cfg)  # dagger.scenes: each scene, its looks, the order's options
     else:
         from imitcli.perception.scenedata import resolve_conditions
 

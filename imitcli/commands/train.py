@@ -137,10 +137,15 @@ class Progress:
 
 def train_run(cfg: Any, out: Path) -> None:
     """Run (or resume, or skip when done) the DAgger run of ``cfg`` in ``out``."""
+    from imitcli.commands.train_scenes import first_scene_config, is_multiscene, train_scenes
     from imitcli.learn.parts import build_parts
 
     run = RunDir(out)
-    supervise(run, lambda first: _train(cfg, run, build_parts(cfg, out), first), f"imitcli train resume={out}", cfg)
+    if is_multiscene(cfg):  # dagger.scenes: several scenes in one run (imitcli.learn.multiscene)
+        body = lambda first: train_scenes(cfg, run, build_parts(first_scene_config(cfg), out), first)  # noqa: E731
+    else:
+        body = lambda first: _train(cfg, run, build_parts(cfg, out), first)  # noqa: E731
+    supervise(run, body, f"imitcli train resume={out}", cfg)
 
 
 def _train(cfg: Any, run: RunDir, parts: Any, first: int) -> None:

@@ -33,6 +33,7 @@ class OnlineAgent:
         self.agent = agent
         self.max_iter = max_iter
         self.ridge = RidgeHeads()
+        self.prior: tuple[np.ndarray, np.ndarray] | None = None
 
     def hypervector(self, frame: np.ndarray) -> np.ndarray:
         """One frame -> its hypervector (D,)."""
@@ -44,12 +45,18 @@ class OnlineAgent:
         return float(s[0]), float(t[0])
 
     def fit(self, X: np.ndarray, steer: np.ndarray, throttle: np.ndarray, seed: int) -> None:
-        """Retrain both heads on all of D (L-BFGS, or the closed-form incremental ridge solver)."""
+        """Retrain both heads on all of D (L-BFGS, or the closed-form incremental ridge solver).
+
+        ``self.prior`` (the ridge solver only): a quadratic anchor (A, b) added to its normal
+        equations (:mod:`imitcli.learn.anchor`).
+        """
         heads = self.agent.heads
         if heads.config.solver == "lbfgs" or not is_linear(heads):
+            if self.prior is not None:
+                raise ValueError("an anchor needs the closed-form solver (head=linear head.solver=ridge)")
             train_heads(heads, X, steer, throttle, seed=seed, max_iter=self.max_iter)
         else:
-            self.ridge.fit(heads, X, steer, throttle, l2=heads.config.l2)
+            self.ridge.fit(heads, X, steer, throttle, l2=heads.config.l2, prior=self.prior)
 
     def save(self, path: Path) -> None:
         """Write the current policy (self-contained: perception + heads + manifest)."""
@@ -128,18 +135,19 @@ class Parts:
         plot_head_images(images, plots / "head_weights.png")
 
 
-def run_conditions(cfg: Any) -> tuple[list[str], list[str]]:
+def run_conditions(cfg: Any, scene_name: str | None = None) -> tuple[list[str], list[str]]:
     """(training rollout conditions, evaluation conditions) of a train config.
 
     ``dagger.conditions``: ``random`` (a fresh draw per rollout from the scene's conditions less the
     perception's held-out ones), one condition name, or a list. ``dagger.eval_conditions``: null
     (the scene's condition, ``scene.condition``), a name, or a list that evaluation episode k takes
-    in turn. A held-out condition named for training is refused: it must stay unseen.
+    in turn. A held-out condition named for training is refused: it must stay unseen. ``scene_name``:
+    one scene of ``dagger.scenes`` instead of ``scene.name``.
     """
     from imitcli.errors import ConfigError
     from imitcli.perception.scenedata import resolve_conditions
 
-    scene = load_scene(cfg.scene.name)
+    scene = load_scene(scene_name or cfg.scene.name)
     heldout = set(resolve_conditions(cfg.perception)[1])
 
     def names(key: str, value: Any) -> list[str]:
@@ -165,6 +173,11 @@ def run_conditions(cfg: Any) -> tuple[list[str], list[str]]:
                 f"config error: dagger.conditions: {leaked[0]} is held out of training "
                 "(perception.holdout_conditions); it may only be evaluated"
             )
+    if cfg.dagger.eval_conditions is None and cfg.scene.condition not in scene.conditions:
+        raise ConfigError(
+            f"config error: scene.condition={cfg.scene.condition}: scene {scene.name} has no such condition; "
+            f"pick from {', '.join(scene.condition_names)}"
+        )
     evaluation = (
         [cfg.scene.condition]
         if cfg.dagger.eval_conditions is None

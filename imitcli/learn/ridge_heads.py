@@ -53,6 +53,7 @@ class RidgeHeads:
     rhs: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
 
     def _design(self, heads: Heads, X: np.ndarray) -> np.ndarray:
+        """[(x - mean) / scale, 1]: the normalised hypervectors with a bias column."""
         mean = heads.x_mean.numpy().astype(np.float64)
         scale = float(heads.x_scale)
         z = (np.asarray(X, dtype=np.float64) - mean) / scale
@@ -62,8 +63,20 @@ class RidgeHeads:
         Z = self._design(heads, X)
         return Z.T @ Z, Z.T @ Y
 
-    def fit(self, heads: Heads, X: np.ndarray, steer: np.ndarray, throttle: np.ndarray, l2: float) -> HeadTrainStats:
-        """Retrain ``heads`` in place on all rows of D = (X, steer, throttle), reusing earlier rows' sums."""
+    def fit(
+        self,
+        heads: Heads,
+        X: np.ndarray,
+        steer: np.ndarray,
+        throttle: np.ndarray,
+        l2: float,
+        prior: tuple[np.ndarray, np.ndarray] | None = None,
+    ) -> HeadTrainStats:
+        """Retrain ``heads`` in place on all rows of D = (X, steer, throttle), reusing earlier rows' sums.
+
+        ``prior`` (A, b): a quadratic penalty w^T A w - 2 w^T b on the stacked [weights; bias] of
+        both heads, added to the normal equations (the EWC-style anchor of :mod:`imitcli.learn.anchor`).
+        """
         t0 = time.perf_counter()
         if not is_linear(heads):
             raise ValueError("the closed-form solver needs linear heads (head.hidden=[])")
@@ -93,7 +106,10 @@ class RidgeHeads:
             G, r = G + g, r + y
         ridge = np.full(dim, l2 * n)
         ridge[-1] = 0.0  # the biases are not penalised
-        W = _solve(G + np.diag(ridge), r)
+        A = G + np.diag(ridge)
+        if prior is not None:
+            A, r = A + prior[0], r + prior[1]
+        W = _solve(A, r)
         with torch.no_grad():
             for k, head in enumerate((heads.steer, heads.throttle)):
                 linear = head[0]

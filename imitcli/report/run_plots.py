@@ -61,3 +61,22 @@ def plot_head_images(images: Sequence[tuple[str, np.ndarray]], path: Path) -> No
         ax.set_yticks([])
         fig.colorbar(shown, ax=ax, fraction=0.046)
     _save(fig, path)
+
+
+def plot_scene_aef(rows: Sequence[dict[str, Any]], names: Sequence[str], path: Path, title: str) -> None:
+    """A multi-scene run: the evaluation AEF on each scene per iteration (one line each), experts dashed."""
+    it = np.array([int(r["iteration"]) for r in rows])
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for k, name in enumerate(names):
+        colour = f"C{k % 10}"
+        ax.plot(it, [float(r[f"aef@{name}"]) for r in rows], "o-", ms=3, color=colour, label=name)
+        ax.plot(it, [float(r[f"expert_aef@{name}"]) for r in rows], "--", lw=1, color=colour, alpha=0.7)
+    ax.plot(it, [float(r["aef"]) for r in rows], "-", color="k", lw=1.5, label="mean over scenes")
+    stages = sorted({int(r["stage"]) for r in rows})
+    for s in stages[1:]:
+        start = min(int(r["iteration"]) for r in rows if int(r["stage"]) == s)
+        ax.axvline(start - 0.5, color="0.6", lw=0.8)
+    ax.set(xlabel="DAgger iteration (dashed: the expert from the same starts)", ylabel="AEF, Eq. 1", title=title)
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    _save(fig, path)

@@ -1,0 +1,9 @@
+# @package _global_
+# One agent for the paper's four tasks (lane keeping, braking at a wall, driving around an obstacle,
+# overtaking): interleaved multi-scene DAgger (imitcli.learn.multiscene), one training rollout per scene
+# per iteration, the default perception and heads: `imitcli train +experiment=all_tasks` (or sweep it).
+run_name: all_tasks
+dagger:
+  scenes: [lane_keep, brake_wall, obstacle, overtake]
+  scene_order: interleaved
+  iterations: 10
