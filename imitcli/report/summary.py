@@ -425,6 +425,9 @@ def write_report(paths: Sequence[Path], out: Path | None = None) -> Report:
     write_text(out / "runs.csv", runs_table(runs).to_csv(index=False))
     write_text(out / "summary.md", markdown(summary, unfinished, title, mixed_perception(runs)))
     files += [out / "summary.csv", out / "runs.csv", out / "summary.md"]
+    from imitcli.report.forgetting import write_forgetting  # sequential multi-scene runs only
+
+    files += write_forgetting(runs, out)
     return Report(out=out, summary=summary, unfinished=unfinished, files=tuple(files))
 
 
