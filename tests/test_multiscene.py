@@ -218,3 +218,23 @@ def test_anchor_without_sequential_is_refused(tmp_path: Path) -> None:
         "error: config error: dagger.anchor anchors finished scenes: it needs dagger.scene_order=sequential"
     ]
     assert not out.exists()
+
+
+def test_stop_distance_is_metres_to_the_wall_face() -> None:
+    """brake_wall's wall stands at s = 6.0 m, 0.05 m thick: a robot ending at s = 5.0 stops 0.975 m before it."""
+    from imitcli.commands.evaluate import stop_distance
+    from imitcli.config import CameraConfig
+    from imitcli.learn.rollout import Rollout
+    from imitcli.sim import SimWorld, load_scene
+
+    def ending_at(world: SimWorld, s: float) -> Rollout:
+        x, y, yaw = world.track.point_at(s, -0.2)
+        z2, z3 = np.zeros((1, 2)), np.zeros((1, 3))
+        poses = np.array([[x, y, yaw]])
+        return Rollout(np.zeros((1, 0)), z2, z2, z2, z3, poses, np.zeros(1, dtype=bool), 0.0)
+
+    with SimWorld(load_scene("brake_wall"), CameraConfig(width=32, height=32)) as world:
+        assert stop_distance(world, [ending_at(world, 5.0)]) == pytest.approx(0.975, abs=1e-3)
+        assert stop_distance(world, [ending_at(world, 5.0), ending_at(world, 5.5)]) == pytest.approx(0.725, abs=1e-3)
+    with SimWorld(load_scene("lane_keep"), CameraConfig(width=32, height=32)) as world:
+        assert np.isnan(stop_distance(world, [ending_at(world, 1.0)]))
