@@ -238,3 +238,15 @@ def test_stop_distance_is_metres_to_the_wall_face() -> None:
         assert stop_distance(world, [ending_at(world, 5.0), ending_at(world, 5.5)]) == pytest.approx(0.725, abs=1e-3)
     with SimWorld(load_scene("lane_keep"), CameraConfig(width=32, height=32)) as world:
         assert np.isnan(stop_distance(world, [ending_at(world, 1.0)]))
+
+
+def test_presets_sweep_the_forgetting_comparison_and_all_tasks() -> None:
+    from imitcli.commands.sweep import plan as sweep_plan
+
+    forgetting = sweep_plan(["+experiment=forgetting"])
+    assert [j.overrides[:2] for j in forgetting.jobs] == [
+        ("dagger.anchor=0.0", "seed=0"), ("dagger.anchor=0.0", "seed=1"), ("dagger.anchor=0.0", "seed=2"),
+        ("dagger.anchor=1.0", "seed=0"), ("dagger.anchor=1.0", "seed=1"), ("dagger.anchor=1.0", "seed=2"),
+    ]  # fmt: skip
+    all_tasks = sweep_plan(["+experiment=all_tasks"])
+    assert [j.overrides[0] for j in all_tasks.jobs] == ["seed=0", "seed=1", "seed=2"]
