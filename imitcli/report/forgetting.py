@@ -114,9 +114,15 @@ def markdown(found: Sequence[Forgetting]) -> str:
         mean, half = _mean_ci([f.bwt for f in group])
         lines += ["", f"## {variant} ({len(group)} runs)", ""]
         lines += _matrix_md(group[0].scenes, np.mean([f.matrix for f in group], axis=0))
-        lines += ["", f"BWT {mean:+.4f} +- {half:.4f} (95% band over {len(group)} runs); per run: "]
-        lines += [f"- {f.run.path.name}: BWT {f.bwt:+.4f}" for f in group]
+        lines += ["", f"BWT {mean:+.4f} +- {half:.4f} (95% band over {len(group)} runs); per run:", ""]
+        lines += [f"- run {_job(f.run)} (seed {f.run.value('seed')}): BWT {f.bwt:+.4f}" for f in group]
     return "\n".join(lines) + "\n"
+
+
+def _job(run: Run) -> str:
+    """A sweep job's number (the folder name's head), else the folder name."""
+    head = run.path.name.split("_", 1)[0]
+    return head if head.isdigit() else run.path.name
 
 
 def plot(found: Sequence[Forgetting], path: Path) -> None:
@@ -137,7 +143,8 @@ def plot(found: Sequence[Forgetting], path: Path) -> None:
         for (r, k), value in np.ndenumerate(M):
             ax.text(k, r, f"{value:.3f}", ha="center", va="center", fontsize=7)
         ax.set_xticks(range(len(scenes)), scenes, rotation=40, ha="right", fontsize=8)
-        ax.set_yticks(range(len(scenes)), [f"after {s}" for s in scenes], fontsize=8)
+        first = ax is axes[0][0]  # the rows are the same stages in every panel: label them once
+        ax.set_yticks(range(len(scenes)), [f"after {s}" for s in scenes] if first else [], fontsize=8)
         bwt, half = _mean_ci([f.bwt for f in found if f.run.variant == variant])
         ax.set_title(f"{variant}\nBWT {bwt:+.3f} +- {half:.3f}", fontsize=8)
     if image is not None:
