@@ -60,9 +60,9 @@ def is_sequential(run: Run) -> bool:
 def forgetting_matrix(metrics: pd.DataFrame, iterations: int) -> tuple[list[str], np.ndarray]:
     """(scene names, M) from a sequential run's metrics: row s is iteration (s + 1) * N."""
     scenes = [c[len(PREFIX) :] for c in metrics.columns if c.startswith(PREFIX)]
-    by_iteration = metrics.set_index("iteration")
-    ends = [(s + 1) * iterations for s in range(len(scenes))]
-    M = np.array([[float(by_iteration.loc[i, PREFIX + n]) for n in scenes] for i in ends])
+    values = metrics[[PREFIX + n for n in scenes]].to_numpy(dtype=float)  # one row per iteration
+    index = list(metrics["iteration"])
+    M = np.array([values[index.index((s + 1) * iterations)] for s in range(len(scenes))])
     return scenes, M
 
 
