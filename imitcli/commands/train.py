@@ -177,6 +177,7 @@ class CountedLearner:
 def train_run(cfg: Any, out: Path) -> None:
     """Run (or resume, or skip when done) the DAgger run of ``cfg`` in ``out`` (tracked with
     ``tracking=mlflow``: the MLflow run opens once supervise has accepted the run directory)."""
+    from imitcli.commands.train_scenes import first_scene_config, is_multiscene, train_scenes
     from imitcli.learn.parts import build_parts
     from imitcli.tracking import RunTracker
 
@@ -185,7 +186,10 @@ def train_run(cfg: Any, out: Path) -> None:
 
     def body(first: int) -> None:
         tracker.sync()
-        _train(cfg, run, build_parts(cfg, out), first, tracker.sync)
+        if is_multiscene(cfg):  # dagger.scenes: several scenes in one run (imitcli.learn.multiscene)
+            train_scenes(cfg, run, build_parts(first_scene_config(cfg), out), first)
+        else:
+            _train(cfg, run, build_parts(cfg, out), first, tracker.sync)
 
     try:
         supervise(run, body, f"imitcli train resume={out}", cfg)

@@ -88,8 +88,7 @@ class RidgeStats:
 
     @staticmethod
     def _stats(mean: np.ndarray, scale: float, X: np.ndarray, Y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        z = (np.asarray(X, dtype=np.float64) - mean) / scale
-        Z = np.hstack([z, np.ones((len(z), 1))])
+        Z = design(mean, scale, X)
         return Z.T @ Z, Z.T @ Y
 
     def fit(
@@ -101,8 +100,13 @@ class RidgeStats:
         throttle: np.ndarray,
         l2: float,
         solve: Callable[[np.ndarray, np.ndarray], np.ndarray] = solve_numpy,
+        prior: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> np.ndarray:
-        """``W`` of both heads on all rows of D = (X, steer, throttle), reusing earlier rows' sums."""
+        """``W`` of both heads on all rows of D = (X, steer, throttle), reusing earlier rows' sums.
+
+        ``prior`` (A, b): a quadratic penalty w^T A w - 2 w^T b on the stacked [weights; bias] of
+        both heads, added to the normal equations (the EWC-style anchor of :mod:`imitcli.learn.anchor`).
+        """
         n = len(X)
         mean = np.asarray(mean, dtype=np.float64)
         dim = len(mean) + 1
@@ -121,7 +125,16 @@ class RidgeStats:
             G, r = G + g, r + y
         ridge = np.full(dim, l2 * n)
         ridge[-1] = 0.0  # the biases are not penalised
-        return solve(G + np.diag(ridge), r)
+        A = G + np.diag(ridge)
+        if prior is not None:
+            A, r = A + prior[0], r + prior[1]
+        return solve(A, r)
+
+
+def design(mean: np.ndarray, scale: float, X: np.ndarray) -> np.ndarray:
+    """[(x - mean) / scale, 1]: the normalised hypervectors with a bias column."""
+    z = (np.asarray(X, dtype=np.float64) - mean) / scale
+    return np.hstack([z, np.ones((len(z), 1))])
 
 
 class RidgeHeads:
@@ -135,8 +148,19 @@ class RidgeHeads:
         """Full chunks of rows summed so far."""
         return self.stats.chunks
 
-    def fit(self, heads: Heads, X: np.ndarray, steer: np.ndarray, throttle: np.ndarray, l2: float) -> HeadTrainStats:
-        """Retrain ``heads`` in place on all rows of D = (X, steer, throttle), reusing earlier rows' sums."""
+    def fit(
+        self,
+        heads: Heads,
+        X: np.ndarray,
+        steer: np.ndarray,
+        throttle: np.ndarray,
+        l2: float,
+        prior: tuple[np.ndarray, np.ndarray] | None = None,
+    ) -> HeadTrainStats:
+        """Retrain ``heads`` in place on all rows of D = (X, steer, throttle), reusing earlier rows' sums.
+
+        ``prior``: the anchor's penalty (see :meth:`RidgeStats.fit`).
+        """
         import torch
 
         from imitcli.learn.policy import HeadTrainStats
@@ -155,7 +179,7 @@ class RidgeHeads:
             heads.fitted.fill_(True)
             self.stats.reset()
         mean_np = heads.x_mean.numpy().astype(np.float64)
-        W = self.stats.fit(mean_np, float(heads.x_scale), X, steer, throttle, l2, solve=_solve)
+        W = self.stats.fit(mean_np, float(heads.x_scale), X, steer, throttle, l2, solve=_solve, prior=prior)
         with torch.no_grad():
             for k, head in enumerate((heads.steer, heads.throttle)):
                 linear = head[0]

@@ -452,6 +452,9 @@ def write_report(paths: Sequence[Path], out: Path | None = None, power: float | 
     write_text(out / "pairwise.csv", pairs.to_csv(index=False))
     write_text(out / "summary.md", markdown(summary, unfinished, title, mixed_perception(runs), section, winner))
     files += [out / "summary.csv", out / "runs.csv", out / "pairwise.csv", out / "summary.md"]
+    from imitcli.report.forgetting import write_forgetting  # sequential multi-scene runs only
+
+    files += write_forgetting(runs, out)
     return Report(out, summary, unfinished, tuple(files), pairs, tuple(warnings), power_text)
 
 
