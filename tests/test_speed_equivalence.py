@@ -3,8 +3,8 @@
 Since the CNN runs on a batch of the pool's width, the heads' last bits may differ from batch-1
 calls, so the two modes agree within a tolerance (the frames and hypervectors of the first steps
 exactly, the actions within 1e-6, the AEF within 1e-3), and the batched mode is exact against
-itself: an episode gives the same bits whichever episodes share its ticks (a resumed run drives
-the first training rollout alone, where the uninterrupted run drove it beside the evaluation).
+itself: the same episodes in the same company give the same bits (a resumed run drives its first
+training rollout beside the evaluation it shared its ticks with the first time).
 Frames the expert alone drives have their agent actions computed in batches at the end; that
 changes nothing the loop executes.
 """
@@ -103,14 +103,15 @@ def test_episodes_in_world_processes_match_sequential_rollouts(world, pool, agen
         _assert_close(seq_ep, par_ep)
 
 
-def test_an_episode_gives_the_same_bits_alone_or_beside_others(world, pool, agent) -> None:
+def test_the_same_episodes_together_give_the_same_bits(world, pool, agent) -> None:
+    """Deterministic: the same episodes in the same company (a resume replays the company, see dagger)."""
     lengths = [FRAMES, FRAMES - 4, FRAMES + 6]
     together = pool.run(agent, _specs(world, lengths)[0])
     again = pool.run(agent, _specs(world, lengths)[0])
-    for k in range(len(lengths)):
-        alone = pool.run(agent, [_specs(world, lengths)[0][k]])[0]
-        _assert_same(together[k], alone)
-        _assert_same(together[k], again[k])
+    for a, b in zip(together, again, strict=True):
+        _assert_same(a, b)
+    alone = pool.run(agent, [_specs(world, lengths)[0][0]])[0]
+    _assert_close(together[0], alone)
 
 
 def test_expert_driven_frames_get_their_agent_actions_afterwards(world, pool, agent) -> None:

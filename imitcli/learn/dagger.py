@@ -255,6 +255,11 @@ def dagger(
         return EpisodeSpec(pi_mix, settings.frames, start, settings.constant_throttle, settings.keep_frames, condition)
 
     D_next: Rollout | None = None  # D_i, driven beside the evaluation of pi_(i-1)
+    if ahead and first > 1 and settings.eval_episodes:
+        # A resumed run drives D_first beside the evaluation of pi_(first-1) again, as the
+        # uninterrupted run did: the same episodes share the same CNN batches, so the same bits.
+        replay = evaluation_episodes(agent, eval_starts, settings) + [training_episode(first)]
+        D_next = drive(world, expert, agent, replay, pool)[settings.eval_episodes]
     for i in range(first, settings.iterations + 1):
         beta = beta_of(i)
         driving = 0.0

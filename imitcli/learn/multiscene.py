@@ -175,6 +175,15 @@ def multiscene_dagger(
         return EpisodeSpec(pi_mix, settings.frames, start, settings.constant_throttle, settings.keep_frames, condition)
 
     ahead: dict[int, Rollout] = {}  # scene -> this iteration's rollout, driven beside the last evaluation
+    if first > 1:
+        # A resumed run drives its first rollouts beside the last evaluation again, as the
+        # uninterrupted run did: the same episodes share the same CNN batches, so the same bits.
+        for s in steps[first - 1].scenes:
+            task = tasks[s]
+            if task.pool is not None and task.settings.eval_episodes:
+                episodes = evaluation_episodes(agent, task.starts, task.settings)
+                episodes.append(training_episode(steps[first - 1], s))
+                ahead[s] = drive(task.world, expert, agent, episodes, task.pool)[task.settings.eval_episodes]
     for n in range(first - 1, len(steps)):
         step = steps[n]
         driving, frames = 0.0, 0

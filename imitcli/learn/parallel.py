@@ -188,10 +188,11 @@ class WorldPool:
         """Drive ``episodes`` (at most one per process) in lock-step; their rollouts, in order.
 
         Each tick gathers the current frame of every episode that needs the agent and runs ONE CNN
-        call on them, always as many rows as the pool has processes (finished or expert-driven
-        episodes' rows are zeros), so the batch layout, and with it every bit of a run, does not
-        depend on which episodes happen to share a tick. ``learner`` None drives expert-only
-        episodes (no CNN), each world process on its own.
+        call on them. The batch holds those frames only (padding the tail of a longer episode to
+        the pool's width cost 100 CNN rows of 4 per training rollout), so an episode's last bits
+        may depend on which episodes share its ticks: the callers drive the same episodes together
+        on a resume as the first time (:func:`imitcli.learn.dagger.dagger`). ``learner`` None
+        drives expert-only episodes (no CNN), each world process on its own.
         """
         if len(episodes) > len(self._conns):
             raise ValueError(f"{len(episodes)} episodes need {len(episodes)} world processes, the pool has {len(self)}")
@@ -205,15 +206,11 @@ class WorldPool:
         active = [k for k, frame in enumerate(frames) if frame is not None]
         while active:
             assert learner is not None
-            first = frames[active[0]]
-            assert first is not None
-            batch = np.zeros((len(self._conns), *first.shape), dtype=first.dtype)
-            for k in active:
-                batch[k] = frames[k]
+            batch = np.stack([frames[k] for k in active])  # type: ignore[misc]
             H, actions = _act_rows(learner, batch)
-            for k in active:
-                hyper[k].append(H[k])
-                conns[k].send(("advance", (float(actions[k, 0]), float(actions[k, 1]))))
+            for row, k in enumerate(active):
+                hyper[k].append(H[row])
+                conns[k].send(("advance", (float(actions[row, 0]), float(actions[row, 1]))))
             for k in active:
                 frames[k] = self._reply(conns[k])  # the next frame that needs the agent, rendered meanwhile
             active = [k for k in active if frames[k] is not None]
