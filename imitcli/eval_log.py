@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from imitcli.errors import RunDamaged
 from imitcli.storage import write_text
 
 EPISODES_FILE = "eval_episodes.csv"
@@ -69,14 +70,29 @@ def episode_rows(i: int, agent: Sequence[Any], expert: Sequence[Any], starts: Se
     return rows
 
 
-def read_episode_rows(root: Path, before: int) -> list[dict[str, str]]:
-    """The rows of iterations ``1 .. before - 1`` as written (strings), for a resume; [] when none."""
+def read_episode_rows(root: Path, before: int, per_iteration: int) -> list[dict[str, str]]:
+    """The rows of iterations ``1 .. before - 1`` as written (strings), for a resume; [] when none.
+
+    Raises:
+        RunDamaged: the file is unreadable or lacks rows of a completed iteration (one line).
+    """
     path = root / EPISODES_FILE
-    if not path.exists():
+    if not path.exists():  # a run made before this file existed
         return []
-    with open(path, newline="") as fh:
-        rows = list(csv.DictReader(fh))
-    return [row for row in rows if row.get("iteration", "").isdigit() and int(row["iteration"]) < before]
+    cannot = "this run cannot be continued; start a new one in another folder"
+    try:
+        with open(path, newline="", encoding="utf-8") as fh:
+            rows = list(csv.DictReader(fh))
+    except (OSError, UnicodeDecodeError, csv.Error) as exc:
+        raise RunDamaged(f"{path} is damaged (unreadable: {type(exc).__name__}); {cannot}") from None
+    kept = [row for row in rows if (row.get("iteration") or "").isdigit() and int(row["iteration"]) < before]
+    expected = (before - 1) * per_iteration
+    if len(kept) != expected:
+        raise RunDamaged(
+            f"{path} is damaged (it has {len(kept)} episode rows of iterations 1..{before - 1}, "
+            f"{expected} expected); {cannot}"
+        )
+    return kept
 
 
 def write_episode_rows(root: Path, rows: Sequence[dict[str, Any]]) -> None:

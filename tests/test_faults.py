@@ -334,6 +334,7 @@ DAMAGES = {"truncated": truncated, "garbage": garbage}
 NEEDED = {
     "status.json": "status.json is damaged",
     "metrics.csv": "metrics.csv is damaged",
+    "eval_episodes.csv": "eval_episodes.csv (iteration ",
     "identity.json": "identity.json is damaged",
     ".hydra/config.yaml": ".hydra/config.yaml is damaged",
     "policies/pi_0.pt": "policies/pi_0.pt (iteration 0) is damaged (unreadable: {err}); no iteration is intact: "

@@ -11,6 +11,7 @@ as they were, never deleted, and the run goes on from iteration ``i + 1``.
 
 from __future__ import annotations
 
+import csv
 import shutil
 import sys
 import time
@@ -21,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from imitcli.errors import RunDamaged, UserError
+from imitcli.eval_log import EPISODES_FILE
 from imitcli.runs import INTERRUPTED, METRIC_COLUMNS, RunDir
 
 SET_ASIDE = "set_aside"
@@ -91,6 +93,7 @@ def first_damage(run: RunDir, last: int) -> Damage | None:
     rows = len(run.read_metrics())
     if last == 0:  # nothing completed: pi_0 is written again at the start
         return None
+    episodes = _episode_counts(run)
     for i in range(last + 1):
         problem = _policy_problem(run.policy_path(i))
         if problem:
@@ -102,7 +105,28 @@ def first_damage(run: RunDir, last: int) -> Damage | None:
             return Damage(run.dataset_path(i), i, problem)
         if rows < i:
             return Damage(run.metrics_path, i, f"it has {rows} rows; the row of iteration {i} is missing")
+        if episodes is not None and (episodes.get(i, 0) == 0 or episodes.get(i) != episodes.get(1)):
+            n, n1 = episodes.get(i, 0), episodes.get(1, 0)
+            problem = f"{n} evaluation episode rows of iteration {i}, {n1} of iteration 1"
+            return Damage(run.root / EPISODES_FILE, i, problem)
     return None
+
+
+def _episode_counts(run: RunDir) -> dict[int, int] | None:
+    """Rows per iteration of eval_episodes.csv (None: a run without the file, or one with no episodes)."""
+    path = run.root / EPISODES_FILE
+    if not path.exists():
+        return None
+    counts: dict[int, int] = {}
+    try:
+        with open(path, newline="", encoding="utf-8") as fh:
+            for row in csv.DictReader(fh):
+                it = (row.get("iteration") or "").strip()
+                if it.isdigit():
+                    counts[int(it)] = counts.get(int(it), 0) + 1
+    except (OSError, UnicodeDecodeError, csv.Error):
+        return {}
+    return counts
 
 
 def check_intact(run: RunDir, resume_hint: str) -> None:

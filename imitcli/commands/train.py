@@ -217,7 +217,7 @@ def _train(cfg: Any, run: RunDir, parts: Any, first: int, on_saved: Callable[[],
             f"{run.metrics_path} is damaged ({len(rows)} rows, but status.json says iteration {first - 1} "
             "was completed); this run cannot be continued; start a new one in another folder"
         )
-    episodes: list[dict[str, Any]] = list(read_episode_rows(run.root, first))
+    episodes: list[dict[str, Any]] = list(read_episode_rows(run.root, first, settings.eval_episodes))
     D = Dataset([_load_block(run.dataset_path(i)) for i in range(1, first)])
     if first > 1:
         agent.load_heads(run.policy_path(first - 1))
