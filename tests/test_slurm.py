@@ -18,9 +18,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from typer.testing import CliRunner
 
-from imitcli.cli import app
 from imitcli.runs import DONE, INTERRUPTED, TIMING_COLUMNS, RunDir
 
 from .conftest import REPO
@@ -49,9 +47,15 @@ def cache(tmp_path_factory: pytest.TempPathFactory) -> Path:
     cache = tmp_path_factory.mktemp("perception_cache")
     out = tmp_path_factory.mktemp("pretrain")
     args = ["pretrain", "+experiment=smoke", f"perception.cache_dir={cache}", f"hydra.run.dir={out}"]
-    result = CliRunner().invoke(app, args)
-    assert result.exit_code == 0, result.output
+    result = _imitcli(*args)
+    assert result.returncode == 0, result.stdout + result.stderr
     return cache
+
+
+def _imitcli(*args: str) -> subprocess.CompletedProcess[str]:
+    """`imitcli ARGS` in a subprocess: in-process, Hydra's logging would keep a stream that is closed later."""
+    command = [sys.executable, "-m", "imitcli", *args]
+    return subprocess.run(command, cwd=REPO, capture_output=True, text=True, timeout=600)
 
 
 def sweep_command(cluster: SlurmCluster, cache: Path, root: Path) -> list[str]:
@@ -126,8 +130,8 @@ def test_a_sweep_is_one_array_job_with_the_local_numbers(
     # seed 0 trained here, without SLURM, gives the same numbers, value by value
     local = tmp_path / "local"
     args = ["train", *RUN, "seed=0", f"perception.cache_dir={cache}", f"hydra.run.dir={local}"]
-    result = CliRunner().invoke(app, args)
-    assert result.exit_code == 0, result.output
+    result = _imitcli(*args)
+    assert result.returncode == 0, result.stdout + result.stderr
     assert results(local) == results(runs[0])
 
 
