@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import torch
 
 from imitcli.config import BackboneConfig, CameraConfig, HeadConfig, PoolingConfig
 from imitcli.learn.dagger import DaggerSettings, evaluate, evaluation_poses, rng_for
@@ -26,6 +27,15 @@ from imitcli.sim import Autopilot, SimWorld, load_scene
 
 FRAMES = 15
 EPISODES = 3
+
+
+@pytest.fixture(scope="module", autouse=True)
+def one_thread():
+    """1 torch thread, whatever an earlier in-process test set: thread counts change batched calls' last bits."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
 
 
 @pytest.fixture(scope="module")
