@@ -40,14 +40,7 @@ def test_a_wheel_composes_configs_and_loads_scenes_from_its_own_data(wheel: Path
         "print(p.conf_dir()); print(compose('train', ['scene=lane_keep']).scene.name);"
         "print(load_scene('overtake').path)"
     )
-    run = subprocess.run(
-        [sys.executable, "-c", probe],
-        cwd=tmp_path,
-        env={"PYTHONPATH": str(site), "PATH": "/usr/bin:/bin"},
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
+    run = _probe(probe, site, tmp_path)
     assert run.returncode == 0, run.stderr[-2000:]
     conf, scene, path = run.stdout.split()
     assert conf == str(site / "imitcli/_data/conf")
@@ -105,14 +98,12 @@ def test_the_wheels_entry_point_and_module_id_register_the_ids_on_this_gymnasium
         "from importlib.metadata import entry_points; (ep,) = [e for e in entry_points(group='gymnasium.envs')"
         " if e.name == 'imitcli']; print(ep.value);" + GYM_PROBE.format(id="imitcli.envs:imitcli/Overtake-v0")
     )
-    run = subprocess.run(
-        [sys.executable, "-c", probe],
-        cwd=tmp_path,
-        env={"PYTHONPATH": str(site), "PATH": "/usr/bin:/bin"},
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
+    run = _probe(probe, site, tmp_path)
     assert run.returncode == 0, run.stderr[-2000:]
     entry, _, scene, *_ = run.stdout.split()
     assert entry == "imitcli.envs:register_envs" and scene == "overtake"
+
+def _probe(code: str, site: Path, cwd: Path) -> subprocess.CompletedProcess[str]:
+    """Run ``code`` in a fresh interpreter that sees only the installed wheel (``site``)."""
+    env = {"PYTHONPATH": str(site), "PATH": "/usr/bin:/bin"}
+    return subprocess.run([sys.executable, "-c", code], cwd=cwd, env=env, capture_output=True, text=True, timeout=120)

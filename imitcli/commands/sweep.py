@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import copy
 import os
-import threading
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -28,7 +27,7 @@ from imitcli.commands.preflight import check_scene_choices
 from imitcli.config import SCHEMAS, validate
 from imitcli.errors import ConfigError, RunDamaged, SceneError, UserError
 from imitcli.paths import conf_dir
-from imitcli.progress import enabled, task
+from imitcli.progress import enabled, polled, task
 from imitcli.runs import DONE, FAILED, INTERRUPTED, RUNNING, RunDir, check_identity, check_unlocked
 from imitcli.tracking import SweepTracker, check_available
 
@@ -267,26 +266,18 @@ def watch_jobs(jobs: tuple[Job, ...], every_s: float = 1.0) -> Iterator[None]:
         yield
         return
     since = time.time() - 1.0  # file times have a coarser clock than time.time()
-    stop = threading.Event()
     with task(f"sweep: 0 of {len(jobs)} done", len(jobs), "jobs") as bar:
 
-        def watch() -> None:
-            while True:
-                c = job_counts(jobs, since)
-                bar.update(
-                    completed=c[DONE] + c[FAILED],
-                    description=f"sweep: {c[DONE]} done, {c[FAILED]} failed, {c[RUNNING]} running",
-                )
-                if stop.wait(every_s):
-                    return
+        def update() -> None:
+            c = job_counts(jobs, since)
+            bar.update(
+                completed=c[DONE] + c[FAILED],
+                description=f"sweep: {c[DONE]} done, {c[FAILED]} failed, {c[RUNNING]} running",
+            )
 
-        watcher = threading.Thread(target=watch, daemon=True)
-        watcher.start()
-        try:
+        update()
+        with polled(update, every_s):
             yield
-        finally:
-            stop.set()
-            watcher.join()
 
 
 def summary(outcomes: list[Outcome]) -> list[str]:

@@ -15,7 +15,6 @@ import multiprocessing as mp
 import os
 import signal
 import sys
-import threading
 from collections.abc import Iterator
 from concurrent.futures import ProcessPoolExecutor
 from contextlib import contextmanager
@@ -27,7 +26,7 @@ import numpy as np
 from imitcli.config import CameraConfig, ExpertConfig, PerceptionConfig
 from imitcli.errors import ConfigError
 from imitcli.perception.augment import sensor_jitter
-from imitcli.progress import enabled, task
+from imitcli.progress import enabled, polled, task
 
 
 @dataclass
@@ -258,22 +257,12 @@ def _watch_rendering(label: str, total: int) -> Iterator[None]:
     if not enabled():
         yield
         return
-    _RENDERED = mp.get_context("fork").Value("q", 0)
-    stop = threading.Event()
+    _RENDERED = count = mp.get_context("fork").Value("q", 0)
     with task(label, total, "images") as bar:
-
-        def watch() -> None:
-            while not stop.wait(0.2):
-                bar.update(completed=_RENDERED.value)
-
-        watcher = threading.Thread(target=watch, daemon=True)
-        watcher.start()
         try:
-            yield
+            with polled(lambda: bar.update(completed=count.value), 0.2):
+                yield
         finally:
-            stop.set()
-            watcher.join()
-            bar.update(completed=_RENDERED.value)  # the last images, rendered since the last look
             _RENDERED = None
 
 
