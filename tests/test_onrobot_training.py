@@ -214,8 +214,13 @@ def test_robot_world_with_a_video_camera_and_aef_against_a_reference(
         assert np.allclose(block.meta["expert_raw"], [(0.5 - 0.08) / 0.92, (0.6 - 0.08) / 0.92], atol=1e-4)
         assert not block.poses.any() and not block.errors.any()  # no ground truth on a robot
         assert math.isnan(float(row["aef_collision"]))
-        # the board drove (RUN), or its watchdog stopped it when this loaded machine stalled; no ESTOP
-        states = set(block.meta["board_state"][1:].tolist())
+        # the board drove (RUN), or its watchdog stopped it when this loaded machine stalled; no ESTOP.
+        # Only frames whose STATUS acknowledges one of this iteration's DRIVEs count: at rate=0 a frame
+        # can come before the board's answer to the first DRIVE (its STATUS still says IDLE).
+        m = block.meta
+        ours = set(int(s) for s in m["drive_seq"] if s >= 0)
+        acked = np.array([int(s) in ours for s in m["board_last_seq"]])
+        states = set(m["board_state"][acked].tolist())
         assert p.BoardState.RUN in states and states <= {p.BoardState.RUN, p.BoardState.WATCHDOG}
 
 
