@@ -5,12 +5,14 @@
 env passes through ``gym.make`` (``condition="dusk"``, ``camera="small"``, ``scene="my.yaml"`` for
 any scene file, ``terminate_on_collision=True``).
 
-How the ids reach gymnasium: the wheel declares :func:`register_envs` under the ``gymnasium.envs``
-entry point, which gymnasium 0.29 calls when it is imported, so ``gym.make("imitcli/Overtake-v0")``
-needs no import of imitcli there. Gymnasium 1.0 dropped that plugin loading; there, import this
-module (``gym.register_envs(imitcli.envs)``) or name it in the id:
-``gym.make("imitcli.envs:imitcli/Overtake-v0")``. Registration is cheap: it reads the scene folder's
-file names and imports nothing heavy (the env module loads at the first ``make``).
+How the ids reach gymnasium, with no import of imitcli by the user: gymnasium 0.29 calls
+:func:`register_envs` through the wheel's ``gymnasium.envs`` entry point when it is imported.
+Gymnasium 1.0 dropped that plugin loading, so the wheel also ships a start-up hook
+(:mod:`imitcli.gym_hook`, run by ``imitcli_gym.pth`` in site-packages) that calls it once
+``import gymnasium`` has finished. Without the wheel (a bare checkout on ``PYTHONPATH``), import
+this module or name it in the id: ``gym.make("imitcli.envs:imitcli/Overtake-v0")``. Registration is
+cheap and idempotent: it reads the scene folder's file names and imports nothing heavy (the env
+module loads at the first ``make``).
 """
 
 from __future__ import annotations

@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
+import json
+import os
 import subprocess
 import sys
 import sysconfig
 import zipfile
 from pathlib import Path
+from typing import Any
 
+import gymnasium
 import pytest
 
 from .conftest import REPO
@@ -48,50 +52,139 @@ def test_a_wheel_composes_configs_and_loads_scenes_from_its_own_data(wheel: Path
     assert path == str(site / "imitcli/_data/scenes/overtake.yaml")
 
 
+# A fresh interpreter: which of imitcli, torch, gymnasium and the hook module start-up loaded, then a
+# bare gym.make of an id, reset and one expert step; one JSON line.
 GYM_PROBE = (
+    "import sys; started = [m for m in ('imitcli', 'torch', 'pybullet', 'gymnasium', '_imitcli_gym_hook')"
+    " if m in sys.modules];"
     "import gymnasium as gym; env = gym.make({id!r}, condition='dusk', camera='small', max_frames=5);"
     "obs, info = env.reset(seed=0); obs, r, term, trunc, info = env.step(env.unwrapped.expert_action());"
-    "import sys; print(gym.__version__, env.unwrapped.world.scene.name, obs.shape, info['frame'],"
-    "'imitcli.envs' in sys.modules)"
+    "import imitcli, json; print(json.dumps(dict(version=gym.__version__, scene=env.unwrapped.world.scene.name,"
+    " shape=obs.shape, frame=info['frame'], started=started, imitcli=imitcli.__file__)))"
 )
+SMALL_OBS = [32, 32, 3]  # camera=small
 
 
 def _pip(python: Path | str, *args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([str(python), "-m", "pip", "install", "-q", *args], capture_output=True, text=True)
+    # This venv's pip installs into the other (``--python``): the fresh venvs need no pip of their own.
+    command = [sys.executable, "-m", "pip", "--python", str(python), "install", "-q", *args]
+    return subprocess.run(command, capture_output=True, text=True)
+
+
+def _venv(folder: Path) -> tuple[Path, Path]:
+    """A fresh venv: (its python, its site-packages). The heavy dependencies (torch, pybullet, gymnasium
+    1.x, ...) are reached through a path .pth to this venv's site-packages, after the venv's own."""
+    subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(folder)], check=True, timeout=120)
+    python = folder / "bin" / "python"
+    where = subprocess.check_output([str(python), "-c", "import site; print(site.getsitepackages()[0])"], text=True)
+    site = Path(where.strip())
+    (site / "deps.pth").write_text(sysconfig.get_paths()["purelib"] + "\n")
+    return python, site
+
+
+def _make(python: Path, cwd: Path, gym_id: str = "imitcli/Overtake-v0") -> dict[str, Any]:
+    """Run GYM_PROBE in ``python`` (no PYTHONPATH, so only what is installed); its JSON line."""
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    run = subprocess.run(
+        [str(python), "-c", GYM_PROBE.format(id=gym_id)], cwd=cwd, env=env, capture_output=True, text=True, timeout=180
+    )
+    assert run.returncode == 0, run.stderr[-2000:]
+    assert "Overriding environment" not in run.stderr  # the ids are registered once, whoever comes first
+    (line,) = [x for x in run.stdout.splitlines() if x.startswith("{")]
+    return dict(json.loads(line))
+
+
+def test_gymnasium_1x_makes_the_ids_of_a_pip_installed_wheel_without_importing_imitcli(
+    wheel: Path, tmp_path: Path
+) -> None:
+    # gymnasium >= 1.0 has no plugins: the wheel's imitcli_gym.pth runs its hook at start-up, which
+    # registers the ids when gymnasium is imported; start-up itself loads nothing of imitcli or torch.
+    python, site = _venv(tmp_path / "venv")
+    assert _pip(python, "--no-deps", str(wheel)).returncode == 0
+    assert (site / "imitcli_gym.pth").read_text().strip() == "import _imitcli_gym_hook"
+    got = _make(python, tmp_path)
+    assert got["version"] == gymnasium.__version__ and int(got["version"].split(".")[0]) >= 1
+    assert (got["scene"], got["shape"], got["frame"]) == ("overtake", SMALL_OBS, 0)
+    assert got["started"] == ["_imitcli_gym_hook"]
+    assert got["imitcli"] == str(site / "imitcli" / "__init__.py")
 
 
 def test_gymnasium_029_makes_the_ids_of_a_pip_installed_wheel_without_importing_imitcli(
     wheel: Path, tmp_path: Path
 ) -> None:
-    # A fresh venv: the wheel and gymnasium 0.29 (the last with entry-point plugins) installed by pip;
-    # the heavy dependencies (torch, pybullet, ...) are reached through a .pth to this venv's site-packages.
-    venv = tmp_path / "venv"
-    subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True, timeout=120)
-    python = venv / "bin" / "python"
+    # gymnasium 0.29 (the last with entry-point plugins) installed by pip into the venv, ahead of 1.x.
+    python, site = _venv(tmp_path / "venv")
     got = _pip(python, "--no-deps", "gymnasium==0.29.1")
     if got.returncode != 0:
         pytest.skip(f"pip cannot fetch gymnasium 0.29.1 from PyPI (offline?): {got.stderr.strip().splitlines()[-1:]}")
     assert _pip(python, "--no-deps", str(wheel)).returncode == 0
-    site = Path(
-        subprocess.check_output([str(python), "-c", "import site; print(site.getsitepackages()[0])"], text=True).strip()
-    )
-    (site / "deps.pth").write_text(sysconfig.get_paths()["purelib"] + "\n")
+    both = _make(python, tmp_path)  # the entry point and the hook, each registering once
+    (site / "imitcli_gym.pth").unlink()
+    entry_point = _make(python, tmp_path)  # the entry point alone
+    for got in (both, entry_point):
+        assert (got["version"], got["scene"], got["shape"], got["frame"]) == ("0.29.1", "overtake", SMALL_OBS, 0)
+    assert entry_point["started"] == []
+
+
+def test_an_editable_install_makes_the_ids_from_the_checkout(tmp_path: Path) -> None:
+    python, site = _venv(tmp_path / "venv")
+    got = _pip(python, "--no-deps", "-e", str(REPO))
+    assert got.returncode == 0, got.stderr[-2000:]
+    assert (site / "_imitcli_gym_hook.py").is_file()  # a copy: a change to imitcli/gym_hook.py needs a reinstall
+    made = _make(python, tmp_path)
+    assert (made["scene"], made["shape"], made["started"]) == ("overtake", SMALL_OBS, ["_imitcli_gym_hook"])
+    assert made["imitcli"] == str(REPO / "imitcli" / "__init__.py")
+
+
+def _bare(code: str, pythonpath: Path, cwd: Path) -> list[str]:
+    """Run ``code`` in ``python -S`` (no site-packages) with the hook's two files in ``cwd/hook`` as a site
+    folder, the dependencies after it and ``pythonpath`` first; the printed words."""
+    hook = cwd / "hook"
+    hook.mkdir(exist_ok=True)
+    (hook / "imitcli_gym.pth").write_text((REPO / "imitcli/gym_hook.pth").read_text())
+    (hook / "_imitcli_gym_hook.py").write_text((REPO / "imitcli/gym_hook.py").read_text())
+    prelude = f"import site, sys; sys.path.insert(0, {str(pythonpath)!r}); DEPS = {sysconfig.get_paths()['purelib']!r};"
     run = subprocess.run(
-        [str(python), "-c", GYM_PROBE.format(id="imitcli/Overtake-v0")],
-        cwd=tmp_path,
+        [sys.executable, "-S", "-c", prelude + code.format(hook=str(hook))],
+        cwd=cwd,
+        env={"PATH": "/usr/bin:/bin"},
         capture_output=True,
         text=True,
         timeout=120,
     )
     assert run.returncode == 0, run.stderr[-2000:]
-    version, scene, *_, frame, imported_by_plugin = run.stdout.split()
-    assert (version, scene, frame) == ("0.29.1", "overtake", "0")
-    assert imported_by_plugin == "True"  # gymnasium's plugin loader imported it, not the probe
+    return run.stdout.split()
+
+
+def test_a_broken_imitcli_does_not_break_import_gymnasium_and_the_hook_steps_out(tmp_path: Path) -> None:
+    broken = tmp_path / "broken"
+    (broken / "imitcli").mkdir(parents=True)
+    (broken / "imitcli/__init__.py").write_text("raise RuntimeError('half-installed')\n")
+    words = _bare(
+        "site.addsitedir({hook!r}); sys.path.append(DEPS); import gymnasium, _imitcli_gym_hook as h;"
+        "print(type(h.error).__name__, h.error, 'imitcli/Overtake-v0' in gymnasium.registry,"
+        " sum(getattr(f, '_imitcli_gym_hook', False) for f in sys.meta_path),"
+        " type(gymnasium.__loader__).__name__, gymnasium.__spec__.loader is gymnasium.__loader__)",
+        broken,
+        tmp_path,
+    )
+    assert words == ["RuntimeError", "half-installed", "False", "0", "SourceFileLoader", "True"]
+
+
+def test_the_hook_registers_at_once_when_gymnasium_was_imported_before_it(tmp_path: Path) -> None:
+    words = _bare(
+        "sys.path.append(DEPS); import gymnasium; before = 'imitcli/Overtake-v0' in gymnasium.registry;"
+        "site.addsitedir({hook!r}); import _imitcli_gym_hook as h;"
+        "print(before, 'imitcli/Overtake-v0' in gymnasium.registry, h.error)",
+        REPO,
+        tmp_path,
+    )
+    assert words == ["False", "True", "None"]
 
 
 def test_the_wheels_entry_point_and_module_id_register_the_ids_on_this_gymnasium(wheel: Path, tmp_path: Path) -> None:
-    # Gymnasium >= 1.0 dropped plugin loading: the entry point is there for 0.29, and the ids are made
-    # through the module in the id ("imitcli.envs:imitcli/Overtake-v0").
+    # The entry point is declared for gymnasium 0.29; on any version an id can name its module
+    # ("imitcli.envs:imitcli/Overtake-v0"), which imports it. PYTHONPATH is no site folder: no .pth runs.
     site = tmp_path / "site"
     zipfile.ZipFile(wheel).extractall(site)
     probe = (
@@ -100,8 +193,10 @@ def test_the_wheels_entry_point_and_module_id_register_the_ids_on_this_gymnasium
     )
     run = _probe(probe, site, tmp_path)
     assert run.returncode == 0, run.stderr[-2000:]
-    entry, _, scene, *_ = run.stdout.split()
-    assert entry == "imitcli.envs:register_envs" and scene == "overtake"
+    entry, line = run.stdout.splitlines()[:2]
+    got = json.loads(line)
+    assert entry == "imitcli.envs:register_envs" and got["scene"] == "overtake"
+
 
 def _probe(code: str, site: Path, cwd: Path) -> subprocess.CompletedProcess[str]:
     """Run ``code`` in a fresh interpreter that sees only the installed wheel (``site``)."""
