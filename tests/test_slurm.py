@@ -33,6 +33,7 @@ pytest.importorskip("hydra_plugins.hydra_submitit_launcher", reason="the sweep e
 ITERATIONS, FRAMES = 16, 30
 RUN = ["+experiment=smoke", f"dagger.iterations={ITERATIONS}", f"dagger.frames={FRAMES}"]
 SWEEP_TIMEOUT = 150
+RECORD_TIMEOUT = 60  # a finished task's process to its jobcomp record; ~0.1-2 s here
 
 
 @pytest.fixture(scope="module")
@@ -95,15 +96,29 @@ def done_sweep(cluster: SlurmCluster, cache: Path, tmp_path_factory: pytest.Temp
         sweep_command(cluster, cache, root), env=client_env(cluster), capture_output=True, text=True,
         timeout=SWEEP_TIMEOUT, cwd=root.parent,
     )  # fmt: skip
+    returned = time.monotonic()
     assert done.returncode == 0, done.stdout + done.stderr + cluster.logs()
     assert "sweep: 2 of 2 runs done" in done.stdout
+    # submitit calls a task done once its result file is written, and the sweep returns then; the
+    # task's process (interpreter shutdown) and its SLURM job end a moment later, and slurmctld writes
+    # the job's record only then. Under load that moment is seconds: wait for both records.
+    (array,) = {task.split("_")[0] for task in array_tasks(root)}
+    at_return = len(array_records(cluster, array))
+    cluster.wait(
+        f"slurmctld's record of both tasks of array job {array}",
+        lambda: len(array_records(cluster, array)) == 2,
+        RECORD_TIMEOUT,
+    )
+    waited = time.monotonic() - returned
+    print(f"\nslurm: {at_return} of 2 tasks recorded when the sweep returned, both {waited:.1f} s later")
     return root
 
 
-@pytest.mark.xfail(
-    strict=False,
-    reason="in one full-suite run (2026-12-16) one array task was not yet seen done; passes alone (86 s)",
-)
+def array_records(cluster: SlurmCluster, array: str) -> list[dict[str, str]]:
+    """slurmctld's records of the finished tasks of array job ``array``."""
+    return [r for r in cluster.completed() if r.get("ArrayJobId") == array]
+
+
 def test_a_sweep_is_one_array_job_with_the_local_numbers(
     done_sweep: Path, cluster: SlurmCluster, cache: Path, tmp_path: Path
 ) -> None:
@@ -111,7 +126,7 @@ def test_a_sweep_is_one_array_job_with_the_local_numbers(
     array = tasks[0].split("_")[0]
     assert tasks == [f"{array}_0", f"{array}_1"]
     # slurmctld's own record: two tasks of that one array job, both completed, on this node
-    records = [r for r in cluster.completed() if r.get("ArrayJobId") == array]
+    records = array_records(cluster, array)
     assert sorted(r["ArrayTaskId"] for r in records) == ["0", "1"]
     assert {(r["JobState"], r["NodeList"], r["Partition"]) for r in records} == {
         ("COMPLETED", cluster.node, cluster.partition)
