@@ -13,7 +13,8 @@ noisy; the ``-X importtime`` figures are the steady ones):
   the same two ways;
 - ``hook module``: what ``-X importtime`` gives the hook module itself (cumulative);
 - ``per import``: the hook's finder answering for another module (every import until gymnasium's);
-- ``import gymnasium``: with the hook it also registers imitcli's ids (imports ``imitcli.envs``).
+- ``import gymnasium``: with the hook it also registers imitcli's ids (imports ``imitcli.envs``);
+  ``registering alone`` times that ``import imitcli.envs`` after a hook-less ``import gymnasium``.
 """
 
 from __future__ import annotations
@@ -33,9 +34,11 @@ from pathlib import Path
 from benchmarks.common import ROOT
 from imitcli.gym_hook import GymnasiumFinder
 
+# import gymnasium, then import imitcli.envs (registering the ids; already done when hooked): ms each.
 GYM_PROBE = (
-    "import time; t = time.perf_counter(); import gymnasium; t = time.perf_counter() - t;"
-    "assert ('imitcli/Overtake-v0' in gymnasium.registry) == {hooked!r}; print(t * 1e3)"
+    "import time; t0 = time.perf_counter(); import gymnasium; t1 = time.perf_counter();"
+    "assert ('imitcli/Overtake-v0' in gymnasium.registry) == {hooked!r};"
+    "import imitcli.envs; t2 = time.perf_counter(); print((t1 - t0) * 1e3, (t2 - t1) * 1e3)"
 )
 
 
@@ -82,9 +85,12 @@ def import_ms(python: Path) -> dict[str, float]:
     return {name.strip(): int(cumulative) / 1e3 for _, cumulative, name in rows}
 
 
-def gym_ms(python: Path, hooked: bool) -> float:
+def gym_ms(python: Path, hooked: bool) -> tuple[float, float]:
+    """(import gymnasium, then import imitcli.envs) in ms, in one fresh interpreter."""
     code = GYM_PROBE.format(hooked=hooked)
-    return float(subprocess.run([str(python), "-c", code], check=True, capture_output=True, text=True).stdout)
+    out = subprocess.run([str(python), "-c", code], check=True, capture_output=True, text=True).stdout
+    gym, envs = (float(x) for x in out.split())
+    return gym, envs
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -108,14 +114,17 @@ def main(argv: list[str] | None = None) -> None:
                 keep("site (-X importtime)", hooked, times["site"])
                 if hooked:
                     keep("hook module (-X importtime)", hooked, times["_imitcli_gym_hook"])
-                keep("import gymnasium (+ registering)", hooked, gym_ms(python, hooked))
+                gym, envs = gym_ms(python, hooked)
+                keep("import gymnasium (+ registering)", hooked, gym)
+                if not hooked:
+                    keep("registering alone (import imitcli.envs)", True, envs)
         switch(pth, True)
-    print(f"best of {args.rounds} rounds (ms)            with hook    without   difference")
+    print(f"best of {args.rounds} rounds (ms)                  with hook    without   difference")
     for name in dict.fromkeys(name for name, _ in best):
         on, off = best[name, True], best.get((name, False))
         rest = f"{off:9.2f} {on - off:+10.2f}" if off is not None else ""
-        print(f"  {name:<34} {on:9.2f} {rest}")
-    print(f"  the finder, per other import       {per_import:9.3f} us")
+        print(f"  {name:<40} {on:9.2f} {rest}")
+    print(f"  {'the finder, per other import':<40} {per_import:9.3f} us")
 
 
 if __name__ == "__main__":

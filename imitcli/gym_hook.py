@@ -76,17 +76,19 @@ class GymnasiumFinder:
             return None
         global error
         try:
-            self.remove()
             for finder in list(sys.meta_path):
-                find = getattr(finder, "find_spec", None)
+                find = None if finder is self else getattr(finder, "find_spec", None)
                 spec = find(fullname, path, target) if find is not None else None
                 if spec is not None:
                     if spec.loader is not None and hasattr(spec.loader, "exec_module"):
                         spec.loader = _RegisterAfter(spec.loader)
+                    # Stepping out only with a spec to return: the import system walks sys.meta_path
+                    # as a live list, and would skip the next finder if this one left before answering None.
+                    self.remove()
                     return spec
         except Exception as exc:
             error = exc
-        return None  # the import goes on without the hook (or fails as it would have)
+        return None  # the import goes on without the hook (no gymnasium: it fails as it would have)
 
     def remove(self) -> None:
         """Step out of ``sys.meta_path``."""

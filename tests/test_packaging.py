@@ -182,6 +182,17 @@ def test_the_hook_registers_at_once_when_gymnasium_was_imported_before_it(tmp_pa
     assert words == ["False", "True", "None"]
 
 
+def test_without_gymnasium_its_import_fails_as_it_would_and_the_hook_waits(tmp_path: Path) -> None:
+    words = _bare(
+        "site.addsitedir({hook!r}); import _imitcli_gym_hook as h\n"
+        "try:\n    import gymnasium\nexcept ModuleNotFoundError as e:\n    print(type(e).__name__, e.name)\n"
+        "import json; print(h.error, sum(getattr(f, '_imitcli_gym_hook', False) for f in sys.meta_path))",
+        tmp_path,
+        tmp_path,
+    )
+    assert words == ["ModuleNotFoundError", "gymnasium", "None", "1"]
+
+
 def test_the_wheels_entry_point_and_module_id_register_the_ids_on_this_gymnasium(wheel: Path, tmp_path: Path) -> None:
     # The entry point is declared for gymnasium 0.29; on any version an id can name its module
     # ("imitcli.envs:imitcli/Overtake-v0"), which imports it. PYTHONPATH is no site folder: no .pth runs.
