@@ -8,7 +8,7 @@ import pytest
 from shapely.geometry import Polygon
 
 from imitcli.sim import EpisodeAEF, FrameErrors, Pose, load_scene, steer_aef
-from imitcli.sim.aef import LaneAreas
+from imitcli.sim.lanes import LaneAreas
 from imitcli.sim.robot import LENGTH, WIDTH, footprint
 from imitcli.sim.track import Segment, Track
 
@@ -115,3 +115,17 @@ def test_episode_aef_means_components_and_eq2() -> None:
     assert acc.aef == pytest.approx(0.875)
     assert acc.steer == pytest.approx(0.5)
     assert steer_aef([1.0, -1.0, 0.0], [-1.0, -1.0, 0.5]) == pytest.approx(2.5 / 3)
+
+
+def test_every_public_name_of_imitcli_sim_still_imports() -> None:
+    """`imitcli.sim` loads its names lazily (the robot imports Pose without pybullet): all still resolve."""
+    import imitcli.sim
+    import imitcli.sim.aef
+    from imitcli.sim.world import SimWorld
+
+    assert imitcli.sim.SimWorld is SimWorld
+    assert set(imitcli.sim.__all__) <= set(dir(imitcli.sim))
+    assert all(callable(getattr(imitcli.sim, name)) for name in imitcli.sim.__all__)
+    assert imitcli.sim.aef.LaneAreas is LaneAreas  # its old home
+    with pytest.raises(AttributeError, match="has no attribute 'Nope'"):
+        _ = imitcli.sim.Nope  # type: ignore[attr-defined]

@@ -19,13 +19,16 @@ def check_scene_choices(cfg: Any) -> None:
 
     Looks at the sections ``cfg`` has: ``scene`` (file, condition, start index), ``perception``
     (its scenes and conditions) and, with ``dagger`` too, the rollout and evaluation conditions.
+    An on-robot run (``onrobot.world=robot``) drives no scene, so its scene is not read: with an
+    ONNX perception nothing here runs and the robot needs no shapely.
 
     Raises:
         SceneError: a missing or malformed scene file, an unknown condition or start pose.
         ConfigError: perception or dagger conditions the scenes do not have.
     """
     scene_cfg = getattr(cfg, "scene", None)
-    if scene_cfg is not None:
+    on_robot = getattr(getattr(cfg, "onrobot", None), "world", "sim") != "sim"
+    if scene_cfg is not None and not on_robot:
         from imitcli.sim import load_scene
 
         scene = load_scene(scene_cfg.name)

@@ -20,17 +20,21 @@ generator seeded by (seed, i), so a resumed run repeats an uninterrupted one exa
 
 from __future__ import annotations
 
+import sys
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
 from imitcli.learn.mixed_policy import Envelope, Mixer, beta_schedule
 from imitcli.learn.parallel import EpisodeSpec, WorldPool
 from imitcli.learn.rollout import ExpertLike, Learner, Rollout, World, rollout
-from imitcli.sim import Pose, SimWorld
+from imitcli.sim import Pose
+
+if TYPE_CHECKING:
+    from imitcli.sim import SimWorld
 
 # Stream names of the per-iteration generators: distinct streams for distinct uses.
 _START, _MIX, _TRAIN, _EVAL, _CONDITION = 1, 2, 3, 4, 5
@@ -155,6 +159,12 @@ class IterationResult:
     drive_fps: float = 0.0  # frames/s of all the driving done in this iteration (rollouts and evaluation)
 
 
+def in_simulator(world: World) -> bool:
+    """Whether ``world`` is a ``SimWorld``, without importing pybullet for a robot's world."""
+    module = sys.modules.get("imitcli.sim.world")  # never imported: no SimWorld exists
+    return module is not None and isinstance(world, module.SimWorld)
+
+
 def evaluation_poses(poses: StartPoses, seed: int, episodes: int) -> list[Pose | None]:
     """The fixed evaluation start poses: their own stream, never used by training."""
     rng = rng_for(seed, _EVAL)
@@ -246,7 +256,7 @@ def dagger(
     """
     beta_of = beta_schedule(settings.schedule, settings.beta0)
     eval_starts = evaluation_poses(poses, seed, settings.eval_episodes)
-    ahead = pool is not None and end_early is None and isinstance(world, SimWorld)
+    ahead = pool is not None and end_early is None and in_simulator(world)
 
     def training_episode(i: int) -> EpisodeSpec:
         pi_mix = Mixer(settings.mixing, beta_of(i), rng_for(seed, i, _MIX), settings.envelope)
@@ -273,7 +283,7 @@ def dagger(
         train_seconds = time.perf_counter() - t0
         episodes = evaluation_episodes(agent, eval_starts, settings) if settings.eval_episodes else []
         if episodes:
-            assert isinstance(world, SimWorld), "evaluation episodes need the simulator"
+            assert in_simulator(world), "evaluation episodes need the simulator"
         # D_(i+1) depends only on pi_i, like the evaluation: with world processes it runs beside it.
         if ahead and i < settings.iterations:
             episodes.append(training_episode(i + 1))

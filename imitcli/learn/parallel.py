@@ -24,13 +24,16 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from multiprocessing.connection import Connection
 from types import TracebackType
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from imitcli.learn.mixed_policy import Mixer
 from imitcli.learn.rollout import Episode, ExpertLike, Learner, Rollout, batch_act, merge_hypervectors
-from imitcli.sim import Pose, SimWorld
+from imitcli.sim import Pose
+
+if TYPE_CHECKING:
+    from imitcli.sim import SimWorld
 
 START_TIMEOUT_S = 60.0
 _PR_SET_PDEATHSIG = 1  # prctl(2)
@@ -66,6 +69,8 @@ def _serve(conn: Connection, inherited: list[Connection], world_args: tuple[Any,
     for other in inherited:  # a forked child holds the parent's pipe ends too; they would hide EOF
         other.close()
     try:
+        from imitcli.sim import SimWorld  # here, not at the top: a robot run imports no pybullet
+
         world = SimWorld(*world_args)
     except Exception as exc:  # reported to the parent, which raises it
         conn.send(("error", f"{type(exc).__name__}: {exc}"))

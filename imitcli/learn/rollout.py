@@ -16,7 +16,6 @@ import numpy as np
 
 from imitcli.learn.mixed_policy import Action, Mixer
 from imitcli.sim import FrameErrors, Pose
-from imitcli.sim.track import track_progress
 
 
 class World(Protocol):
@@ -266,6 +265,8 @@ def progress(world: World, poses: np.ndarray, complete: bool) -> float:
     track = getattr(world, "track", None)
     if track is None or len(poses) == 0:
         return float("nan")
+    from imitcli.sim.track import track_progress  # shapely: a world with a track is the simulator
+
     points = [*(tuple(p[:2]) for p in poses)]
     if complete:
         here = world.pose

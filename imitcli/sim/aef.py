@@ -2,22 +2,18 @@
 
 Equation 1 (simulation), per frame i: ``x1`` collision in {0, 1}, ``x2`` the fraction of the
 robot's footprint area in the other lane, ``x3`` the fraction off the road; AEF is the mean of
-``x1 + x2 + x3`` over the frames. Areas are exact polygon areas (shapely) of the footprint
-rectangle against the lane polygons of the curved track. Equation 2 (real world) is the mean
-absolute steering difference to the expert. Components are kept separate as well as summed.
+``x1 + x2 + x3`` over the frames (the areas come from `imitcli.sim.lanes`). Equation 2 (real
+world) is the mean absolute steering difference to the expert. Components are kept separate as
+well as summed. numpy only, so the robot's on-robot training imports it without the simulator.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
-from shapely import prepared
-from shapely.geometry import Polygon
-
-from imitcli.sim.robot import Pose, footprint
-from imitcli.sim.track import Track
 
 
 @dataclass(frozen=True)
@@ -32,39 +28,6 @@ class FrameErrors:
     def total(self) -> float:
         """x1 + x2 + x3 (at most 2, since x2 + x3 <= 1)."""
         return self.collision + self.other_lane + self.offroad
-
-
-class LaneAreas:
-    """Footprint area fractions against a track's lanes, with a fast path for the common case."""
-
-    def __init__(self, track: Track) -> None:
-        self.track = track
-        self._own = prepared.prep(track.right_lane)
-
-    def fractions(self, pose: Pose) -> tuple[float, float]:
-        """(x2, x3): fractions of the footprint in the other lane and off the road."""
-        return self.polygon_fractions(Polygon(footprint(pose)))
-
-    def polygon_fractions(self, poly: Polygon) -> tuple[float, float]:
-        """(x2, x3) for any footprint polygon."""
-        if self._own.contains(poly):
-            return 0.0, 0.0
-        area = poly.area
-        other = poly.intersection(self.track.other_lane).area / area
-        on_road = poly.intersection(self.track.road).area / area
-        return _unit(other), _unit(1.0 - on_road)
-
-
-AREA_EPS = 1e-9  # fractions this close to 0 or 1 are floating-point noise of the polygon clipping
-
-
-def _unit(v: float) -> float:
-    """Clamp to [0, 1], snapping rounding noise at either end."""
-    if v < AREA_EPS:
-        return 0.0
-    if v > 1.0 - AREA_EPS:
-        return 1.0
-    return float(v)
 
 
 def steer_aef(agent_steer: Sequence[float], expert_steer: Sequence[float]) -> float:
@@ -131,3 +94,12 @@ class EpisodeAEF:
             "aef_offroad": self.offroad,
             "aef_steer": self.steer,
         }
+
+
+def __getattr__(name: str) -> Any:
+    """`LaneAreas` moved to `imitcli.sim.lanes` (shapely); the old import path still works."""
+    if name == "LaneAreas":
+        from imitcli.sim.lanes import LaneAreas
+
+        return LaneAreas
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -17,11 +17,12 @@ import pybullet as p
 
 from imitcli.config import CameraConfig
 from imitcli.errors import SceneError
-from imitcli.sim.aef import FrameErrors, LaneAreas
+from imitcli.sim.aef import FrameErrors
 from imitcli.sim.ahead import obstacles_near, wall_gap
 from imitcli.sim.appearance import apply_condition
 from imitcli.sim.build import build_scene
 from imitcli.sim.camera import Camera
+from imitcli.sim.lanes import LaneAreas
 from imitcli.sim.robot import LENGTH, Pose, integrate, wheel_speeds, write_urdf
 from imitcli.sim.scene import Condition, Scene
 from imitcli.sim.scene_file import load_scene
