@@ -9,8 +9,6 @@ from __future__ import annotations
 import csv
 import json
 import re
-import subprocess
-import sys
 from pathlib import Path
 
 import cv2
@@ -21,14 +19,17 @@ import torch
 
 from imitcli.commands.evaluate import evaluate_matrix
 from imitcli.config import BackboneConfig, HeadConfig, PoolingConfig, compose
+from imitcli.deploy.emulator import BoardEmulator
 from imitcli.deploy.export import export_policy
 from imitcli.deploy.onnx_policy import OnnxPolicy
+from imitcli.deploy.protocol import BoardState
 from imitcli.errors import UserError
 from imitcli.learn.policy import Agent, Heads
 from imitcli.perception import build_perception
 from imitcli.sim import SimWorld, load_scene
 
-from .conftest import REPO, run_cli
+from .conftest import run_cli
+from .robot_process import check_robot_imports, run_on_robot
 
 torch.set_num_threads(1)
 
@@ -156,26 +157,27 @@ def test_drive_accepts_an_onnx_policy(smoke_onnx: Path, tmp_path: Path) -> None:
         assert len(list(csv.DictReader(fh))) == 10
 
 
-def test_deploy_with_an_onnx_policy_never_imports_torch(smoke_onnx: Path, tmp_path: Path) -> None:
+def test_deploy_with_an_onnx_policy_imports_no_torch_pybullet_shapely_or_gymnasium(
+    smoke_onnx: Path, tmp_path: Path
+) -> None:
+    """`deploy --policy pi.onnx` on the robot: a video camera, the board emulator on a pty."""
     video = tmp_path / "camera.avi"
     writer = cv2.VideoWriter(str(video), cv2.VideoWriter.fourcc(*"MJPG"), 10, (32, 32))
     for frame in _scene_frames(12, 32, 32):
         writer.write(cv2.cvtColor(frame, cv2.COLOR_RGB2BGR))
     writer.release()
-    script = (
-        "import sys\n"
-        "from imitcli.cli import app\n"
-        f"argv = ['deploy', '--dry-run', '--rate', '0', '--policy', {str(smoke_onnx)!r}, '--camera', {str(video)!r}]\n"
-        "try:\n"
-        "    app(argv)\n"
-        "except SystemExit as exc:\n"
-        "    assert not exc.code, exc.code\n"
-        "print('torch imported:', 'torch' in sys.modules)\n"
-    )
-    result = subprocess.run([sys.executable, "-c", script], cwd=REPO, capture_output=True, text=True, timeout=120)
-    assert result.returncode == 0, result.stderr[-1500:]
-    assert "frames=12" in result.stdout
-    assert "torch imported: False" in result.stdout
+    record = tmp_path / "record"
+    with BoardEmulator(link=str(tmp_path / "board")) as board:
+        argv = ["deploy", "--policy", str(smoke_onnx), "--camera", str(video), "--port", board.port]
+        robot = run_on_robot([*argv, "--boot-wait", "0", "--rate", "0", "--record", str(record)], tmp_path)
+        assert board.snapshot().state == BoardState.ESTOP  # ESTOP at the end of the video
+    check_robot_imports(robot)
+    assert "frames=12" in robot.stdout and "drives_sent=12" in robot.stdout, robot.stdout
+    with open(record / "commands.csv", newline="") as fh:
+        sent = [(float(r["steer"]), float(r["throttle"])) for r in csv.DictReader(fh)]
+    frames = np.load(record / "frames.npz")["frames"]
+    steer, throttle, _ = OnnxPolicy(smoke_onnx).run(frames)  # what the robot computed, recomputed here
+    assert np.abs(np.array(sent) - np.stack([steer, throttle], axis=1)).max() < 1e-4
 
 
 def test_an_onnx_that_is_no_policy_is_one_line(smoke_onnx: Path, tmp_path: Path) -> None:

@@ -2,23 +2,29 @@
 
 `deploy --train --sim --scripted` with ``perception.checkpoint=<perception>.onnx`` runs in a fresh
 process that must never import torch; its numpy heads are checked against the torch closed-form
-ridge on the same D, and its ONNX policies against the actions the run logged.
+ridge on the same D, and its ONNX policies against the actions the run logged. On the robot itself
+(a video as the camera, the board emulator on a pty, a virtual gamepad) the same command runs in a
+process where torch, torchvision, pybullet, shapely and gymnasium cannot be imported at all.
 """
 
 from __future__ import annotations
 
 import csv
+import math
 import subprocess
 import sys
 from pathlib import Path
 
+import cv2
 import numpy as np
 import onnx
 import pytest
 import torch
 
 from imitcli.commands.train import load_block
-from imitcli.config import BackboneConfig, HeadConfig, PoolingConfig
+from imitcli.config import BackboneConfig, HeadConfig, PoolingConfig, compose
+from imitcli.deploy import protocol as p
+from imitcli.deploy.emulator import BoardEmulator
 from imitcli.deploy.export import export_policy
 from imitcli.deploy.numpy_heads import NumpyHeads
 from imitcli.deploy.onnx_policy import OnnxPerception, OnnxPolicy
@@ -27,8 +33,10 @@ from imitcli.learn.policy import Agent, Heads
 from imitcli.learn.ridge_heads import RidgeHeads
 from imitcli.perception import build_perception
 from imitcli.perception.checkpoint import save_perception
+from imitcli.sim import SimWorld
 
 from .conftest import REPO, run_cli
+from .robot_process import check_robot_imports, run_on_robot
 
 pytestmark = pytest.mark.slow
 torch.set_num_threads(1)
@@ -132,6 +140,59 @@ def test_numpy_heads_equal_the_torch_ridge_on_the_same_D(numpy_run: tuple[Path, 
     heads = NumpyHeads.from_onnx(saved.model, "pi")
     assert heads.fitted and heads.size == X.shape[1]
     assert np.allclose(heads.mean, torch_heads.x_mean.numpy(), atol=1e-6)
+
+
+def _camera_video(path: Path, frames: int) -> Path:
+    """``frames`` frames of lane_keep at 32x32 as an MJPG video: the robot's camera."""
+    cfg = compose("deploy_train", ["camera=small", "onrobot.dry_run=true"])
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter.fourcc(*"MJPG"), 10, (32, 32))
+    with SimWorld("lane_keep", cfg.camera) as sim:
+        frame = sim.reset()
+        for _ in range(frames):
+            writer.write(cv2.cvtColor(frame, cv2.COLOR_RGB2BGR))
+            frame = sim.step(0.1, 0.5)
+    writer.release()
+    return path
+
+
+def test_on_robot_training_imports_no_torch_pybullet_shapely_or_gymnasium(
+    perception_onnx: Path, tmp_path: Path
+) -> None:
+    """`deploy --train` on the robot: a video camera, the board on a pty, a person holding a virtual pad."""
+    frames, iterations = 12, 2
+    video = _camera_video(tmp_path / "camera.avi", frames * iterations + 4)
+    out = tmp_path / "robot"
+    with BoardEmulator(link=str(tmp_path / "board")) as board:
+        argv = [
+            "deploy", "--train", "--camera", str(video), "--port", board.port, "--boot-wait", "0", "--rate", "0",
+            "camera=small", "backbone=mobilenet", "backbone.input_size=32", f"perception.checkpoint={perception_onnx}",
+            "head.solver=ridge", f"head.l2={L2}", "gamepad=generic", f"dagger.frames={frames}",
+            f"dagger.iterations={iterations}", f"hydra.run.dir={out}",
+        ]  # fmt: skip
+        robot = run_on_robot(argv, tmp_path, pad=[0.5, -0.6])  # steer right, generic: Y forward is throttle
+        assert board.snapshot().state == p.BoardState.ESTOP  # ESTOP on the way out
+    check_robot_imports(robot)
+    rows = _rows(out)
+    assert [int(r["iteration"]) for r in rows] == list(range(1, iterations + 1))
+    assert [int(r["frames_total"]) for r in rows] == [frames * i for i in range(1, iterations + 1)]
+    assert {r["aef_against"] for r in rows} == {"filtered_labels"}
+    assert sorted(q.name for q in (out / "policies").iterdir()) == [f"pi_{i}.onnx" for i in range(iterations + 1)]
+    for i, row in enumerate(rows, start=1):
+        block = load_block(out / "dataset" / f"iter_{i:03d}.npz")
+        assert block.n == frames and not block.poses.any()  # no ground truth on a robot
+        # Eq. 2 against the person's filtered stick, which the held pad makes constant after the low-pass
+        assert float(row["aef"]) == pytest.approx(np.abs(block.agent[:, 0] - block.expert[:, 0]).mean(), abs=1e-5)
+        assert math.isnan(float(row["aef_collision"]))
+        assert np.allclose(block.meta["expert_raw"], [(0.5 - 0.08) / 0.92, (0.6 - 0.08) / 0.92], atol=1e-4)
+        # the board drove: frames whose STATUS acknowledges one of this iteration's DRIVEs are RUN (or its
+        # watchdog's stop when this loaded machine stalled), never ESTOP
+        m = block.meta
+        ours = {int(s) for s in m["drive_seq"] if s >= 0}
+        acked = np.array([int(s) in ours for s in m["board_last_seq"]])
+        states = set(m["board_state"][acked].tolist())
+        assert p.BoardState.RUN in states and states <= {p.BoardState.RUN, p.BoardState.WATCHDOG}
+    for name in ("aef.png", "retrain.png", "head_weights.png"):
+        assert (out / "plots" / name).read_bytes()[:4] == b"\x89PNG"
 
 
 def test_a_numpy_run_resumes_from_its_onnx_policies(numpy_run: tuple[Path, str]) -> None:
