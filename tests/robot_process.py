@@ -131,6 +131,7 @@ def check_robot_imports(robot: RobotRun) -> None:
     print("the robot process imported:", ", ".join(f"{d} ({m})" for d, m in sorted(robot.distributions.items())))
     assert not robot.modules & set(HEAVY)
     loaded = {canonicalize_name(d) for d in robot.distributions}
-    allowed = with_dependencies(robot_extra()) | PRESENT_HERE
+    # imitcli itself: its wheel's start-up hook for gymnasium (_imitcli_gym_hook) is imitcli's file
+    allowed = with_dependencies(robot_extra()) | PRESENT_HERE | {"imitcli"}
     assert loaded <= allowed, sorted(loaded - allowed)
     assert {"numpy", "onnxruntime", "onnx", "pyserial", "opencv-python-headless", "typer", "cobs", "crc"} <= loaded
