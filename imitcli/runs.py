@@ -38,6 +38,7 @@ from typing import Any
 import numpy as np
 
 from imitcli.errors import DiskError, RunDamaged, RunMismatch, UserError
+from imitcli.log_files import empty_logs_under
 from imitcli.runlock import LOCK_FILE, check_unlocked, holds_lock, locked, writer_alive
 from imitcli.storage import atomic_path, disk_error, write_json, write_npz, write_text
 
@@ -420,7 +421,16 @@ def _kept(run: RunDir, resume_hint: str) -> str:
 
 
 def _record(run: RunDir, state: str, error: str) -> None:
-    """Set the final state when it can be written; on a full or read-only disk the status stays
-    ``running`` on disk, and reads as ``interrupted`` once this process (the lock holder) is gone."""
-    with contextlib.suppress(DiskError):
+    """Set the final state when it can be written. On a full disk the run's own log (Hydra's
+    ``hydra_app.log``) is emptied to make room, once, since the status outranks it; when even then
+    it cannot be written (a read-only disk) the status stays ``running`` on disk, and reads as
+    ``interrupted`` once this process (the lock holder) is gone."""
+    try:
         run.set_status(state, error=error)
+    except DiskError:
+        emptied = empty_logs_under(run.root)
+        if not emptied:
+            return
+        print(f"note: emptied {', '.join(map(str, emptied))} (the log) to make room for the status", file=sys.stderr)
+        with contextlib.suppress(DiskError):
+            run.set_status(state, error=error)

@@ -14,6 +14,8 @@ The folder is then pinned (``hydra.run.dir``) so that Hydra writes where the pre
 
 from __future__ import annotations
 
+import contextlib
+import shutil
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -29,6 +31,7 @@ from imitcli.commands.presets import apply_presets
 from imitcli.commands.resume import check_resumable, parse_resume_from, rewind
 from imitcli.config import SCHEMAS, compose, validate
 from imitcli.errors import ConfigError, RunDamaged, RunMismatch, UserError
+from imitcli.log_files import guard_log_files
 from imitcli.paths import conf_dir
 from imitcli.resolvers import register as register_resolvers
 from imitcli.runs import (
@@ -55,6 +58,7 @@ def output_dir() -> Path:
 
 
 def _guarded(command: str, body: Callable[..., Any], cfg: DictConfig) -> None:
+    guard_log_files()  # Hydra's log on a full disk: one warning line, not a traceback per record
     try:
         body(validate(cfg, SCHEMAS[command]), output_dir())
     except UserError as exc:
@@ -170,7 +174,13 @@ def run(command: str, args: list[str], multirun: bool = False) -> None:
     check_writable(run_dir, "hydra.run.dir=DIR")
     if command not in RUN_DIR_COMMANDS:
         check_scene_choices(cfg)
-        run_app(command, pinned)
+        fresh = not run_dir.exists()
+        try:
+            run_app(command, pinned)
+        except SystemExit as exc:
+            if fresh and exc.code:  # refused late (a damaged policy file): nothing is left of it
+                remove_hydra_only(run_dir)
+            raise
         return
     run = RunDir(run_dir)
     fresh = not run_dir.exists()
@@ -182,6 +192,17 @@ def run(command: str, args: list[str], multirun: bool = False) -> None:
                 check_resumable(run, RESUME_HINTS[command].format(run=run_dir))
                 check_scene_choices(cfg)
             run_app(command, pinned)
+
+
+HYDRA_FILES = {".hydra", "hydra_app.log"}
+
+
+def remove_hydra_only(folder: Path) -> None:
+    """Remove ``folder`` if it holds only what Hydra writes into every job folder (its config
+    copies and log): an output folder of a command that failed before it wrote anything."""
+    with contextlib.suppress(OSError):
+        if folder.is_dir() and {p.name for p in folder.iterdir()} <= HYDRA_FILES:
+            shutil.rmtree(folder)
 
 
 def preflight_run(run: RunDir, cfg: Any, hint: str) -> bool:

@@ -225,7 +225,7 @@ def outcome(job: Job) -> Outcome:
         return Outcome(job, "damaged", str(exc))
     if not status:
         return Outcome(job, "missing", "the job started but wrote no status.json (its error is printed above)")
-    return Outcome(job, str(status.get("state", "?")), str(status.get("error", "")))
+    return Outcome(job, str(status.get("state", "?")), str(status.get("error") or ""))
 
 
 def launch(sweep: SweepPlan) -> list[Outcome]:

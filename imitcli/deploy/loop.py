@@ -10,7 +10,6 @@ the board's own watchdog has stopped the motors.
 
 from __future__ import annotations
 
-import csv
 import sys
 import time
 from collections.abc import Callable
@@ -23,8 +22,8 @@ from imitcli.deploy import protocol as p
 from imitcli.deploy.camera import Camera
 from imitcli.deploy.link import BoardLink, LinkLost
 from imitcli.deploy.policy_file import Policy, load_policy
+from imitcli.deploy.recording import Recorder, check_target
 from imitcli.errors import UserError
-from imitcli.storage import write_npz
 
 PARTS = ("camera", "cnn", "heads", "serial")
 
@@ -53,6 +52,8 @@ class DeployOptions:
             raise UserError(f"--max-throttle {self.max_throttle} is out of range; allowed [0, 1]")
         if self.rate < 0:
             raise UserError(f"--rate {self.rate} must be >= 0 (0 runs as fast as the parts allow)")
+        if self.record is not None:
+            check_target(self.record)
 
 
 @dataclass
@@ -93,30 +94,6 @@ class DeployReport:
         for part in PARTS:
             out[f"{part}_p50_ms"] = round(self.percentile_ms(self.part_seconds[part], 50), 3)
         return out
-
-
-class Recorder:
-    """``--record DIR``: the frames (frames.npz, written atomically at the end) and one CSV row of
-    commands per frame (a log, written as the loop runs so that a crash keeps what it saw)."""
-
-    def __init__(self, folder: Path) -> None:
-        folder.mkdir(parents=True, exist_ok=True)
-        self.folder = folder
-        self.frames: list[np.ndarray] = []
-        self._fh = open(folder / "commands.csv", "w", newline="")  # noqa: SIM115 - closed in close()
-        self._csv = csv.writer(self._fh)
-        self._csv.writerow(["frame", "t", "steer", "throttle", "sent", "board_state"])
-
-    def add(self, i: int, t: float, frame: np.ndarray, steer: float, throttle: float, sent: bool, state: str) -> None:
-        """Keep one frame and its command."""
-        self.frames.append(frame)
-        self._csv.writerow([i, f"{t:.4f}", f"{steer:.5f}", f"{throttle:.5f}", int(sent), state])
-
-    def close(self) -> None:
-        """Write the frames and close the CSV."""
-        self._fh.close()
-        if self.frames:
-            write_npz(self.folder / "frames.npz", compressed=True, frames=np.stack(self.frames))
 
 
 def _state_name(status: p.Status | None) -> str:

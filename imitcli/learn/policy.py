@@ -23,7 +23,7 @@ from torch import nn
 
 from imitcli.config import HeadConfig
 from imitcli.errors import UserError
-from imitcli.perception.checkpoint import check_manifest, read_payload
+from imitcli.perception.checkpoint import check_manifest, damaged_file, read_manifest, read_payload
 from imitcli.perception.model import Perception, perception_from_manifest
 from imitcli.storage import write_bytes
 
@@ -409,17 +409,18 @@ class Agent:
         """Read a policy file; refuse one whose manifest differs from ``expected`` (one-line UserError)."""
         path = Path(path)
         payload = read_payload(path, POLICY_FORMAT, "policy", "pass a runs/<run>/policies/pi_N.pt file")
-        manifest = json.loads(payload["manifest"])
+        manifest = read_manifest(payload, path, "policy")
         if expected is not None:
             check_manifest(manifest, expected, f"policy {path}")
-        perception = perception_from_manifest(manifest, f"policy {path}")
-        heads = Heads(int(manifest["hypervector_size"]), HeadConfig(**manifest["head"]))
-        try:
-            perception.load_state_dict(payload["perception"])
-            heads.load_state_dict(payload["heads"])
-        except RuntimeError as exc:
-            raise UserError(f"policy {path} does not fit its manifest: {str(exc).splitlines()[0]}") from None
-        return cls(perception, heads, manifest)
+        with damaged_file(path, "policy"):
+            perception = perception_from_manifest(manifest, f"policy {path}")
+            heads = Heads(int(manifest["hypervector_size"]), HeadConfig(**manifest["head"]))
+            try:
+                perception.load_state_dict(payload["perception"])
+                heads.load_state_dict(payload["heads"])
+            except RuntimeError as exc:
+                raise UserError(f"policy {path} does not fit its manifest: {str(exc).splitlines()[0]}") from None
+            return cls(perception, heads, manifest)
 
 
 def head_weight_image(heads: Heads, which: str = "steer") -> np.ndarray:

@@ -9,10 +9,12 @@ expert, the scene files' contents and the code version; any change makes a new c
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import hashlib
 import json
 import warnings
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -165,19 +167,66 @@ def read_payload(path: Path, fmt: str, what: str, hint: str) -> dict[str, Any]:
     return payload
 
 
+MANIFEST_FIX = "the file was edited or damaged; export or train it again"
+
+
+def read_manifest(payload: dict[str, Any], path: Path, what: str) -> dict[str, Any]:
+    """The manifest of a payload from :func:`read_payload`: a JSON object, its sizes positive.
+
+    Raises:
+        UserError: one line for a manifest that is missing, not a JSON object, or holds a size
+            that is not a positive whole number (such a file fails only later, mid-inference).
+    """
+    text = payload.get("manifest")
+    try:
+        manifest = json.loads(text) if isinstance(text, str) else None
+    except ValueError:
+        manifest = None
+    if not isinstance(manifest, dict):
+        problem = "none" if text is None else "not a JSON object"
+        raise UserError(f"{what} {path} has a damaged manifest ({problem}); {MANIFEST_FIX}")
+    for key in ("input_size", "hypervector_size"):
+        value = manifest.get(key)
+        if key in manifest and not (type(value) is int and value > 0):
+            raise UserError(
+                f"{what} {path} has a damaged manifest ({key}={value!r} is not a positive whole number); {MANIFEST_FIX}"
+            )
+    return manifest
+
+
+@contextlib.contextmanager
+def damaged_file(path: Path, what: str) -> Iterator[None]:
+    """Building a model from a file's manifest and weights: what a damaged or edited file raises
+    there (a missing key, a value of the wrong type) becomes one UserError line naming the file."""
+    try:
+        yield
+    except UserError:
+        raise
+    except KeyError as exc:
+        missing = exc.args[0] if exc.args else "?"
+        raise UserError(f"{what} {path} has a damaged manifest or weights (no {missing!r}); {MANIFEST_FIX}") from None
+    except (TypeError, ValueError, AttributeError) as exc:
+        first = (str(exc).splitlines() or [""])[0][:160]
+        raise UserError(
+            f"{what} {path} has a damaged manifest or weights ({type(exc).__name__}: {first}); {MANIFEST_FIX}"
+        ) from None
+
+
 def load_perception(path: str | Path, expected: dict[str, Any] | None = None) -> Perception:
     """Read a perception checkpoint, refusing one whose manifest differs from ``expected``."""
     path = Path(path).expanduser()
     payload = read_payload(
         path, CHECKPOINT_FORMAT, "perception checkpoint", "set perception.checkpoint=... or null to pretrain"
     )
-    manifest = json.loads(payload["manifest"])
+    manifest = read_manifest(payload, path, "perception checkpoint")
     if expected is not None:
         check_manifest(manifest, expected, f"perception checkpoint {path}")
-    perception = perception_from_manifest(manifest, f"perception checkpoint {path}")
-    try:
-        perception.load_state_dict(payload["state_dict"])
-    except RuntimeError as exc:
-        raise UserError(f"perception checkpoint {path} does not fit its manifest: {str(exc).splitlines()[0]}") from None
-    perception.report = json.loads(payload.get("report", "{}"))
+    with damaged_file(path, "perception checkpoint"):
+        perception = perception_from_manifest(manifest, f"perception checkpoint {path}")
+        try:
+            perception.load_state_dict(payload["state_dict"])
+        except RuntimeError as exc:
+            first = str(exc).splitlines()[0]
+            raise UserError(f"perception checkpoint {path} does not fit its manifest: {first}") from None
+        perception.report = json.loads(payload.get("report", "{}"))
     return perception.freeze()

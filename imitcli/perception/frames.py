@@ -1,9 +1,10 @@
 """Unlabelled frames from outside the simulator's labels: a video, a folder, a simulated camera, a live camera.
 
 The frame sources of `imitcli adapt` and `deploy --train --adapt-frames` (:mod:`.adapt`): a video
-file (OpenCV), a folder (``frames.npz`` of ``imitcli deploy --record DIR``, or ``.png``/``.jpg``
-files), the simulator (random poses along the track under one condition, driven a few steps by the
-autopilot, as :mod:`.scenedata` does) or a camera's read function. Each yields RGB uint8 frames.
+file (OpenCV), a folder (``frames.npz`` of ``imitcli deploy --record DIR`` or the parts of a
+recording cut off, or ``.png``/``.jpg`` files), the simulator (random poses along the track under
+one condition, driven a few steps by the autopilot, as :mod:`.scenedata` does) or a camera's read
+function. Each yields RGB uint8 frames.
 """
 
 from __future__ import annotations
@@ -20,10 +21,12 @@ from typing import Any
 import numpy as np
 
 from imitcli.config import CameraConfig, ExpertConfig, PerceptionConfig
+from imitcli.deploy.recording import FRAMES_FILE, PART_GLOB
 from imitcli.errors import ConfigError, UserError
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
-RECORDED_FRAMES = "frames.npz"  # what `imitcli deploy --record DIR` writes (key "frames", RGB uint8)
+RECORDED_FRAMES = FRAMES_FILE  # what `imitcli deploy --record DIR` writes (key "frames", RGB uint8)
+RECORDED_PARTS = PART_GLOB  # what it had written so far, if it was cut off
 
 
 # ------------------------------------------------------------------------------------ frame sources
@@ -110,16 +113,18 @@ def folder_source(value: str, key: str = "adapt.folder") -> FrameSource:
     hint = f"`imitcli deploy --record DIR`'s {RECORDED_FRAMES}, or {'/'.join(IMAGE_SUFFIXES)} files"
     if not folder.is_dir():
         raise UserError(f"{key}={value}: no such folder; pass a folder of frames ({hint})")
-    recorded = folder / RECORDED_FRAMES
+    # A whole recording, else the parts of one that was cut off (each part is complete).
+    whole = folder / RECORDED_FRAMES
+    recorded = [whole] if whole.is_file() else sorted(folder.glob(RECORDED_PARTS))
     images = sorted((f for f in folder.iterdir() if f.suffix.lower() in IMAGE_SUFFIXES and f.is_file()), key=_natural)
-    if not recorded.is_file() and not images:
+    if not recorded and not images:
         raise UserError(f"{key}={value}: the folder holds no frames; put {hint} there")
 
     def frames() -> Iterator[np.ndarray]:
         import cv2
 
-        if recorded.is_file():
-            yield from _recorded_frames(recorded, key)
+        for path in recorded:
+            yield from _recorded_frames(path, key)
         for image in images:
             with _quiet_stderr():
                 bgr = cv2.imread(str(image), cv2.IMREAD_COLOR)

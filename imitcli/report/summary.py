@@ -361,7 +361,7 @@ def markdown(
     lines += ["", f"## Failed, damaged or incomplete runs ({len(unfinished)})", ""]
     for run in unfinished:
         last = run.status.get("last_completed", 0)
-        error = run.status.get("error", "")
+        error = run.status.get("error") or ""
         if run.state == DAMAGED:
             lines.append(f"- `{run.path.name}`: damaged: {error}")
             continue
@@ -389,7 +389,7 @@ def runs_table(runs: Sequence[Run]) -> pd.DataFrame:
                 "iterations": len(r.metrics),
                 "final_aef": last.get("aef", math.nan),
                 "final_aef_steer": last.get("aef_steer", math.nan),
-                "error": r.status.get("error", ""),
+                "error": r.status.get("error") or "",
             }
         )
     return pd.DataFrame(rows)
@@ -466,5 +466,5 @@ def describe(report: Report) -> str:
     if report.power:
         lines.append(report.power.rstrip("\n"))
     lines.append(f"report: {len(report.unfinished)} failed or incomplete runs")
-    lines += [f"  {r.path} [{r.state}] {r.status.get('error', '')}".rstrip() for r in report.unfinished]
+    lines += [f"  {r.path} [{r.state}] {r.status.get('error') or ''}".rstrip() for r in report.unfinished]
     return "\n".join(lines)

@@ -153,11 +153,19 @@ def load_scene(name_or_path: str | Path) -> Scene:
         known = ", ".join(sorted(p.stem for p in scenes_dir().glob("*.yaml")))
         raise SceneError(f"{path}: scene file not found; shipped scenes: {known} (scene.name=NAME or a path)")
     try:
-        data = yaml.safe_load(path.read_text())
+        data = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except UnicodeDecodeError as exc:
+        raise SceneError(
+            f"{path}: not a text file (byte {exc.object[exc.start]:#04x} at offset {exc.start} is not UTF-8); "
+            "a scene file is UTF-8 YAML"
+        ) from None
+    except OSError as exc:
+        raise SceneError(f"{path}: cannot read it ({exc.strerror or type(exc).__name__})") from None
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
-        where = f"line {mark.line + 1}" if mark is not None else "?"
-        raise SceneError(f"{path}: {where}: not valid YAML ({getattr(exc, 'problem', exc)})") from None
+        where = f"line {mark.line + 1}" if mark is not None else f"offset {getattr(exc, 'position', '?')}"
+        problem = str(getattr(exc, "problem", None) or getattr(exc, "reason", None) or exc).splitlines()[0]
+        raise SceneError(f"{path}: {where}: not valid YAML ({problem})") from None
     return _parse(_Reader(path), data, path)
 
 
