@@ -20,7 +20,8 @@ import ctypes
 import multiprocessing as mp
 import signal
 import sys
-from collections.abc import Sequence
+import threading
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from multiprocessing.connection import Connection
 from types import TracebackType
@@ -48,6 +49,28 @@ class EpisodeSpec:
     condition: str | None = None  # the named condition to drive in; None: the world's current one
 
 
+@contextlib.contextmanager
+def _ctrl_c_deferred() -> Iterator[None]:
+    """Hold a Ctrl-C back while world processes are forked, and raise it once they are.
+
+    A KeyboardInterrupt raised inside the interpreter's at-fork handlers (logging's lock release)
+    is printed as "Exception ignored ..." and lost: the run went on to the end, exit 0. Here the
+    signal is only noted while forking (a forked child inherits the note-taking handler until it
+    ignores SIGINT itself) and acted on afterwards, as the previous handler would have.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    caught: list[int] = []
+    previous = signal.signal(signal.SIGINT, lambda signum, _frame: caught.append(signum))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+        if caught and callable(previous):
+            previous(signal.SIGINT, None)  # the default handler raises KeyboardInterrupt
+
+
 class WorldProcessError(RuntimeError):
     """A world process failed or died; the message says what it reported."""
 
@@ -68,15 +91,34 @@ def _serve(conn: Connection, inherited: list[Connection], world_args: tuple[Any,
     try:
         world = SimWorld(*world_args)
     except Exception as exc:  # reported to the parent, which raises it
-        conn.send(("error", f"{type(exc).__name__}: {exc}"))
+        _reply(conn, ("error", f"{type(exc).__name__}: {exc}"))
         return
-    conn.send(("ok", None))
+    try:
+        _episodes(conn, world, expert)
+    finally:
+        world.close()
+
+
+def _reply(conn: Connection, message: tuple[str, Any]) -> bool:
+    """Send ``message`` to the parent; False when the parent is gone (Ctrl-C or an error there
+    closed its end), which ends this process quietly instead of with a BrokenPipeError traceback."""
+    try:
+        conn.send(message)
+    except (BrokenPipeError, ConnectionResetError, EOFError):
+        return False
+    return True
+
+
+def _episodes(conn: Connection, world: SimWorld, expert: ExpertLike) -> None:
+    """Run episodes on the commands that arrive until the parent stops or goes."""
+    if not _reply(conn, ("ok", None)):
+        return
     episode: Episode | None = None
     with_agent = False
     while True:
         try:
             command, arg = conn.recv()
-        except EOFError:  # the parent is gone
+        except (EOFError, ConnectionResetError):  # the parent is gone
             break
         try:
             if command == "begin":
@@ -98,10 +140,11 @@ def _serve(conn: Connection, inherited: list[Connection], world_args: tuple[Any,
             else:
                 break
         except Exception as exc:
-            conn.send(("error", f"{type(exc).__name__}: {exc}"))
+            if not _reply(conn, ("error", f"{type(exc).__name__}: {exc}")):
+                break
             continue
-        conn.send(("ok", reply))
-    world.close()
+        if not _reply(conn, ("ok", reply)):
+            break
 
 
 def _drive_to_agent(episode: Episode, with_agent: bool) -> np.ndarray | None:
@@ -134,15 +177,18 @@ class WorldPool:
         args = (world.scene, world.cfg, world.condition_name, world.seed)
         self._conns: list[Connection] = []
         self._procs: list[Any] = []
-        for _ in range(n):
-            parent, child = ctx.Pipe()
-            inherited = [*self._conns, parent] if fork else []
-            proc = ctx.Process(target=_serve, args=(child, inherited, args, expert), daemon=True, name="imitcli-world")
-            proc.start()
-            child.close()
-            self._conns.append(parent)
-            self._procs.append(proc)
         try:
+            with _ctrl_c_deferred():
+                for _ in range(n):
+                    parent, child = ctx.Pipe()
+                    inherited = [*self._conns, parent] if fork else []
+                    proc = ctx.Process(
+                        target=_serve, args=(child, inherited, args, expert), daemon=True, name="imitcli-world"
+                    )
+                    self._conns.append(parent)
+                    proc.start()
+                    child.close()
+                    self._procs.append(proc)
             for conn in self._conns:
                 if not conn.poll(START_TIMEOUT_S):
                     raise WorldProcessError(f"a world process did not start within {START_TIMEOUT_S:.0f} s")

@@ -82,7 +82,15 @@ def _read(path: Path) -> tuple[dict[str, torch.Tensor], str]:
     try:
         data = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # unreadable, truncated or not a tensor-only pickle
-        reason = f"{type(exc).__name__}: {exc}".splitlines()[0]
+        text = str(exc)
+        if "Weights only load failed" in text and "GLOBAL" not in text:  # neither tensors nor objects: garbage
+            raise UserError(f"cannot read weights file {path}: not a torch file of tensors (damaged?)") from None
+        if "Weights only load failed" in text:  # torch's text goes on to advise weights_only=False: not ours
+            raise UserError(
+                f"cannot read weights file {path}: it holds Python objects besides tensors, which imitcli never "
+                "loads (loading them could run code); pass a file of tensors (a state dict saved with torch.save)"
+            ) from None
+        reason = f"{type(exc).__name__}: {exc}".splitlines()[0][:200]
         raise UserError(f"cannot read weights file {path}: {reason}") from None
     preprocessing = ""
     if isinstance(data, dict) and isinstance(data.get("state_dict"), dict):
