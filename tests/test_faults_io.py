@@ -86,6 +86,7 @@ def test_hydras_log_on_the_runs_full_disk_gives_way_to_the_status(reference: Pat
         assert line.startswith(f"error: cannot write {out}/"), line
         assert line.endswith(f"iterations 1..4 are kept; resume with imitcli train resume={out}"), line
         assert "Logging error" not in result.stderr
+        assert f"warning: cannot write {out}/hydra_app.log: no space left on the device" in result.stderr
         status = RunDir(out).status()
         assert status["state"] == FAILED and status["last_completed"] == 4, status
         assert not temporaries(out)
