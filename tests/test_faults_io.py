@@ -319,3 +319,24 @@ def test_a_binary_or_broken_scene_file_is_one_line(tmp_path: Path, content: byte
         out = tmp_path / "drive"
         assert_one_line(run_cli("drive", f"scene.name={path}", f"hydra.run.dir={out}"), needle)
         assert not out.exists()
+
+
+def test_a_damaged_perception_checkpoint_is_refused_before_the_run_folder(policy: Path, tmp_path: Path) -> None:
+    """An explicit perception.checkpoint was read only once the run had begun: a failed run was left."""
+    import torch
+
+    from imitcli.commands import hydra_app
+
+    payload = torch.load(policy, weights_only=True)
+    checkpoint = tmp_path / "perception.pt"
+    torch.save({"format": "imitcli-perception/1", "state_dict": payload["perception"]}, checkpoint)
+    out = tmp_path / "never"
+    for path, needle in (
+        (checkpoint, f"perception checkpoint {checkpoint} has a damaged manifest (none)"),
+        (tmp_path / "missing.pt", f"perception checkpoint {tmp_path / 'missing.pt'} not found"),
+        (policy, f"{policy} is not an imitcli perception checkpoint"),
+    ):
+        with pytest.raises(UserError) as caught:
+            hydra_app.run("train", ["+experiment=smoke", f"perception.checkpoint={path}", f"hydra.run.dir={out}"])
+        assert str(caught.value).startswith(needle) and "\n" not in str(caught.value), str(caught.value)
+        assert not out.exists()

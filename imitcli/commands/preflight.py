@@ -4,11 +4,14 @@ The schema checks a value on its own (a range, a choice); whether ``scene.start=
 ``scene.condition=fog`` exists, or whether the conditions named for training and evaluation are
 in the scene, only the scene file knows. These used to surface once the run was under way, after
 Hydra had made the run folder (and after a perception had been pretrained); every command that
-writes a folder calls :func:`check_scene_choices` first.
+writes a folder calls :func:`check_scene_choices` first. An explicit ``perception.checkpoint``
+file is read there too (missing, not a checkpoint, a damaged manifest), as it failed only once
+the run folder was made.
 """
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
 from imitcli.errors import SceneError
@@ -39,6 +42,8 @@ def check_scene_choices(cfg: Any) -> None:
     perception = getattr(cfg, "perception", None)
     if perception is None or str(perception.checkpoint or "").lower().endswith(".onnx"):
         return  # an ONNX perception (the torch-free robot) is fixed by its file: no scenes to draw
+    if perception.checkpoint:
+        check_checkpoint_file(Path(perception.checkpoint).expanduser())
     if scene_cfg is not None and getattr(cfg, "dagger", None) is not None:
         from imitcli.learn.parts import run_conditions
 
@@ -50,3 +55,12 @@ def check_scene_choices(cfg: Any) -> None:
         from imitcli.perception.scenedata import resolve_conditions
 
         resolve_conditions(perception)
+
+
+def check_checkpoint_file(path: Path) -> None:
+    """Refuse (one UserError line) a ``perception.checkpoint`` that is missing, is no perception
+    checkpoint or has a damaged manifest; reads the file, builds nothing."""
+    from imitcli.perception.checkpoint import CHECKPOINT_FORMAT, read_manifest, read_payload
+
+    hint = "set perception.checkpoint=... or null to pretrain"
+    read_manifest(read_payload(path, CHECKPOINT_FORMAT, "perception checkpoint", hint), path, "perception checkpoint")
