@@ -9,6 +9,7 @@ from typing import Any
 
 import typer
 
+from imitcli import progress
 from imitcli.errors import UserError
 
 app = typer.Typer(
@@ -19,6 +20,7 @@ app = typer.Typer(
 weights_app = typer.Typer(no_args_is_help=True, help="Backbone weight files: convert Keras' MobileNet v1 weights.")
 app.add_typer(weights_app, name="weights")
 HYDRA = {"allow_extra_args": True, "ignore_unknown_options": True}
+STARTING = "starting: importing torch, pybullet"  # the bar of train's and pretrain's start-up
 OVERRIDES = typer.Argument(None, help="Hydra overrides, e.g. scene=lane_keep camera.width=64")
 
 
@@ -47,17 +49,19 @@ def drive(overrides: list[str] = OVERRIDES) -> None:
 @app.command(context_settings=HYDRA)
 def train(overrides: list[str] = OVERRIDES) -> None:
     """Run DAgger (Algorithm 1) and log AEF per iteration; `train resume=RUN_DIR` continues a run."""
-    from imitcli.commands import hydra_app
+    with progress.starting(STARTING):  # a bar, on a terminal, until the run's first step
+        from imitcli.commands import hydra_app
 
-    _guard(lambda: hydra_app.train(overrides or []))
+        _guard(lambda: hydra_app.train(overrides or []))
 
 
 @app.command(context_settings=HYDRA)
 def pretrain(overrides: list[str] = OVERRIDES) -> None:
     """Transfer-learn the perception on scene-state targets (cached by content key); print held-out R^2."""
-    from imitcli.commands import hydra_app
+    with progress.starting(STARTING):
+        from imitcli.commands import hydra_app
 
-    _guard(lambda: hydra_app.run("pretrain", overrides or []))
+        _guard(lambda: hydra_app.run("pretrain", overrides or []))
 
 
 @app.command(context_settings=HYDRA)

@@ -24,6 +24,7 @@ _OWNER = "IMITCLI_PROGRESS_OWNER"
 _lock = threading.RLock()
 _live: Any = None  # the rich Progress while any task is open
 _open = 0
+_starting: Bar | None = None  # the bar of a command's start-up, hidden by its first own task
 
 
 def enabled() -> bool:
@@ -104,6 +105,8 @@ def task(description: str, total: float | None = None, unit: str = "") -> Iterat
             _live.start()
             os.environ[_OWNER] = str(os.getpid())
         progress = _live
+        if _starting is not None and _starting._progress is progress:
+            progress.update(_starting._id, visible=False)  # the command's own steps have begun
         task_id = progress.add_task(description, total=total, unit=unit)
         _open += 1
     try:
@@ -117,6 +120,19 @@ def task(description: str, total: float | None = None, unit: str = "") -> Iterat
                 progress.stop()
                 _live = None
                 os.environ.pop(_OWNER, None)
+
+
+@contextmanager
+def starting(description: str) -> Iterator[None]:
+    """A bar for a command's start-up (imports, checks, building its worlds) that stays until the
+    command's first own task begins, so that no start-up step is a silent wait."""
+    global _starting
+    with task(description) as bar:
+        _starting = bar
+        try:
+            yield
+        finally:
+            _starting = None
 
 
 def track(items: Iterable[T], description: str, total: int | None = None, unit: str = "") -> Iterator[T]:

@@ -88,6 +88,9 @@ def test_pretraining_on_a_terminal_shows_a_bar_for_every_step(cache: tuple[Path,
     _, raw = cache
     assert BAR in raw and b"\x1b[2K" in raw  # drawn and redrawn in place
     shown = plain(raw)
+    # The start-up (torch, pybullet, the checks) has its bar too, before the first step's.
+    assert b"starting: importing torch, pybullet" in shown
+    assert shown.index(b"starting: importing torch, pybullet") < shown.index(b"rendering scene images")
     # 12 conditions x 8 images, counted as the render processes finish them; then the other steps.
     assert b"rendering scene images (2 processes)" in shown or b"rendering scene images (1 processes)" in shown
     assert b"/96 images" in shown and b"96/96 images" in shown
@@ -112,6 +115,7 @@ def test_train_on_a_terminal_counts_the_frames_of_each_iteration(cache: tuple[Pa
     )
     assert code == 0, raw[-3000:]
     shown = plain(raw)
+    assert b"starting: importing torch, pybullet" in shown
     # 2 iterations x (f = 30 training frames + 2 x 20 evaluation frames) = 140 frames.
     assert b"iteration 1/2" in shown and b"/140 frames" in shown and b"140/140 frames" in shown
     assert b"expert's floor" in shown

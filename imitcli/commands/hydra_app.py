@@ -18,6 +18,7 @@ import contextlib
 import shutil
 import sys
 from collections.abc import Callable
+from importlib import import_module
 from pathlib import Path
 from typing import Any
 
@@ -26,6 +27,7 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
 from omegaconf import DictConfig
 
+from imitcli import progress
 from imitcli.commands.preflight import check_scene_choices
 from imitcli.commands.presets import apply_presets
 from imitcli.commands.resume import check_resumable, parse_resume_from, rewind
@@ -172,6 +174,12 @@ def run(command: str, args: list[str], multirun: bool = False) -> None:
     # Pinned: Hydra writes where the preflight looked, even when the clock ticks over in between.
     pinned = [*(a for a in args if not a.startswith("hydra.run.dir=")), f"hydra.run.dir={_quote(str(run_dir))}"]
     check_writable(run_dir, "hydra.run.dir=DIR")
+    import_heavy(command)  # after the cheap refusals; the checks below import the training code
+    run_checked(command, cfg, run_dir, pinned)
+
+
+def run_checked(command: str, cfg: Any, run_dir: Path, pinned: list[str]) -> None:
+    """The rest of :func:`run`: the checks that read scene files and the run folder, then the app."""
     if command not in RUN_DIR_COMMANDS:
         check_scene_choices(cfg)
         fresh = not run_dir.exists()
@@ -246,6 +254,21 @@ def compose_run(command: str, overrides: list[str]) -> tuple[Any, Path]:
 def _quote(value: str) -> str:
     # Hydra's override grammar: a path is quoted (the sweep pins its folder the same way).
     return "'" + value.replace("\\", "\\\\").replace("'", "\\'") + "'"
+
+
+# What a command's Hydra app imports before its first step. On a terminal, `imitcli train` and
+# `pretrain` draw a "starting" bar (progress.starting, opened in cli.py) from the first import until
+# their first own step: torch alone takes 3-10 s on a busy 2-core machine, a silent start otherwise.
+_HEAVY = ("torch", "torchvision", "matplotlib.pyplot", "pybullet", "imitcli.learn.parts", "imitcli.sim.world")
+START_IMPORTS = {"train": (*_HEAVY, "imitcli.commands.train"), "pretrain": (*_HEAVY, "imitcli.perception.command")}
+
+
+def import_heavy(command: str) -> None:
+    """Import ``command``'s heavy packages now, under the "starting" bar, rather than silently
+    inside the checks below (only on a terminal: elsewhere they are imported where they are used)."""
+    if progress.enabled():
+        for name in START_IMPORTS.get(command, ()):
+            import_module(name)
 
 
 def run_app(command: str, args: list[str], multirun: bool = False) -> None:
