@@ -59,7 +59,8 @@ def board(tmp_path: Path):
 def tiny(perception: Path) -> list[str]:
     return [
         "camera=small",
-        "backbone=mobilenet", "backbone.input_size=32",
+        "backbone=mobilenet",
+        "backbone.input_size=32",
         f"perception.checkpoint={perception}",
         "scene=lane_keep",
         "head.max_iter=30",

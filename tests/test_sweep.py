@@ -8,12 +8,14 @@ checked against the runs' own metrics.csv.
 from __future__ import annotations
 
 import csv
+import json
 import math
 import shutil
 from pathlib import Path
 
 import pandas as pd
 import pytest
+import torch
 from typer.testing import CliRunner
 
 from imitcli.cli import app
@@ -243,17 +245,24 @@ def test_parallel_launchers(launcher: str, tmp_path: Path, cache: Path, basic: P
 
 @pytest.mark.slow
 def test_a_failing_job_does_not_stop_the_others(tmp_path: Path, cache: Path) -> None:
-    # A perception checkpoint that exists but is not one: the plan (which checks the scene files)
-    # accepts the grid; only reading the checkpoint at run time finds it broken.
+    # A real perception checkpoint whose manifest says it was made for max pooling: the plan (which
+    # reads each job's scene files and checkpoint) accepts the grid; only building the run's
+    # perception, which checks the checkpoint against the config, finds that it does not fit.
+    pretrained = CliRunner().invoke(
+        app, ["pretrain", "+experiment=smoke", f"perception.cache_dir={cache}", f"hydra.run.dir={tmp_path / 'pre'}"]
+    )
+    assert pretrained.exit_code == 0, pretrained.output
+    payload = torch.load(next(cache.glob("*.pt")), weights_only=True)
+    payload["manifest"] = json.dumps({**json.loads(payload["manifest"]), "pooling": "max"})
     broken = tmp_path / "broken.pt"
-    broken.write_bytes(b"not a checkpoint")
+    torch.save(payload, broken)
     root = tmp_path / "sweep"
     args = ["sweep", "+experiment=smoke", *TRIM, "scene.name=lane_keep", f"perception.checkpoint=null,{broken}"]
     result = CliRunner().invoke(app, [*args, f"perception.cache_dir={cache}", f"hydra.sweep.dir={root}"])
     assert result.exit_code == 1, result.output
     assert "1 of 2 runs done" in result.output
     assert f"job 1 [failed] {root}/1_" in result.output
-    assert f"cannot read perception checkpoint {broken}" in result.output
+    assert f"perception checkpoint {broken} was made for pooling='max'" in result.output
     good, bad = sorted(p for p in root.iterdir() if (p / ".hydra").is_dir())
     assert RunDir(good).status()["state"] == DONE
     assert RunDir(bad).status()["state"] == FAILED

@@ -32,6 +32,12 @@ pytestmark = pytest.mark.slow
 SMOKE = ["+experiment=smoke", "tracking=mlflow"]
 
 
+def _ctrl_c_as_at_a_terminal() -> None:
+    # A shell starts background jobs with SIGINT ignored and children inherit it (a CI started with
+    # `&` did: the run never saw the Ctrl-C and ended done); at a terminal Ctrl-C meets the default.
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def client(uri: str) -> Any:
     from mlflow.tracking import MlflowClient
 
@@ -122,7 +128,11 @@ def test_a_resumed_run_continues_its_mlflow_run(tmp_path: Path, cache: Path) -> 
     args = [*SMOKE, "dagger.iterations=8", f"perception.cache_dir={cache}", f"hydra.run.dir={run}"]
     env = dict(os.environ, PYTHONPATH=str(REPO), OMP_NUM_THREADS="1")
     proc = subprocess.Popen(
-        [sys.executable, "-m", "imitcli", "train", *args], env=env, stderr=subprocess.PIPE, text=True
+        [sys.executable, "-m", "imitcli", "train", *args],
+        env=env,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=_ctrl_c_as_at_a_terminal,
     )
     try:
         end = time.monotonic() + 240
