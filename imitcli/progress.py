@@ -24,7 +24,7 @@ _OWNER = "IMITCLI_PROGRESS_OWNER"
 _lock = threading.RLock()
 _live: Any = None  # the rich Progress while any task is open
 _open = 0
-_starting: Bar | None = None  # the bar of a command's start-up, hidden by its first own task
+_starting: Any = None  # the task id of a command's start-up bar, hidden by its first own task
 
 
 def enabled() -> bool:
@@ -105,8 +105,8 @@ def task(description: str, total: float | None = None, unit: str = "") -> Iterat
             _live.start()
             os.environ[_OWNER] = str(os.getpid())
         progress = _live
-        if _starting is not None and _starting._progress is progress:
-            progress.update(_starting._id, visible=False)  # the command's own steps have begun
+        if _starting is not None:  # its task holds this display open, so the id is this display's
+            progress.update(_starting, visible=False)  # the command's own steps have begun
         task_id = progress.add_task(description, total=total, unit=unit)
         _open += 1
     try:
@@ -128,7 +128,7 @@ def starting(description: str) -> Iterator[None]:
     command's first own task begins, so that no start-up step is a silent wait."""
     global _starting
     with task(description) as bar:
-        _starting = bar
+        _starting = bar._id
         try:
             yield
         finally:

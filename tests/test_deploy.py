@@ -27,20 +27,28 @@ from .conftest import REPO, run_cli
 FRAMES = 40
 
 
-@pytest.fixture(scope="module")
-def video(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    out = tmp_path_factory.mktemp("drive")
-    result = run_cli("drive", "scene=lane_keep", "camera=small", f"drive.frames={FRAMES}", f"hydra.run.dir={out}")
+def drive_video(out: Path, frames: int) -> Path:
+    """`imitcli drive` of lane_keep with the small camera into ``out``: its video's path."""
+    result = run_cli("drive", "scene=lane_keep", "camera=small", f"drive.frames={frames}", f"hydra.run.dir={out}")
     assert result.returncode == 0, result.stderr[-1500:]
     return out / "drive.avi"
 
 
-@pytest.fixture(scope="module")
-def policy(tmp_path_factory: pytest.TempPathFactory) -> Path:
+def random_policy(folder: Path) -> Path:
+    """A seeded untrained policy for 32x32 frames, saved as ``folder/pi_0.pt``."""
     perception = build_perception(BackboneConfig(input_size=32), PoolingConfig("avg"), seed=0)
     heads = Heads(perception.hypervector_size, HeadConfig(), seed=0)
-    path = tmp_path_factory.mktemp("policy") / "pi_0.pt"
-    return Agent(perception, heads, {"frame_shape": [32, 32]}).save(path)
+    return Agent(perception, heads, {"frame_shape": [32, 32]}).save(folder / "pi_0.pt")
+
+
+@pytest.fixture(scope="module")
+def video(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return drive_video(tmp_path_factory.mktemp("drive"), FRAMES)
+
+
+@pytest.fixture(scope="module")
+def policy(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return random_policy(tmp_path_factory.mktemp("policy"))
 
 
 @pytest.fixture

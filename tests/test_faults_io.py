@@ -27,6 +27,7 @@ from imitcli.errors import SceneError, UserError
 from imitcli.runs import FAILED, INTERRUPTED, RunDir
 
 from .conftest import REPO, run_cli
+from .test_deploy import drive_video, random_policy
 from .test_faults import assert_one_error, remount, same_results, temporaries, tmpfs
 from .test_integrity import assert_one_line, error_lines, tree_hashes
 from .test_train_run import smoke_args
@@ -102,21 +103,12 @@ def test_hydras_log_on_the_runs_full_disk_gives_way_to_the_status(reference: Pat
 # --------------------------------------------------------------------------- deploy --record
 @pytest.fixture(scope="module")
 def video(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    out = tmp_path_factory.mktemp("drive")
-    result = run_cli("drive", "scene=lane_keep", "camera=small", "drive.frames=160", f"hydra.run.dir={out}")
-    assert result.returncode == 0, result.stderr[-1500:]
-    return out / "drive.avi"
+    return drive_video(tmp_path_factory.mktemp("drive"), 160)
 
 
 @pytest.fixture(scope="module")
 def policy(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    from imitcli.config import BackboneConfig, HeadConfig, PoolingConfig
-    from imitcli.learn.policy import Agent, Heads
-    from imitcli.perception import build_perception
-
-    perception = build_perception(BackboneConfig(input_size=32), PoolingConfig("avg"), seed=0)
-    heads = Heads(perception.hypervector_size, HeadConfig(), seed=0)
-    return Agent(perception, heads, {"frame_shape": [32, 32]}).save(tmp_path_factory.mktemp("policy") / "pi_0.pt")
+    return random_policy(tmp_path_factory.mktemp("policy"))
 
 
 def deploy(policy: Path, video: Path, *extra: str) -> subprocess.CompletedProcess[str]:
