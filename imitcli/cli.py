@@ -115,11 +115,14 @@ def report(
     power: float | None = typer.Option(
         None, "--power", help="a difference in AEF: how many seeds and episodes would detect it (power.md)"
     ),
+    margin: float | None = typer.Option(
+        None, "--margin", help="a difference in final AEF too small to matter: intervals within it are 'equivalent'"
+    ),
 ) -> None:
     """AEF curves with 95% bands over seeds, paired verdicts, a summary table and the unfinished runs."""
     from imitcli.report import summary as reports
 
-    print(_guard(lambda: reports.describe(reports.write_report(paths, out, power))))
+    print(_guard(lambda: reports.describe(reports.write_report(paths, out, power, margin))))
 
 
 @app.command()

@@ -16,6 +16,7 @@ import pytest
 from imitcli.report.paired import (
     BETTER,
     CANT_TELL,
+    EQUIVALENT,
     WORSE,
     Interval,
     area_under,
@@ -97,6 +98,26 @@ def test_identical_variants_are_cant_tell_in_at_least_93_percent_of_200_sweeps()
         a, b = sweep(rng, 0.0)
         verdicts.append(paired_interval(area_under(a, ITERATIONS) - area_under(b, ITERATIONS)).verdict)
     assert verdicts.count(CANT_TELL) / 200 >= 0.93, verdicts.count(CANT_TELL)
+
+
+def test_equivalence_margin_by_hand() -> None:
+    assert Interval(0.01, -0.02, 0.03, 12, 6).verdict_within(0.05) == EQUIVALENT
+    assert Interval(0.01, -0.02, 0.03, 12, 6).verdict_within(0.025) == CANT_TELL  # reaches past +0.025
+    assert Interval(0.01, -0.02, 0.03, 12, 6).verdict_within(None) == CANT_TELL
+    assert Interval(-0.02, -0.03, -0.01, 12, 6).verdict_within(0.05) == BETTER  # a direction says more
+
+
+def test_equivalent_at_most_2_5_percent_when_the_difference_is_the_margin() -> None:
+    """Variants 0.05 apart in final AEF are never called equivalent within 0.05 beyond the test's
+    2.5%; identical variants are, once there are enough seeds for the interval to fit inside."""
+    rng = np.random.default_rng(21)
+    margin = 0.05
+    at_margin = [paired_interval(np.subtract(*sweep(rng, margin)[::-1])[..., -1]).verdict_within(margin)
+                 for _ in range(200)]  # fmt: skip
+    assert at_margin.count(EQUIVALENT) / 200 <= 0.035, at_margin.count(EQUIVALENT)
+    same = [paired_interval(np.subtract(*sweep(rng, 0.0, seeds=24))[..., -1]).verdict_within(margin)
+            for _ in range(200)]  # fmt: skip
+    assert same.count(EQUIVALENT) / 200 >= 0.9, same.count(EQUIVALENT)
 
 
 def test_pairing_removes_the_start_difficulty_from_the_interval() -> None:

@@ -95,3 +95,27 @@ def test_identical_variants_warn_and_power_answers(tmp_path: Path) -> None:
     assert "Seeds needed to detect a difference of 0.05" in result.output
     power = (root / "report" / "power.md").read_text()
     assert "final AEF" in power and "seeds needed with 2 episodes:" in power
+
+
+def test_margin_calls_a_narrow_interval_around_zero_equivalent(tmp_path: Path) -> None:
+    root = make_sweep(tmp_path / "sweep_eq", (0.001, -0.001, 0.0005))  # A - B within +-0.003 at 95%
+    result = CliRunner().invoke(app, ["report", str(root), "--margin", "0.02"])
+    assert result.exit_code == 0, result.output
+    table = pd.read_csv(root / "report" / "pairwise.csv").set_index("metric")
+    assert list(table["verdict"]) == ["equivalent", "equivalent"]
+    # The area's margin is per iteration, over the span i = 1 .. 3, as --power's difference.
+    assert table.loc["final AEF", "margin"] == pytest.approx(0.02)
+    assert table.loc["area under AEF", "margin"] == pytest.approx(0.04)
+    assert "`equivalent`: the interval lies within ± the margin" in (root / "report" / "summary.md").read_text()
+    CliRunner().invoke(app, ["report", str(root), "--margin", "0.001"])
+    assert set(pd.read_csv(root / "report" / "pairwise.csv")["verdict"]) == {"can't tell"}
+
+
+@pytest.mark.parametrize(
+    "flag, value", [("--margin", "-0.1"), ("--margin", "nan"), ("--power", "0"), ("--power", "inf")]
+)
+def test_bad_power_or_margin_is_one_line(paired_sweep: Path, flag: str, value: str) -> None:
+    result = CliRunner().invoke(app, ["report", str(paired_sweep), flag, value])
+    assert result.exit_code == 2 and "Traceback" not in result.output
+    assert f"error: {flag} {float(value)}: give a difference in AEF above 0" in result.output
+    assert not (paired_sweep / "report").exists()

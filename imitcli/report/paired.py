@@ -14,7 +14,11 @@ bootstrap over the seeds: with 5 clusters a percentile bootstrap under-covers (i
 about sqrt((S-1)/S) too narrow and miss the t's heavy tails). The t's assumption is that the seed
 means of the differences are roughly normal; they are means of E episodes each, and the t is robust
 to moderate skew at 95%. Lower AEF is better: a difference whose interval lies below 0 is
-``better``, above 0 ``worse``, otherwise ``can't tell``.
+``better``, above 0 ``worse``, otherwise ``can't tell``. Given an equivalence margin m (the smallest
+difference that matters), an interval inside (-m, m) is ``equivalent``: both one-sided tests of
+"the difference is at least m" reject at 2.5% (two one-sided tests, TOST, on the 95% interval, so
+more conservative than TOST's usual 90%). Two variants that do differ by m or more are called
+equivalent in at most 2.5% of sweeps.
 
 Pure functions on numpy arrays: ``(S, E)`` arrays of per-unit values, NaN where a unit is missing.
 """
@@ -30,7 +34,7 @@ import numpy as np
 
 LEVEL = 0.95
 POWER = 0.8
-BETTER, WORSE, CANT_TELL = "better", "worse", "can't tell"
+BETTER, WORSE, CANT_TELL, EQUIVALENT = "better", "worse", "can't tell", "equivalent"
 EXPERT_FLOOR = 0.01  # a ratio's denominator is at least this (as `imitcli evaluate`): an expert at AEF 0
 
 
@@ -104,6 +108,14 @@ class Interval:
         if self.lo > 0:
             return WORSE
         return CANT_TELL
+
+    def verdict_within(self, margin: float | None) -> str:
+        """:attr:`verdict`; a ``can't tell`` whose interval lies inside ``(-margin, margin)`` is
+        ``equivalent`` (a direction, when there is one, says more)."""
+        verdict = self.verdict
+        if verdict == CANT_TELL and margin is not None and margin > 0 and -margin < self.lo and self.hi < margin:
+            return EQUIVALENT
+        return verdict
 
 
 def seed_means(d: np.ndarray) -> np.ndarray:

@@ -20,6 +20,7 @@ import pandas as pd
 from imitcli.eval_log import EPISODES_FILE
 from imitcli.report.paired import (
     CANT_TELL,
+    EQUIVALENT,
     Interval,
     area_under,
     best_with_confidence,
@@ -34,7 +35,7 @@ if TYPE_CHECKING:  # summary imports this module inside write_report: no import 
 
 METRICS = ("area under AEF", "final AEF")
 POWER_EPISODES = (6, 10, 20)
-PAIRWISE_COLUMNS = ["a", "b", "metric", "difference", "lo95", "hi95", "seeds", "episodes", "verdict"]
+PAIRWISE_COLUMNS = ["a", "b", "metric", "difference", "lo95", "hi95", "seeds", "episodes", "margin", "verdict"]
 
 
 @dataclass
@@ -108,13 +109,27 @@ def compare(a: Units, b: Units, metric: str) -> tuple[Interval, np.ndarray]:
     return paired_interval(d), d
 
 
-def pairwise(units: Sequence[Units]) -> pd.DataFrame:
-    """One row per pair of variants (grid order) and metric: A - B, its 95% interval, the verdict."""
+def metric_margin(margin: float | None, metric: str, iterations: np.ndarray) -> float:
+    """The equivalence margin of ``metric``: ``margin`` in final AEF, ``margin`` per iteration for the
+    area under AEF (as ``--power``'s difference); NaN when no margin is given."""
+    if margin is None:
+        return math.nan
+    span = float(iterations[-1] - iterations[0]) if metric == METRICS[0] and iterations.size > 1 else 1.0
+    return margin * span
+
+
+def pairwise(units: Sequence[Units], margin: float | None = None) -> pd.DataFrame:
+    """One row per pair of variants (grid order) and metric: A - B, its 95% interval, the verdict.
+
+    With ``margin`` (a difference in final AEF that matters), a pair whose interval lies within
+    plus or minus it (per iteration for the area) is ``equivalent``.
+    """
     rows = []
     for i, a in enumerate(units):
         for b in units[i + 1 :]:
             for metric in METRICS:
                 iv, _ = compare(a, b, metric)
+                m = metric_margin(margin, metric, _common(a, b))
                 rows.append(
                     {
                         "a": a.variant,
@@ -125,7 +140,8 @@ def pairwise(units: Sequence[Units]) -> pd.DataFrame:
                         "hi95": iv.hi,
                         "seeds": iv.seeds,
                         "episodes": iv.episodes,
-                        "verdict": iv.verdict,
+                        "margin": m,
+                        "verdict": iv.verdict_within(None if math.isnan(m) else m),
                     }
                 )
     return pd.DataFrame(rows, columns=PAIRWISE_COLUMNS)
@@ -134,7 +150,7 @@ def pairwise(units: Sequence[Units]) -> pd.DataFrame:
 def best(table: pd.DataFrame, variants: Sequence[str], metric: str = METRICS[0]) -> str | None:
     """The variant better than every other in ``metric`` at 95%, or None."""
     verdicts: dict[tuple[str, str], str] = {}
-    flip = {"better": "worse", "worse": "better", CANT_TELL: CANT_TELL}
+    flip = {"better": "worse", "worse": "better", CANT_TELL: CANT_TELL, EQUIVALENT: EQUIVALENT}
     for row in table[table["metric"] == metric].to_dict("records"):
         verdicts[(row["a"], row["b"])] = row["verdict"]
         verdicts[(row["b"], row["a"])] = flip[row["verdict"]]
@@ -171,7 +187,13 @@ def markdown(table: pd.DataFrame, winner: str | None, warnings: Sequence[str]) -
         "",
         "Differences on paired (seed, evaluation episode) units: the same start poses for every variant. "
         "95% interval: paired t over seeds (each seed's episodes averaged first; its episodes share one "
-        "trained policy). `better`: A's AEF is lower with 95% confidence.",
+        "trained policy). `better`: A's AEF is lower with 95% confidence."
+        + (
+            " `equivalent`: the interval lies within ± the margin (`report --margin`), so the two differ by "
+            "less than it with 95% confidence."
+            if table["margin"].notna().any()
+            else ""
+        ),
         "",
         "| A | B | metric | A − B | 95% interval | seeds × episodes | verdict |",
         "|---|---|---|---|---|---|---|",

@@ -405,12 +405,16 @@ def default_out(paths: Sequence[Path]) -> Path:
     return Path(os.path.commonpath(parents)) / "report"
 
 
-def write_report(paths: Sequence[Path], out: Path | None = None, power: float | None = None) -> Report:
+def write_report(
+    paths: Sequence[Path], out: Path | None = None, power: float | None = None, margin: float | None = None
+) -> Report:
     """Read the runs under ``paths`` and write figures, tables and the unfinished list to ``out``.
 
     Beside them: ``floor.png`` (AEF relative to the expert's on the same starts), the pairwise
     verdicts (``pairwise.csv`` and a section of ``summary.md``) and, with ``power`` (a difference
-    in AEF), ``power.md``: the seeds and episodes needed to detect it.
+    in AEF), ``power.md``: the seeds and episodes needed to detect it. With ``margin`` (a difference
+    in final AEF too small to matter), a pair whose interval lies within plus or minus it is
+    ``equivalent``.
 
     Raises:
         UserError: a path is not a run or sweep directory, or no run has finished.
@@ -419,6 +423,9 @@ def write_report(paths: Sequence[Path], out: Path | None = None, power: float | 
     from imitcli.report import pairwise as paired
     from imitcli.report.figures import plot_floor_relative, plot_metric
 
+    for flag, value in (("--power", power), ("--margin", margin)):
+        if value is not None and not (math.isfinite(value) and value > 0):
+            raise UserError(f"{flag} {value}: give a difference in AEF above 0, e.g. {flag} 0.05")
     missing = [p for p in paths if not p.exists()]
     if missing:
         raise UserError(f"{missing[0]}: no such directory; pass a sweep directory or run directories")
@@ -432,7 +439,7 @@ def write_report(paths: Sequence[Path], out: Path | None = None, power: float | 
     title = paths[0].resolve().name if len(paths) == 1 else f"{len(runs)} runs"
     files = []
     units = [paired.variant_units(runs, v) for v in variants if v in set(summary.get("variant", []))]
-    pairs = paired.pairwise(units)
+    pairs = paired.pairwise(units, margin)
     warnings = paired.wide_intervals(pairs) if len(pairs) else []
     winner = paired.best(pairs, [u.variant for u in units]) if len(pairs) else None
     section = paired.markdown(pairs, winner, warnings) if len(pairs) else ""
