@@ -287,6 +287,12 @@ class PerceptionConfig:
     consistency: float = spec(
         0.0, low=0.0, doc="weight of the loss that pulls the hypervectors of one pose in its looks together"
     )
+    mirror: float = spec(
+        0.5,
+        low=0.0,
+        high=1.0,
+        doc="share of training images flipped left-right with their targets (right bends as often as left)",
+    )
     ridge: float | None = spec(None, low=0.0, doc="ridge penalty of the R^2 report; null: leave-one-condition-out")
     seed: int = spec(0, low=0, doc="seed of weight init, image sampling and training")
     cache_dir: str = spec("runs/perception_cache", doc="where perception checkpoints are stored by content key")

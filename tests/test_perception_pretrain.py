@@ -242,3 +242,54 @@ def test_consistency_pulls_the_looks_of_one_pose_together(tmp_path) -> None:
     # geometry 0.57 -> 0.53 alone and 0.60 -> 0.60 in the full suite (2 torch threads): no reliable
     # pull any more (the option is off by default), so only the measurement itself is checked.
     assert all(0.0 < share < 1.0 for share in shares), shares
+
+
+def test_mirrored_rows_are_the_flipped_frames_with_their_mirrored_targets(tmp_path) -> None:
+    """A flipped row's input is the network input of the frame flipped left-right (NatureCNN: the
+    frames themselves, flipped per batch; MobileNet: a mirrored cache of the frozen part), and its
+    targets are the scene targets of the mirror image (lateral about the centreline, heading,
+    curvature and obstacle side negated)."""
+    from imitcli.perception.scenedata import generate_scene_images
+
+    cfg = _tiny(tmp_path)
+    images = generate_scene_images(cfg.perception, cfg.camera, cfg.expert, ["noon"], 6, 3)
+    assert images.mirrored is not None
+    np.testing.assert_allclose(images.mirrored[:, 0], 0.45 - images.targets[:, 0], atol=1e-5)
+    np.testing.assert_array_equal(images.mirrored[:, 1:3], -images.targets[:, 1:3])
+    np.testing.assert_array_equal(images.mirrored[:, 3:], images.targets[:, 3:] * [1, -1, 1])
+    idx = torch.tensor([0, 2, 3])
+    flip = torch.tensor([True, False, True])
+    targets = torch.as_tensor(images.mirrored)
+    flipped_frames = np.ascontiguousarray(images.frames[idx.numpy()][:, :, ::-1])
+    for backbone, start in (("nature_cnn", 0), ("mobilenet", 20)):
+        perception = build_perception(compose("pretrain", [f"backbone={backbone}"]).backbone, cfg.pooling, seed=0)
+        cache = transfer_module.frozen_activations(perception, images.frames, start, 4)
+        if start == 0:
+            mirror = transfer_module.Mirror(1.0, targets, None, torch.Generator())
+            want = perception.preprocess(flipped_frames).half().float()
+        else:
+            activations = transfer_module.mirrored_activations(perception, images.frames, start, 4)
+            mirror = transfer_module.Mirror(1.0, targets, activations, torch.Generator())
+            with torch.no_grad():
+                want = perception.trunk.run_units(perception.preprocess(flipped_frames), 0, start).half().float()
+        x, y = mirror.apply(cache[idx].float(), torch.as_tensor(images.targets)[idx], idx, flip)
+        scale = want.abs().max().item()
+        assert (x[0] - want[0]).abs().max().item() < 0.01 * scale  # float16 caches
+        assert (x[2] - want[2]).abs().max().item() < 0.01 * scale
+        assert torch.equal(x[1], cache[idx[1:2]].float()[0])  # not flipped: as cached
+        assert torch.equal(y[0], targets[0]) and torch.equal(y[1], torch.as_tensor(images.targets[2]))
+        assert torch.equal(y[2], targets[3])
+        # A flipped row is not the unflipped one (a frame is not its own mirror image).
+        assert (x[0] - cache[idx[:1]].float()[0]).abs().max().item() > 0.1 * scale
+
+
+def test_mirror_share_draws_its_own_stream_and_keys_the_checkpoint(tmp_path) -> None:
+    from imitcli.perception.checkpoint import content_key
+
+    mirror = transfer_module.Mirror(0.5, torch.zeros(1), None, torch.Generator().manual_seed(1))
+    drawn = torch.cat([mirror.draw(50, 2) for _ in range(20)])
+    assert 0.45 < drawn.float().mean().item() < 0.55
+    assert torch.equal(drawn[0::2], drawn[1::2])  # both looks of a pose alike
+    keys = {m: content_key(*(lambda c: (c.backbone, c.pooling, c.perception, c.camera, c.expert))(
+        _tiny(tmp_path, f"perception.mirror={m}"))) for m in (0.0, 0.5)}  # fmt: skip
+    assert keys[0.0] != keys[0.5]

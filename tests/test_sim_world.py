@@ -145,3 +145,67 @@ def test_the_sky_is_painted_exactly_where_the_renderer_hit_nothing(scene: str) -
         looked += int(nothing_hit.sum())
     assert looked > 100
     world.close()
+
+
+def _mirror_scene(tmp_path: Path) -> Path:
+    """A straight open road, plain surfaces, nothing on or beside it, light from straight above:
+    a world that is its own mirror image about the centreline."""
+    import yaml
+
+    from imitcli.paths import scenes_dir
+
+    data = yaml.safe_load((scenes_dir() / "lane_keep.yaml").read_text())
+    data.update(
+        name="mirror",
+        track={**data["track"], "closed": False, "segments": [{"type": "straight", "length": 8.0}]},
+        textures={"road": "plain", "verge": "plain", "arena": "plain"},
+        walls=[],
+        obstacles=[],
+        objects=[],
+        starts=[{"s": 1.0}],
+    )
+    data["conditions"]["noon"]["light_direction"] = [0.0, 0.0, 1.0]
+    path = tmp_path / "mirror.yaml"
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    return path
+
+
+def test_mirrored_targets_are_those_of_the_mirrored_pose(tmp_path: Path) -> None:
+    """The targets of a frame flipped left-right: on a symmetric road, the targets of the pose
+    mirrored about the centreline, whose frame is the flipped frame."""
+    world = SimWorld(_mirror_scene(tmp_path), CameraConfig(width=64, height=64))
+    x, y, h = world.track.point_at(3.0, -0.225 + 0.05)  # right lane, 5 cm left of its centre
+    world.reset(pose=Pose(x, y, h + 0.2))
+    frame, mirrored = world.render(), world.scene_targets(mirrored=True)
+    x, y, h = world.track.point_at(3.0, 0.225 - 0.05)
+    world.reset(pose=Pose(x, y, h - 0.2))
+    np.testing.assert_allclose(mirrored, world.scene_targets(), atol=1e-5)
+    assert mirrored[0] == pytest.approx(0.45 - 0.05, abs=1e-4) and mirrored[1] == pytest.approx(-0.2, abs=1e-4)
+    flipped = frame[:, ::-1].astype(float)
+    gap = np.abs(flipped - world.render()).mean()
+    # Poses that mirror only one of the two: their frames are further from the flipped frame.
+    wrong = []
+    for lateral, dh in ((0.225 - 0.05, 0.2), (-0.225 + 0.05, -0.2)):
+        x, y, h = world.track.point_at(3.0, lateral)
+        world.reset(pose=Pose(x, y, h + dh))
+        wrong.append(np.abs(flipped - world.render()).mean())
+    # What is left is the rasteriser's own asymmetry (edge pixels of markings and verges).
+    assert gap < 0.4 * min(wrong), (gap, wrong)
+    world.close()
+
+
+def test_mirrored_targets_negate_curvature_and_obstacle_side() -> None:
+    world = SimWorld("obstacle", SMALL)
+    ob = world.scene.obstacles[0]
+    x, y, h = world.track.point_at(ob.s - 1.0, -0.225)
+    world.reset(pose=Pose(x, y, h))
+    t, m = world.scene_targets(), world.scene_targets(mirrored=True)
+    assert t[4] == -1.0 and m[4] == 1.0 and m[3] == t[3] and m[5] == t[5]
+    world.close()
+    world = SimWorld("lane_keep", SMALL)  # a loop of left bends
+    s = next(s for s in np.linspace(0, world.track.length, 200) if world.track.mean_curvature(s, s + 0.5) > 0.3)
+    x, y, h = world.track.point_at(float(s), -0.225)
+    world.reset(pose=Pose(x, y, h))
+    t, m = world.scene_targets(), world.scene_targets(mirrored=True)
+    assert t[2] > 0.3 and m[2] == pytest.approx(-t[2]) and m[0] == pytest.approx(0.45 - t[0], abs=1e-5)
+    world.close()

@@ -40,6 +40,7 @@ class SceneImages:
     target_names: tuple[str, ...]
     drive: np.ndarray  # (N,) int, the perturbed start an image's short drive began from
     look: np.ndarray | None = None  # (N,) str, what was rendered: a condition name, or "random"
+    mirrored: np.ndarray | None = None  # (N, K) float32, the targets of each frame flipped left-right
 
     def subset(self, mask: np.ndarray) -> SceneImages:
         """The images where ``mask`` holds."""
@@ -51,6 +52,7 @@ class SceneImages:
             self.target_names,
             self.drive[mask],
             None if self.look is None else self.look[mask],
+            None if self.mirrored is None else self.mirrored[mask],
         )
 
 
@@ -114,8 +116,8 @@ def _close_worlds() -> None:
     _WORLDS.clear()
 
 
-def _render_condition(job: _Job, index: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[str]]:
-    """(frames, targets, drive numbers, looks) of condition ``index``; its own seeded streams, so a
+def _render_condition(job: _Job, index: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[str], np.ndarray]:
+    """(frames, targets, drive numbers, looks, mirrored targets) of condition ``index``; its own seeded streams, so a
     condition's images do not depend on which process renders it or in what order."""
     from imitcli.sim import Autopilot
     from imitcli.sim.looks import random_look
@@ -130,7 +132,7 @@ def _render_condition(job: _Job, index: int) -> tuple[np.ndarray, np.ndarray, np
     randomised = index < len(job.conditions) - cfg.holdout_conditions
     # Images of one pose: its autopilot steps, or (training conditions) its other looks.
     group = (cfg.drive_steps + 1) * (cfg.looks_per_pose if randomised else 1)
-    frames, targets, drives, looks = [], [], [], []
+    frames, targets, drives, looks, mirrored = [], [], [], [], []
     for j in range(job.per_condition):
         # Round-robin over scenes and a fresh perturbed pose every ``group`` images.
         world = worlds[(j // group) % len(worlds)]
@@ -159,9 +161,16 @@ def _render_condition(job: _Job, index: int) -> tuple[np.ndarray, np.ndarray, np
             with _RENDERED.get_lock():
                 _RENDERED.value += 1
         targets.append(world.scene_targets())
+        mirrored.append(world.scene_targets(mirrored=True))
         drives.append(index * job.per_condition + j // group)
         looks.append(world.condition_name)
-    return np.stack(frames), np.stack(targets).astype(np.float32), np.asarray(drives, dtype=np.int64), looks
+    return (
+        np.stack(frames),
+        np.stack(targets).astype(np.float32),
+        np.asarray(drives, dtype=np.int64),
+        looks,
+        np.stack(mirrored).astype(np.float32),
+    )
 
 
 def render_processes(cfg: PerceptionConfig, conditions: int) -> int:
@@ -220,10 +229,13 @@ def generate_scene_images(
         tuple(SimWorld.TARGET_NAMES),
         np.concatenate([p[1] for p in parts]),
         np.asarray([look for p in parts for look in p[2]], dtype=str),
+        np.concatenate([p[3] for p in parts]),
     )
 
 
-def _render_all(job: _Job, processes: int) -> tuple[np.ndarray, list[tuple[np.ndarray, np.ndarray, list[str]]]]:
+def _render_all(
+    job: _Job, processes: int
+) -> tuple[np.ndarray, list[tuple[np.ndarray, np.ndarray, list[str], np.ndarray]]]:
     """Every condition of ``job``, in order, here or in ``processes`` forked processes: (frames, the rest).
 
     Each condition's frames go straight into one array as it arrives: no list of parts plus
@@ -231,7 +243,7 @@ def _render_all(job: _Job, processes: int) -> tuple[np.ndarray, list[tuple[np.nd
     """
     n, per_condition = len(job.conditions), job.per_condition
     frames: np.ndarray | None = None
-    parts: list[tuple[np.ndarray, np.ndarray, list[str]]] = []
+    parts: list[tuple[np.ndarray, np.ndarray, list[str], np.ndarray]] = []
     with contextlib.ExitStack() as stack:
         if processes == 1:
             stack.callback(_close_worlds)
@@ -240,11 +252,11 @@ def _render_all(job: _Job, processes: int) -> tuple[np.ndarray, list[tuple[np.nd
             pool = ProcessPoolExecutor(processes, mp_context=mp.get_context("fork"), initializer=_in_render_process)
             stack.enter_context(pool)
             rendered = pool.map(_render_condition, [job] * n, range(n))
-        for i, (condition_frames, targets, drives, looks) in enumerate(rendered):
+        for i, (condition_frames, targets, drives, looks, mirrored) in enumerate(rendered):
             if frames is None:
                 frames = np.empty((per_condition * n, *condition_frames.shape[1:]), np.uint8)
             frames[i * per_condition : (i + 1) * per_condition] = condition_frames
-            parts.append((targets, drives, looks))
+            parts.append((targets, drives, looks, mirrored))
     assert frames is not None
     return frames, parts
 

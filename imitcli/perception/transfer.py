@@ -129,6 +129,45 @@ def frozen_activations(
 
 
 @torch.no_grad()
+def mirrored_activations(perception: Perception, frames: np.ndarray, start: int, batch_size: int) -> torch.Tensor:
+    """The cache of :func:`frozen_activations` for every frame flipped left-right (the network input
+    flipped: resizing and per-frame normalisation commute with the flip)."""
+    perception.eval()
+    batches = _input_batches(perception, frames, batch_size, "caching frozen activations, mirrored")
+    return torch.cat([perception.trunk.run_units(x.flip(-1), 0, start).half() for x in batches])
+
+
+@dataclass
+class Mirror:
+    """Left-right flips of training rows: each flipped row's input (or cached activations) and targets.
+
+    ``targets`` are the standardised targets of every row's mirror image; ``activations`` the
+    mirrored cache, or None when the cache holds the inputs themselves (flipped per batch). The
+    flips draw from their own ``generator``, so the order of the rows is that of a run without them.
+    """
+
+    share: float
+    targets: torch.Tensor
+    activations: torch.Tensor | None
+    generator: torch.Generator
+
+    def draw(self, groups: int, looks: int) -> torch.Tensor:
+        """Which rows of a batch of ``groups`` groups of ``looks`` rows are flipped (a group alike)."""
+        return (torch.rand(groups, generator=self.generator) < self.share).repeat_interleave(looks)
+
+    def apply(
+        self, x: torch.Tensor, y: torch.Tensor, idx: torch.Tensor, flip: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """The batch ``x, y`` of rows ``idx`` with the rows where ``flip`` holds mirrored."""
+        if not bool(flip.any()):
+            return x, y
+        rows = flip.nonzero().squeeze(1)
+        x = x.clone()
+        x[rows] = x[rows].flip(-1) if self.activations is None else self.activations[idx[rows]].float()
+        return x, torch.where(flip[:, None], self.targets[idx], y)
+
+
+@torch.no_grad()
 def hypervectors_from_cache(part: _TrainedPart, cache: torch.Tensor | InputsAsCache, batch_size: int) -> np.ndarray:
     """Hypervectors of cached activations in eval mode."""
     part.eval()
@@ -143,12 +182,15 @@ def _train(
     cfg: PerceptionConfig,
     epochs: int,
     log: Log,
+    mirror: Mirror | None = None,
 ) -> list[float]:
     """Epochs over ``rows`` of the cache (indexed per batch: no copy of the whole training part).
 
     With ``cfg.looks_per_pose`` L > 1 the rows come in groups of L (one pose in L looks) and a batch
     holds whole groups; with ``cfg.consistency`` the loss adds that weight times the share of the
     batch's hypervector variance that lies within a pose (0 when a pose looks the same in every look).
+    With ``mirror``, each group is flipped left-right with probability ``mirror.share`` (all its looks
+    alike), a fresh draw every epoch.
     """
     params = [p for p in part.parameters() if p.requires_grad]
     opt = torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
@@ -161,7 +203,7 @@ def _train(
     with task("training", epochs * len(batches), "batches") as bar:
         for epoch in range(epochs):
             bar.update(description=f"training epoch {epoch + 1}/{epochs}")
-            losses.append(_epoch(part, opt, cache, Y, grouped, batches, cfg, weights, generator, bar))
+            losses.append(_epoch(part, opt, cache, Y, grouped, batches, cfg, weights, generator, bar, mirror))
             log(f"  epoch {epoch + 1}/{epochs}: train loss {losses[-1]:.4f} (MSE of standardised targets)")
     return losses
 
@@ -177,6 +219,7 @@ def _epoch(
     weights: torch.Tensor,
     generator: torch.Generator,
     bar: Bar,
+    mirror: Mirror | None = None,
 ) -> float:
     """One epoch over the grouped rows in a fresh order; the mean training loss per row."""
     looks = cfg.looks_per_pose
@@ -184,14 +227,14 @@ def _epoch(
     order = torch.randperm(len(grouped), generator=generator)
     total = 0.0
     for b in batches:
-        idx = grouped[order[b]].reshape(-1)
-        h = part.hypervector(cache[idx].float())
+        groups = grouped[order[b]]
+        idx = groups.reshape(-1)
+        x, y = cache[idx].float(), Y[idx]
+        if mirror is not None:
+            x, y = mirror.apply(x, y, idx, mirror.draw(len(groups), looks))
+        h = part.hypervector(x)
         out = part.readout(part.drop(h))
-        loss = (
-            nn.functional.mse_loss(out, Y[idx])
-            if cfg.target_weights is None
-            else ((out - Y[idx]) ** 2 * weights).mean()
-        )
+        loss = nn.functional.mse_loss(out, y) if cfg.target_weights is None else ((out - y) ** 2 * weights).mean()
         if cfg.consistency > 0 and looks > 1:
             hv = h.view(-1, looks, h.shape[1])
             within = ((hv - hv.mean(dim=1, keepdim=True)) ** 2).sum(dim=2).mean() * looks / (looks - 1)
@@ -255,6 +298,15 @@ def transfer_learn(
     heldout = ~train_mask
     mean, std = Y_np[fit].mean(axis=0), Y_np[fit].std(axis=0) + 1e-6
     Y = torch.as_tensor((Y_np - mean) / std, dtype=torch.float32)
+    mirror = None
+    if cfg.mirror > 0 and images.mirrored is not None:
+        flipped = (
+            None
+            if isinstance(cache, InputsAsCache)
+            else mirrored_activations(perception, images.frames, start, cfg.batch_size)
+        )
+        targets = torch.as_tensor((images.mirrored - mean) / std, dtype=torch.float32)
+        mirror = Mirror(cfg.mirror, targets, flipped, torch.Generator().manual_seed(cfg.seed + 1))
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(cfg.seed)
         part = _TrainedPart(perception, start, cfg.dropout, Y.shape[1])
@@ -269,7 +321,7 @@ def transfer_learn(
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(cfg.seed)
         losses = (
-            _train(part, cache, Y, train_rows, cfg, epochs, log)
+            _train(part, cache, Y, train_rows, cfg, epochs, log, mirror)
             if epochs and start < len(perception.trunk.units)
             else []
         )

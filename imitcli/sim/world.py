@@ -152,17 +152,25 @@ class SimWorld:
         x2, x3 = self.lanes.fractions(self._pose)
         return FrameErrors(collision=1.0 if self.collision() else 0.0, other_lane=x2, offroad=x3)
 
-    def scene_targets(self) -> np.ndarray:
-        """Ground-truth scene quantities (see TARGET_NAMES) for pretraining perception, float32."""
+    def scene_targets(self, mirrored: bool = False) -> np.ndarray:
+        """Ground-truth scene quantities (see TARGET_NAMES) for pretraining perception, float32.
+
+        ``mirrored``: the quantities of the left-right mirror image of this state (what a camera
+        frame flipped about its vertical axis shows; the camera sits on the robot's axis): the
+        robot as far left of the road's centreline as it is right of it, heading and curvature
+        negated, an obstacle in the other lane; distances ahead are the same.
+        """
         tp = self.track.project(self._pose.x, self._pose.y)
-        lateral = tp.lateral + 0.5 * self.track.lane_width
-        heading = wrap_angle(self._pose.yaw - tp.heading)
+        sign = -1.0 if mirrored else 1.0
+        lateral = sign * tp.lateral + 0.5 * self.track.lane_width
+        heading = sign * wrap_angle(self._pose.yaw - tp.heading)
         curv = self.track.mean_curvature(tp.s, tp.s + 0.5) if self.track.closed or tp.s < self.track.length else 0.0
+        curv *= sign
         dist, side = TARGET_RANGE_M, 0.0
         for near in obstacles_near(self.scene, tp.s):
             gap = max(near.gap, 0.0)
             if near.behind < 0.0 and gap < dist:
-                dist, side = gap, (-1.0 if near.obstacle.lane == "right" else 1.0)
+                dist, side = gap, sign * (-1.0 if near.obstacle.lane == "right" else 1.0)
         wall = min(wall_gap(self.scene, tp.s), TARGET_RANGE_M)
         values = [
             np.clip(lateral, -1.0, 1.0),
