@@ -288,7 +288,7 @@ class PerceptionConfig:
         0.0, low=0.0, doc="weight of the loss that pulls the hypervectors of one pose in its looks together"
     )
     mirror: float = spec(
-        0.5,
+        0.0,
         low=0.0,
         high=1.0,
         doc="share of training images flipped left-right with their targets (right bends as often as left)",

@@ -24,7 +24,7 @@ drive_steps: 0          # independent poses: a drive's frames are near-copies, f
 left_lane_poses: 0.3     # overtaking states: the autopilot drives there to pass
 looks_per_pose: 1
 consistency: 0.0
-mirror: 0.5             # share of training images flipped left-right with their targets: right bends as often as left
+mirror: 0.0             # share of training images flipped left-right with their targets (README: Perception)
 render_processes: 0     # 0: one per core (the images are the same for any number)
 ridge: null
 seed: 0
