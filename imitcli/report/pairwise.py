@@ -109,13 +109,16 @@ def compare(a: Units, b: Units, metric: str) -> tuple[Interval, np.ndarray]:
     return paired_interval(d), d
 
 
+def metric_scale(metric: str, iterations: np.ndarray) -> float:
+    """What a difference in final AEF is multiplied by for ``metric``: 1, or for the area under AEF
+    the span of the iterations (a difference at every iteration adds up over it)."""
+    return float(iterations[-1] - iterations[0]) if metric == METRICS[0] and iterations.size > 1 else 1.0
+
+
 def metric_margin(margin: float | None, metric: str, iterations: np.ndarray) -> float:
     """The equivalence margin of ``metric``: ``margin`` in final AEF, ``margin`` per iteration for the
     area under AEF (as ``--power``'s difference); NaN when no margin is given."""
-    if margin is None:
-        return math.nan
-    span = float(iterations[-1] - iterations[0]) if metric == METRICS[0] and iterations.size > 1 else 1.0
-    return margin * span
+    return math.nan if margin is None else margin * metric_scale(metric, iterations)
 
 
 def pairwise(units: Sequence[Units], margin: float | None = None) -> pd.DataFrame:
@@ -227,7 +230,7 @@ def power(units: Sequence[Units], delta: float) -> pd.DataFrame:
                     parts.append(variance_components(d))
                     episodes = d.shape[1]
                     its = _common(a, b)
-                    span = float(its[-1] - its[0]) if metric == METRICS[0] and its.size > 1 else 1.0
+                    span = metric_scale(metric, its)
         if not parts:
             continue
         between, within = (float(np.nanmean([p[k] for p in parts])) for k in (0, 1))
