@@ -251,7 +251,7 @@ def test_mirrored_rows_are_the_flipped_frames_with_their_mirrored_targets(tmp_pa
     curvature and obstacle side negated)."""
     from imitcli.perception.scenedata import generate_scene_images
 
-    cfg = _tiny(tmp_path)
+    cfg = _tiny(tmp_path, "perception.mirror=0.5")  # without it, no mirrored targets are computed
     images = generate_scene_images(cfg.perception, cfg.camera, cfg.expert, ["noon"], 6, 3)
     assert images.mirrored is not None
     np.testing.assert_allclose(images.mirrored[:, 0], 0.45 - images.targets[:, 0], atol=1e-5)

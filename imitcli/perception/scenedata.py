@@ -40,7 +40,7 @@ class SceneImages:
     target_names: tuple[str, ...]
     drive: np.ndarray  # (N,) int, the perturbed start an image's short drive began from
     look: np.ndarray | None = None  # (N,) str, what was rendered: a condition name, or "random"
-    mirrored: np.ndarray | None = None  # (N, K) float32, the targets of each frame flipped left-right
+    mirrored: np.ndarray | None = None  # (N, K) float32, targets of each frame flipped left-right (perception.mirror)
 
     def subset(self, mask: np.ndarray) -> SceneImages:
         """The images where ``mask`` holds."""
@@ -116,8 +116,9 @@ def _close_worlds() -> None:
     _WORLDS.clear()
 
 
-def _render_condition(job: _Job, index: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[str], np.ndarray]:
-    """(frames, targets, drive numbers, looks, mirrored targets) of condition ``index``; its own seeded streams, so a
+def _render_condition(job: _Job, index: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[str], np.ndarray | None]:
+    """(frames, targets, drive numbers, looks, mirrored targets or None without
+    ``perception.mirror``) of condition ``index``; its own seeded streams, so a
     condition's images do not depend on which process renders it or in what order."""
     from imitcli.sim import Autopilot
     from imitcli.sim.looks import random_look
@@ -161,7 +162,8 @@ def _render_condition(job: _Job, index: int) -> tuple[np.ndarray, np.ndarray, np
             with _RENDERED.get_lock():
                 _RENDERED.value += 1
         targets.append(world.scene_targets())
-        mirrored.append(world.scene_targets(mirrored=True))
+        if cfg.mirror > 0:
+            mirrored.append(world.scene_targets(mirrored=True))
         drives.append(index * job.per_condition + j // group)
         looks.append(world.condition_name)
     return (
@@ -169,7 +171,7 @@ def _render_condition(job: _Job, index: int) -> tuple[np.ndarray, np.ndarray, np
         np.stack(targets).astype(np.float32),
         np.asarray(drives, dtype=np.int64),
         looks,
-        np.stack(mirrored).astype(np.float32),
+        np.stack(mirrored).astype(np.float32) if mirrored else None,
     )
 
 
@@ -229,13 +231,13 @@ def generate_scene_images(
         tuple(SimWorld.TARGET_NAMES),
         np.concatenate([p[1] for p in parts]),
         np.asarray([look for p in parts for look in p[2]], dtype=str),
-        np.concatenate([p[3] for p in parts]),
+        None if any(p[3] is None for p in parts) else np.concatenate([p[3] for p in parts]),
     )
 
 
 def _render_all(
     job: _Job, processes: int
-) -> tuple[np.ndarray, list[tuple[np.ndarray, np.ndarray, list[str], np.ndarray]]]:
+) -> tuple[np.ndarray, list[tuple[np.ndarray, np.ndarray, list[str], np.ndarray | None]]]:
     """Every condition of ``job``, in order, here or in ``processes`` forked processes: (frames, the rest).
 
     Each condition's frames go straight into one array as it arrives: no list of parts plus
@@ -243,7 +245,7 @@ def _render_all(
     """
     n, per_condition = len(job.conditions), job.per_condition
     frames: np.ndarray | None = None
-    parts: list[tuple[np.ndarray, np.ndarray, list[str], np.ndarray]] = []
+    parts: list[tuple[np.ndarray, np.ndarray, list[str], np.ndarray | None]] = []
     with contextlib.ExitStack() as stack:
         if processes == 1:
             stack.callback(_close_worlds)
