@@ -268,6 +268,9 @@ class PerceptionConfig:
     random_scenes: int = spec(
         16, low=0, high=256, doc="random track layouts drawn beside perception.scenes (imitcli.sim.procedural)"
     )
+    right_loops: float = spec(
+        0.0, low=0.0, high=1.0, doc="share of the random closed loops that turn right (every shipped loop turns left)"
+    )
     holdout_scenes: list[str] = spec(
         factory=lambda: ["chicane"], doc="scenes never rendered in training: the R^2 report's unseen layouts"
     )

@@ -293,3 +293,6 @@ def test_mirror_share_draws_its_own_stream_and_keys_the_checkpoint(tmp_path) -> 
     keys = {m: content_key(*(lambda c: (c.backbone, c.pooling, c.perception, c.camera, c.expert))(
         _tiny(tmp_path, f"perception.mirror={m}"))) for m in (0.0, 0.5)}  # fmt: skip
     assert keys[0.0] != keys[0.5]
+    loops = content_key(*(lambda c: (c.backbone, c.pooling, c.perception, c.camera, c.expert))(
+        _tiny(tmp_path, "perception.right_loops=0.5")))  # fmt: skip
+    assert loops not in keys.values()  # right-turning random loops are other images

@@ -8,6 +8,7 @@ trainable_layers: null   # null: the backbone's default (MobileNet 6, NatureCNN 
 random_looks: 0.75
 sensor_jitter: true
 random_scenes: 16
+right_loops: 0.0        # share of the random closed loops that turn right (README: Perception)
 holdout_scenes: [chicane]
 holdout_scene_images: 500
 dropout: 0.5

@@ -103,8 +103,9 @@ def content_key(
     perception = dataclasses.asdict(cfg)
     for local in ("checkpoint", "cache_dir", "render_processes"):  # where and how, not what
         perception.pop(local)
-    if not perception["mirror"]:  # keys from before the option, for the same images and training
-        perception.pop("mirror")
+    for option in ("mirror", "right_loops"):  # keys from before the options, for the same images and training
+        if not perception[option]:
+            perception.pop(option)
     scenes = {name: _file_digest(Path(load_scene(name).path)) for name in cfg.scenes}
     payload = {
         "code": [imitcli.__version__, PRETRAIN_VERSION],

@@ -102,7 +102,10 @@ def _worlds(job: _Job) -> list[Any]:
 
     if not _WORLDS or _WORLDS[0][0] != job:
         _close_worlds()
-        scenes: list[Any] = [*job.cfg.scenes, *random_scenes(job.cfg.random_scenes, job.seed, job.cfg.scenes[0])]
+        scenes: list[Any] = [
+            *job.cfg.scenes,
+            *random_scenes(job.cfg.random_scenes, job.seed, job.cfg.scenes[0], job.cfg.right_loops),
+        ]
         _WORLDS.append(
             (job, [SimWorld(scene, job.camera, condition=job.conditions[0], seed=job.seed) for scene in scenes])
         )

@@ -3,7 +3,9 @@
 A perception trained on four layouts can read the robot's state from where the arena walls and
 roadside objects stand in them; on a new layout that cue is gone. Random scenes take it away:
 open roads of random straights and bends (half of them ending at a wall), rounded rectangles and
-stadium loops of random size, with random obstacles, roadside objects, markings and colours. Each
+stadium loops of random size, with random obstacles, roadside objects, markings and colours. Every
+shipped loop turns left; ``right_loops`` of the random ones turn right (driven clockwise), so the
+bends ahead are not all of one hand. Each
 scene carries the named conditions of a template scene, so pretraining can still render them.
 
 Scenes are built as scene-file data and parsed by the scene reader, so they obey every rule a
@@ -51,18 +53,19 @@ def _open_segments(rng: np.random.Generator) -> list[dict[str, Any]]:
     return segments
 
 
-def _closed_segments(rng: np.random.Generator) -> list[dict[str, Any]]:
+def _closed_segments(rng: np.random.Generator, clockwise: bool) -> list[dict[str, Any]]:
+    turn = -1 if clockwise else 1
     radius = _round(rng.uniform(0.7, 1.6))
     a = _round(rng.uniform(1.5, 5.0))
     if rng.random() < 0.5:  # stadium
         return [
             {"type": "straight", "length": a},
-            {"type": "arc", "radius": radius, "angle_deg": 180},
+            {"type": "arc", "radius": radius, "angle_deg": 180 * turn},
             {"type": "straight", "length": a},
-            {"type": "arc", "radius": radius, "angle_deg": 180},
+            {"type": "arc", "radius": radius, "angle_deg": 180 * turn},
         ]
     b = _round(rng.uniform(1.0, 4.0))
-    corner = {"type": "arc", "radius": radius, "angle_deg": 90}
+    corner = {"type": "arc", "radius": radius, "angle_deg": 90 * turn}
     return [
         {"type": "straight", "length": a}, corner, {"type": "straight", "length": b}, corner,
         {"type": "straight", "length": a}, corner, {"type": "straight", "length": b}, corner,
@@ -76,10 +79,13 @@ def _length(segments: list[dict[str, Any]]) -> float:
     return total
 
 
-def random_scene_data(rng: np.random.Generator, conditions: dict[str, Any], name: str) -> dict[str, Any]:
-    """Scene-file data of one random scene with the given named ``conditions`` (raw scene-file data)."""
+def random_scene_data(
+    rng: np.random.Generator, conditions: dict[str, Any], name: str, clockwise: bool = False
+) -> dict[str, Any]:
+    """Scene-file data of one random scene with the given named ``conditions`` (raw scene-file data);
+    ``clockwise``: a closed loop turns right."""
     closed = bool(rng.random() < 0.4)
-    segments = _closed_segments(rng) if closed else _open_segments(rng)
+    segments = _closed_segments(rng, clockwise) if closed else _open_segments(rng)
     length = _length(segments)
     walls: list[dict[str, Any]] = []
     end = length
@@ -143,12 +149,14 @@ def template_conditions(template: str | Path) -> dict[str, Any]:
     return dict(yaml.safe_load(path.read_text())["conditions"])
 
 
-def random_scenes(count: int, seed: int, template: str | Path) -> list[Scene]:
-    """``count`` random scenes with the named conditions of ``template``, seeded by ``seed``."""
+def random_scenes(count: int, seed: int, template: str | Path, right_loops: float = 0.0) -> list[Scene]:
+    """``count`` random scenes with the named conditions of ``template``, seeded by ``seed``; a closed
+    loop turns right with probability ``right_loops`` (its own stream: the layouts stay the same)."""
     conditions = template_conditions(template)
     scenes = []
     for k in range(count):
         rng = np.random.default_rng([seed, 11, k])
+        clockwise = bool(np.random.default_rng([seed, 12, k]).random() < right_loops)
         name = f"random_{seed}_{k}"
-        scenes.append(scene_from_data(random_scene_data(rng, conditions, name), Path(f"<{name}>")))
+        scenes.append(scene_from_data(random_scene_data(rng, conditions, name, clockwise), Path(f"<{name}>")))
     return scenes
