@@ -40,12 +40,12 @@ typecheck: setup
 	$(BIN)/mypy imitcli
 
 pytest: setup
-	$(BIN)/pytest -q
+	$(BIN)/pytest -q --durations=15
 
 test: setup
 	$(BIN)/ruff check imitcli tests benchmarks
 	$(BIN)/mypy imitcli
-	$(BIN)/pytest -q
+	$(BIN)/pytest -q --durations=15
 
 firmware: apt
 	$(MAKE) -C firmware
