@@ -290,9 +290,11 @@ def test_mirror_share_draws_its_own_stream_and_keys_the_checkpoint(tmp_path) -> 
     drawn = torch.cat([mirror.draw(50, 2) for _ in range(20)])
     assert 0.45 < drawn.float().mean().item() < 0.55
     assert torch.equal(drawn[0::2], drawn[1::2])  # both looks of a pose alike
-    keys = {m: content_key(*(lambda c: (c.backbone, c.pooling, c.perception, c.camera, c.expert))(
-        _tiny(tmp_path, f"perception.mirror={m}"))) for m in (0.0, 0.5)}  # fmt: skip
+
+    def key(override: str) -> str:
+        c = _tiny(tmp_path, override)
+        return content_key(c.backbone, c.pooling, c.perception, c.camera, c.expert)
+
+    keys = {m: key(f"perception.mirror={m}") for m in (0.0, 0.5)}
     assert keys[0.0] != keys[0.5]
-    loops = content_key(*(lambda c: (c.backbone, c.pooling, c.perception, c.camera, c.expert))(
-        _tiny(tmp_path, "perception.right_loops=0.5")))  # fmt: skip
-    assert loops not in keys.values()  # right-turning random loops are other images
+    assert key("perception.right_loops=0.5") not in keys.values()  # right-turning random loops are other images

@@ -4,9 +4,9 @@ A perception trained on four layouts can read the robot's state from where the a
 roadside objects stand in them; on a new layout that cue is gone. Random scenes take it away:
 open roads of random straights and bends (half of them ending at a wall), rounded rectangles and
 stadium loops of random size, with random obstacles, roadside objects, markings and colours. Every
-shipped loop turns left; ``right_loops`` of the random ones turn right (driven clockwise), so the
-bends ahead are not all of one hand. Each
-scene carries the named conditions of a template scene, so pretraining can still render them.
+shipped loop turns left; a share ``right_loops`` of the random ones turns right (driven clockwise),
+so the bends ahead are not all of one hand. Each scene carries the named conditions of a template
+scene, so pretraining can still render them.
 
 Scenes are built as scene-file data and parsed by the scene reader, so they obey every rule a
 scene file does; the same generator state gives the same scene.
