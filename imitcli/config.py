@@ -242,7 +242,7 @@ class PerceptionConfig:
     scenes: list[str] = spec(factory=lambda: ["lane_keep", "obstacle", "brake_wall", "overtake"], doc="scenes drawn")
     conditions: list[str] | None = spec(None, doc="conditions to draw; null = every condition of the first scene")
     holdout_conditions: int = spec(2, low=0, doc="conditions left out of training, for the R^2 report")
-    images_per_condition: int = spec(2000, low=1, doc="scene images per condition (the paper: 500 x 10)")
+    images_per_condition: int = spec(3000, low=1, doc="scene images per condition (the paper: 500 x 10)")
     trainable_layers: int | None = spec(
         None, low=0, doc="last layers (units) trained, the others frozen; null: the backbone's default (see describe)"
     )
@@ -269,7 +269,7 @@ class PerceptionConfig:
         16, low=0, high=256, doc="random track layouts drawn beside perception.scenes (imitcli.sim.procedural)"
     )
     right_loops: float = spec(
-        0.0, low=0.0, high=1.0, doc="share of the random closed loops that turn right (every shipped loop turns left)"
+        0.5, low=0.0, high=1.0, doc="share of the random closed loops that turn right (every shipped loop turns left)"
     )
     holdout_scenes: list[str] = spec(
         factory=lambda: ["chicane"], doc="scenes never rendered in training: the R^2 report's unseen layouts"

@@ -297,4 +297,4 @@ def test_mirror_share_draws_its_own_stream_and_keys_the_checkpoint(tmp_path) -> 
 
     keys = {m: key(f"perception.mirror={m}") for m in (0.0, 0.5)}
     assert keys[0.0] != keys[0.5]
-    assert key("perception.right_loops=0.5") not in keys.values()  # right-turning random loops are other images
+    assert key("perception.right_loops=0") not in keys.values()  # no right-turning random loops: other images

@@ -3,12 +3,12 @@ checkpoint: null
 scenes: [lane_keep, obstacle, brake_wall, overtake]
 conditions: null
 holdout_conditions: 2
-images_per_condition: 2000  # 24,000 images: 1000 a condition gave R^2 (b) 0.73 / 0.84, 2000 0.80 / 0.85
+images_per_condition: 3000  # 36,000 images: held-out scene heading R^2 0.691 at 2000, 0.703 at 3000 (README: Perception)
 trainable_layers: null   # null: the backbone's default (MobileNet 6, NatureCNN all 4)
 random_looks: 0.75
 sensor_jitter: true
 random_scenes: 16
-right_loops: 0.0        # share of the random closed loops that turn right (README: Perception)
+right_loops: 0.5        # share of the random closed loops that turn right (README: Perception)
 holdout_scenes: [chicane]
 holdout_scene_images: 500
 dropout: 0.5
