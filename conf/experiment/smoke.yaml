@@ -12,6 +12,7 @@ perception:
   bn_images: 64
   epochs: 2
   random_scenes: 2
+  right_loops: 0.0  # the smoke run's two random layouts as before the default turned half of them right
   holdout_scene_images: 8
   holdout_conditions: 1
 dagger:
