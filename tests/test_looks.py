@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import tempfile
 
 import numpy as np
 import pytest
@@ -126,10 +127,12 @@ def _small_images(*extra: str):
     return generate_scene_images(cfg, compose("pretrain", ["camera=small"]).camera, None, train + heldout, 12, 0)
 
 
-def test_render_processes_give_the_same_images_as_one_process() -> None:
+def test_render_processes_give_the_same_images_as_one_process(tmp_path, monkeypatch) -> None:
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))  # the worlds' folders, in the processes too
     one = _small_images("perception.render_processes=1")
     three = _small_images("perception.render_processes=3")
     assert len(one.frames) == 36
+    assert not list(tmp_path.glob("imitcli_sim_*"))  # every world closed, in the render processes too
     for field in ("frames", "targets", "condition", "drive", "look"):
         assert np.array_equal(getattr(one, field), getattr(three, field)), field
 

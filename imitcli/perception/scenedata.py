@@ -9,9 +9,9 @@ one perception module serves every task.
 
 from __future__ import annotations
 
-import atexit
 import contextlib
 import multiprocessing as mp
+import multiprocessing.util
 import os
 import signal
 import sys
@@ -288,4 +288,6 @@ def _in_render_process() -> None:
     to the real streams, not to the parent's progress display (whose lock a fork may have copied held)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     sys.stdout, sys.stderr = sys.__stdout__, sys.__stderr__
-    atexit.register(_close_worlds)
+    # A forked process ends in os._exit, which skips atexit: multiprocessing's own exit hooks run
+    # (with atexit, every render process left its worlds' temporary folders behind).
+    multiprocessing.util.Finalize(None, _close_worlds, exitpriority=0)
