@@ -298,3 +298,36 @@ def test_mirror_share_draws_its_own_stream_and_keys_the_checkpoint(tmp_path) -> 
     keys = {m: key(f"perception.mirror={m}") for m in (0.0, 0.5)}
     assert keys[0.0] != keys[0.5]
     assert key("perception.right_loops=0") not in keys.values()  # no right-turning random loops: other images
+
+
+def test_cached_network_inputs_train_the_weights_that_per_batch_preprocessing_trains(tmp_path, monkeypatch) -> None:
+    """With every layer trained, the preprocessed inputs are cached once when half the available
+    memory holds them, and preprocessed per batch otherwise: the same values, so bit-identical weights."""
+    from imitcli.perception.scenedata import generate_scene_images
+
+    cfg = _tiny(tmp_path, "backbone=nature_cnn", "backbone.input_size=40", "perception.mirror=0.5")
+    images = generate_scene_images(cfg.perception, cfg.camera, cfg.expert, ["noon"], 10, 3)
+    perception = build_perception(cfg.backbone, cfg.pooling, seed=0)
+    need = 2 * 10 * 3 * 40 * 40  # float16 bytes of the ten inputs
+    cached = transfer_module.frozen_activations(perception, images.frames, 0, 4, memory=2 * need)
+    per_batch = transfer_module.frozen_activations(perception, images.frames, 0, 4, memory=2 * need - 1)
+    assert isinstance(cached, torch.Tensor) and cached.dtype == torch.float16
+    assert isinstance(per_batch, transfer_module.InputsAsCache)
+    rows = torch.tensor([7, 0, 3, 9])
+    assert torch.equal(cached[rows], per_batch[rows]) and torch.equal(cached[2:5], per_batch[2:5])
+    assert cached[rows].stride() == per_batch[rows].stride()  # the layout too: convolutions differ by it
+    assert transfer_module.available_memory() > 0
+
+    states, logs = [], []
+    for short_of_memory in (False, True):
+        if short_of_memory:
+            monkeypatch.setattr(transfer_module, "available_memory", lambda: 0)
+        lines: list[str] = []
+        result = transfer_module.pretrain(
+            cfg.backbone, cfg.pooling, cfg.perception, cfg.camera, cfg.expert, log=lines.append
+        )
+        states.append(result.perception.state_dict())
+        logs.append(" ".join(lines))
+    assert "cached the preprocessed inputs" in logs[0] and "preprocessed per batch" in logs[1]
+    assert states[0].keys() == states[1].keys()
+    assert all(torch.equal(states[0][k], states[1][k]) for k in states[0])

@@ -12,9 +12,11 @@
 from __future__ import annotations
 
 import dataclasses
+import os
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -91,12 +93,13 @@ def _input_batches(perception: Perception, frames: np.ndarray, batch_size: int, 
 
 
 class InputsAsCache:
-    """The "cache" when every layer trains (``start`` 0): the frames themselves, preprocessed per batch.
+    """The "cache" when every layer trains (``start`` 0) and memory is short: the frames themselves,
+    preprocessed per batch when read.
 
-    Caching the network input would hold a float16 copy of every image beside the uint8 frames
-    (24,000 NatureCNN inputs at 128 px: 2.4 GB against 1.2 GB); preprocessing a batch when it is
-    read costs little beside the convolutions. The values are those the float16 cache held, so the
-    trained weights are the same.
+    Used when a float16 copy of every network input (36,000 NatureCNN inputs at 96 px: 2.0 GB beside
+    1.8 GB of uint8 frames) would not fit in half the available memory. Preprocessing a frame does
+    not depend on the batch it is in, so the values are those the float16 cache holds and the
+    trained weights are the same; it costs 0.8x a training step per batch.
     """
 
     def __init__(self, perception: Perception, frames: np.ndarray) -> None:
@@ -113,16 +116,43 @@ class InputsAsCache:
         return self.perception.preprocess(self.frames[rows]).half()
 
 
+def available_memory() -> int:
+    """Bytes of memory available to a new allocation without swapping (Linux's MemAvailable;
+    elsewhere the free physical pages)."""
+    try:
+        for line in Path("/proc/meminfo").read_text().splitlines():
+            if line.startswith("MemAvailable:"):
+                return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+
+
 @torch.no_grad()
 def frozen_activations(
-    perception: Perception, frames: np.ndarray, start: int, batch_size: int
+    perception: Perception, frames: np.ndarray, start: int, batch_size: int, memory: int | None = None
 ) -> torch.Tensor | InputsAsCache:
     """Activations at the input of unit ``start`` for every frame (the cache of step 2), in float16:
     half the memory of float32, read back as float32 per batch. With ``start`` 0 nothing is frozen
-    and the frames stand in for the cache (:class:`InputsAsCache`)."""
+    and the cache holds the preprocessed network inputs, computed once instead of once per epoch,
+    when they take at most half of ``memory`` (default: :func:`available_memory`); otherwise the
+    frames stand in for it (:class:`InputsAsCache`, the same values)."""
     perception.eval()
     if start == 0:
-        return InputsAsCache(perception, frames)
+        inputs = InputsAsCache(perception, frames)
+        need = 2 * int(np.prod(inputs.shape))
+        if need > (available_memory() if memory is None else memory) // 2:
+            return inputs
+        # The memory layout of the per-batch inputs (channels last, as the frames are): the
+        # convolutions take other code paths, and give other bits, on another layout.
+        probe = inputs[0:1]
+        channels_last = probe.is_contiguous(memory_format=torch.channels_last)
+        layout = torch.channels_last if channels_last else torch.contiguous_format
+        cache = torch.empty(inputs.shape, dtype=torch.float16, memory_format=layout)
+        slices = _batches(len(frames), batch_size)
+        for b in track(slices, "preprocessing the network inputs", len(slices), "batches"):
+            cache[b] = inputs[b]
+        return cache
     batches = _input_batches(perception, frames, batch_size, "caching frozen activations")
     out = [perception.trunk.run_units(x, 0, start).half() for x in batches]
     return torch.cat(out)
@@ -289,7 +319,9 @@ def transfer_learn(
     cache = frozen_activations(perception, images.frames, start, cfg.batch_size)
     seconds_cache = time.perf_counter() - t0
     if isinstance(cache, InputsAsCache):
-        log(f"every layer trains: the {len(cache)} frames are preprocessed per batch (no activation cache)")
+        log(f"every layer trains: the {len(cache)} frames are preprocessed per batch (too little memory to cache them)")
+    elif start == 0:
+        log(f"every layer trains: cached the preprocessed inputs {tuple(cache.shape)} in {seconds_cache:.1f} s")
     else:
         log(f"cached frozen activations {tuple(cache.shape)} in {seconds_cache:.1f} s")
     Y_np = images.targets
@@ -300,11 +332,7 @@ def transfer_learn(
     Y = torch.as_tensor((Y_np - mean) / std, dtype=torch.float32)
     mirror = None
     if cfg.mirror > 0 and images.mirrored is not None:
-        flipped = (
-            None
-            if isinstance(cache, InputsAsCache)
-            else mirrored_activations(perception, images.frames, start, cfg.batch_size)
-        )
+        flipped = None if start == 0 else mirrored_activations(perception, images.frames, start, cfg.batch_size)
         targets = torch.as_tensor((images.mirrored - mean) / std, dtype=torch.float32)
         mirror = Mirror(cfg.mirror, targets, flipped, torch.Generator().manual_seed(cfg.seed + 1))
     with torch.random.fork_rng(devices=[]):
