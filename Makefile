@@ -3,6 +3,10 @@ PY      ?= python3
 VENV    := .venv
 BIN     := $(VENV)/bin
 STAMP   := $(VENV)/.installed
+# pytest workers: one per core, at most 4 (each holds a torch process of 1-2 GB); a file stays on one
+# worker (--dist loadfile), so a module's fixtures (a SLURM cluster, a trained run) are built once;
+# the wall-clock tests (marker `alone`) run afterwards, one at a time, with nothing beside them.
+WORKERS ?= $(shell n=$$(nproc 2>/dev/null || echo 1); [ $$n -gt 4 ] && n=4; echo $$n)
 APT_PKGS := gcc-avr avr-libc arduino-core-avr simavr libsimavr-dev libelf-dev pkg-config make gcc libc6-dev \
             munge slurmctld slurmd slurm-client chromium
 
@@ -40,12 +44,14 @@ typecheck: setup
 	$(BIN)/mypy imitcli
 
 pytest: setup
-	$(BIN)/pytest -q --durations=15
+	$(BIN)/pytest -q -n $(WORKERS) --dist loadfile --durations=15 -m "not alone"
+	$(BIN)/pytest -q -m alone
 
 test: setup
 	$(BIN)/ruff check imitcli tests benchmarks
 	$(BIN)/mypy imitcli
-	$(BIN)/pytest -q --durations=15
+	$(BIN)/pytest -q -n $(WORKERS) --dist loadfile --durations=15 -m "not alone"
+	$(BIN)/pytest -q -m alone
 
 firmware: apt
 	$(MAKE) -C firmware

@@ -135,6 +135,7 @@ def test_a_pulled_port_is_reported_and_the_link_comes_back(video: Path, policy: 
     assert report.final_state == "ESTOP"
 
 
+@pytest.mark.alone
 def test_the_board_stops_within_300_ms_when_the_host_dies(video: Path, policy: Path, board) -> None:
     proc = subprocess.Popen(
         [sys.executable, "-m", "imitcli", "deploy", "--policy", str(policy), "--camera", str(video)]

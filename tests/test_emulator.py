@@ -74,6 +74,7 @@ def test_stale_and_duplicate_seq_are_ignored_with_wraparound(link: BoardLink) ->
     assert out["wrap_stale"].stale == out["accepted"].stale + 3
 
 
+@pytest.mark.alone
 def test_watchdog_stops_the_motors_after_250_ms(link: BoardLink) -> None:
     trials = [bc.watchdog_trial(link) for _ in range(5)]
     wall, board = [w for _, w, _ in trials], [b for _, _, b in trials]

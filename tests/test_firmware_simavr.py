@@ -151,6 +151,7 @@ def _stalls(path: Path, longer_than_s: float = 0.01) -> list[tuple[float, float]
     return [(a, b) for a, b in spans if b - a > longer_than_s]
 
 
+@pytest.mark.alone
 def test_watchdog_stops_the_motors_250_ms_after_the_last_drive(link: BoardLink, stall_log: Path) -> None:
     """Wall-clock latency in realtime mode. On a shared host the simulation can stall (it then slips
     rather than racing, so it is only ever late); a trial that overlaps a stall the runner logged

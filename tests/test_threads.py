@@ -83,6 +83,7 @@ def _drive_fps(policy: Path, out: Path) -> tuple[float, int]:
     return float(summary["frames_per_s"]), int(summary["threads"])
 
 
+@pytest.mark.alone
 @pytest.mark.slow
 def test_drive_with_a_policy_keeps_half_its_speed_beside_a_cpu_hog(policy: Path, tmp_path: Path) -> None:
     """Beside one busy loop per core, drive picks one thread and keeps >= 0.5x its idle frames/s.
