@@ -141,7 +141,7 @@ def frozen_activations(
     if start == 0:
         inputs = InputsAsCache(perception, frames)
         need = 2 * int(np.prod(inputs.shape))
-        if need > (available_memory() if memory is None else memory) // 2:
+        if need == 0 or need > (available_memory() if memory is None else memory) // 2:
             return inputs
         # The memory layout of the per-batch inputs (channels last, as the frames are): the
         # convolutions take other code paths, and give other bits, on another layout.
