@@ -105,7 +105,12 @@ class InputsAsCache:
     def __init__(self, perception: Perception, frames: np.ndarray) -> None:
         self.perception, self.frames = perception, frames
         n = len(frames)
-        self.shape = (n, *perception.preprocess(frames[:1]).shape[1:]) if n else (0,)
+        probe = perception.preprocess(frames[:1]) if n else None
+        self.shape = (n, *probe.shape[1:]) if probe is not None else (0,)
+        # The memory layout of the inputs (channels last, as the frames are): a cache of them keeps
+        # it, since the convolutions take other code paths, and give other bits, on another layout.
+        channels_last = probe is not None and probe.is_contiguous(memory_format=torch.channels_last)
+        self.layout = torch.channels_last if channels_last else torch.contiguous_format
 
     def __len__(self) -> int:
         return len(self.frames)
@@ -114,6 +119,14 @@ class InputsAsCache:
     def __getitem__(self, index: slice | torch.Tensor) -> torch.Tensor:
         rows = index if isinstance(index, slice) else np.asarray(index)
         return self.perception.preprocess(self.frames[rows]).half()
+
+    def cached(self, batch_size: int) -> torch.Tensor:
+        """Every input, preprocessed once (in batches of ``batch_size``) into one float16 tensor."""
+        cache = torch.empty(self.shape, dtype=torch.float16, memory_format=self.layout)
+        slices = _batches(len(self), batch_size)
+        for b in track(slices, "preprocessing the network inputs", len(slices), "batches"):
+            cache[b] = self[b]
+        return cache
 
 
 def available_memory() -> int:
@@ -143,16 +156,7 @@ def frozen_activations(
         need = 2 * int(np.prod(inputs.shape))
         if need == 0 or need > (available_memory() if memory is None else memory) // 2:
             return inputs
-        # The memory layout of the per-batch inputs (channels last, as the frames are): the
-        # convolutions take other code paths, and give other bits, on another layout.
-        probe = inputs[0:1]
-        channels_last = probe.is_contiguous(memory_format=torch.channels_last)
-        layout = torch.channels_last if channels_last else torch.contiguous_format
-        cache = torch.empty(inputs.shape, dtype=torch.float16, memory_format=layout)
-        slices = _batches(len(frames), batch_size)
-        for b in track(slices, "preprocessing the network inputs", len(slices), "batches"):
-            cache[b] = inputs[b]
-        return cache
+        return inputs.cached(batch_size)
     batches = _input_batches(perception, frames, batch_size, "caching frozen activations")
     out = [perception.trunk.run_units(x, 0, start).half() for x in batches]
     return torch.cat(out)
