@@ -296,6 +296,13 @@ class PerceptionConfig:
         high=1.0,
         doc="share of training images flipped left-right with their targets (right bends as often as left)",
     )
+    swa: float = spec(
+        0.5,
+        low=0.0,
+        high=1.0,
+        open_high=True,
+        doc="last share of the training steps whose weights are averaged (stochastic weight averaging); 0: off",
+    )
     ridge: float | None = spec(None, low=0.0, doc="ridge penalty of the R^2 report; null: leave-one-condition-out")
     seed: int = spec(0, low=0, doc="seed of weight init, image sampling and training")
     cache_dir: str = spec("runs/perception_cache", doc="where perception checkpoints are stored by content key")

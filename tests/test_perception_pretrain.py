@@ -331,3 +331,44 @@ def test_cached_network_inputs_train_the_weights_that_per_batch_preprocessing_tr
     assert "cached the preprocessed inputs" in logs[0] and "preprocessed per batch" in logs[1]
     assert states[0].keys() == states[1].keys()
     assert all(torch.equal(states[0][k], states[1][k]) for k in states[0])
+
+
+def test_swa_ends_at_the_mean_of_the_last_steps_weights(tmp_path) -> None:
+    from torch.optim.optimizer import register_optimizer_step_post_hook
+
+    from imitcli.perception.checkpoint import content_key
+
+    def trained(swa: float) -> tuple[dict[str, torch.Tensor], list[dict[str, torch.Tensor]]]:
+        c = _tiny(
+            tmp_path, "backbone=nature_cnn", "backbone.input_size=40", "perception.epochs=4", f"perception.swa={swa}"
+        )
+        fresh = build_perception(c.backbone, c.pooling, seed=c.perception.seed)
+        names = [n for n, _ in fresh.trunk.body.named_parameters()]
+        steps: list[dict[str, torch.Tensor]] = []
+
+        def snapshot(opt: torch.optim.Optimizer, *_: object) -> None:
+            steps.append({n: p.detach().clone() for n, p in zip(names, opt.param_groups[0]["params"], strict=False)})
+
+        hook = register_optimizer_step_post_hook(snapshot)
+        try:
+            result = transfer_module.pretrain(c.backbone, c.pooling, c.perception, c.camera, c.expert, log=str)
+        finally:
+            hook.remove()
+        assert result.report["frozen_parameters_identical"] is True
+        return dict(result.perception.trunk.body.named_parameters()), steps
+
+    last, steps = trained(0.0)
+    averaged, same_steps = trained(0.5)
+    assert len(steps) == 4 * 3  # 4 epochs of 10 training images (2 of 12 drives kept out) in batches of 4
+    for name, value in last.items():
+        assert torch.equal(value, steps[-1][name]), name  # swa=0: the last step's weights
+        assert torch.equal(steps[-1][name], same_steps[-1][name])  # averaging leaves the steps alone
+        mean = torch.stack([s[name] for s in steps[6:]]).mean(dim=0)  # the last half: steps 7-12
+        assert torch.allclose(averaged[name], mean, atol=1e-6), name
+        assert not torch.equal(averaged[name], value), name
+
+    def key(swa: float) -> str:
+        c = _tiny(tmp_path, f"perception.swa={swa}")
+        return content_key(c.backbone, c.pooling, c.perception, c.camera, c.expert)
+
+    assert key(0.0) != key(0.5)

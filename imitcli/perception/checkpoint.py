@@ -103,7 +103,7 @@ def content_key(
     perception = dataclasses.asdict(cfg)
     for local in ("checkpoint", "cache_dir", "render_processes"):  # where and how, not what
         perception.pop(local)
-    for option in ("mirror", "right_loops"):  # keys from before the options, for the same images and training
+    for option in ("mirror", "right_loops", "swa"):  # keys from before the options, for the same images and training
         if not perception[option]:
             perception.pop(option)
     scenes = {name: _file_digest(Path(load_scene(name).path)) for name in cfg.scenes}

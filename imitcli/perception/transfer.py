@@ -208,6 +208,36 @@ def hypervectors_from_cache(part: _TrainedPart, cache: torch.Tensor | InputsAsCa
     return torch.cat([part.hypervector(cache[b].float()) for b in _batches(len(cache), batch_size)]).numpy()
 
 
+class WeightAverage:
+    """The running mean of some parameters over the optimiser steps from ``start`` on (stochastic
+    weight averaging, Izmailov et al. 2018): a point amid the region that the last steps wander
+    over instead of the last step. On the default recipe it read the held-out scene's heading at
+    0.707 / 0.707 against 0.703 / 0.695 without it, on the same images (README: Perception)."""
+
+    def __init__(self, params: list[nn.Parameter], start: int) -> None:
+        self.params, self.start = params, start
+        self.steps = 0  # optimiser steps seen
+        self.count = 0  # steps averaged
+        self.mean = [p.detach().clone() for p in params]
+
+    def update(self) -> None:
+        """After an optimiser step: count it, and average it in from ``start`` on."""
+        self.steps += 1
+        if self.steps <= self.start:
+            return
+        self.count += 1
+        with torch.no_grad():
+            for m, p in zip(self.mean, self.params, strict=True):
+                m.add_(p - m, alpha=1.0 / self.count)
+
+    def apply(self) -> None:
+        """Put the averaged values into the parameters (nothing when no step was averaged)."""
+        if self.count:
+            with torch.no_grad():
+                for m, p in zip(self.mean, self.params, strict=True):
+                    p.copy_(m)
+
+
 def _train(
     part: _TrainedPart,
     cache: torch.Tensor | InputsAsCache,
@@ -224,7 +254,9 @@ def _train(
     holds whole groups; with ``cfg.consistency`` the loss adds that weight times the share of the
     batch's hypervector variance that lies within a pose (0 when a pose looks the same in every look).
     With ``mirror``, each group is flipped left-right with probability ``mirror.share`` (all its looks
-    alike), a fresh draw every epoch.
+    alike), a fresh draw every epoch. With ``cfg.swa`` the trained layers end at the mean of their
+    weights over that last share of the steps (the read-out's too; BatchNorm statistics are
+    re-estimated afterwards).
     """
     params = [p for p in part.parameters() if p.requires_grad]
     opt = torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
@@ -234,11 +266,16 @@ def _train(
     grouped = rows.view(-1, looks)
     losses: list[float] = []
     batches = _batches(len(grouped), max(1, cfg.batch_size // looks))
-    with task("training", epochs * len(batches), "batches") as bar:
+    steps = epochs * len(batches)
+    average = WeightAverage(params, round(steps * (1.0 - cfg.swa))) if cfg.swa > 0 else None
+    with task("training", steps, "batches") as bar:
         for epoch in range(epochs):
             bar.update(description=f"training epoch {epoch + 1}/{epochs}")
-            losses.append(_epoch(part, opt, cache, Y, grouped, batches, cfg, weights, generator, bar, mirror))
+            losses.append(_epoch(part, opt, cache, Y, grouped, batches, cfg, weights, generator, bar, mirror, average))
             log(f"  epoch {epoch + 1}/{epochs}: train loss {losses[-1]:.4f} (MSE of standardised targets)")
+    if average is not None:
+        average.apply()
+        log(f"  weights averaged over the last {average.count} of {steps} steps (perception.swa={cfg.swa})")
     return losses
 
 
@@ -254,6 +291,7 @@ def _epoch(
     generator: torch.Generator,
     bar: Bar,
     mirror: Mirror | None = None,
+    average: WeightAverage | None = None,
 ) -> float:
     """One epoch over the grouped rows in a fresh order; the mean training loss per row."""
     looks = cfg.looks_per_pose
@@ -276,6 +314,8 @@ def _epoch(
         opt.zero_grad()
         loss.backward()
         opt.step()
+        if average is not None:
+            average.update()
         total += loss.item() * len(idx)
         bar.advance()
     return total / grouped.numel()
