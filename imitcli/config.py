@@ -297,7 +297,7 @@ class PerceptionConfig:
         doc="share of training images flipped left-right with their targets (right bends as often as left)",
     )
     swa: float = spec(
-        0.5,
+        0.0,
         low=0.0,
         high=1.0,
         open_high=True,

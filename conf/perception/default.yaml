@@ -27,7 +27,7 @@ looks_per_pose: 1
 consistency: 0.0
 mirror: 0.0             # share of training images flipped left-right with their targets (README: Perception)
 render_processes: 0     # 0: one per core (the images are the same for any number)
-swa: 0.5               # weights averaged over the last half of the steps (README: Perception); 0: the last weights
+swa: 0.0               # share of the last steps whose weights are averaged; 0.5 reads the held-out scene better but its [noon] policies collided (README: Perception)
 ridge: null
 seed: 0
 cache_dir: runs/perception_cache

@@ -211,8 +211,8 @@ def hypervectors_from_cache(part: _TrainedPart, cache: torch.Tensor | InputsAsCa
 class WeightAverage:
     """The running mean of some parameters over the optimiser steps from ``start`` on (stochastic
     weight averaging, Izmailov et al. 2018): a point amid the region that the last steps wander
-    over instead of the last step. On the default recipe it read the held-out scene's heading at
-    0.707 / 0.707 against 0.703 / 0.695 without it, on the same images (README: Perception)."""
+    over instead of the last step (``perception.swa``; off by default: on the default recipe it
+    read the held-out scene better, but the noon-only DAgger runs on it collided; README: Perception)."""
 
     def __init__(self, params: list[nn.Parameter], start: int) -> None:
         self.params, self.start = params, start
