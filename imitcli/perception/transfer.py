@@ -210,32 +210,34 @@ def hypervectors_from_cache(part: _TrainedPart, cache: torch.Tensor | InputsAsCa
 
 class WeightAverage:
     """The running mean of some parameters over the optimiser steps from ``start`` on (stochastic
-    weight averaging, Izmailov et al. 2018): a point amid the region that the last steps wander
-    over instead of the last step (``perception.swa``; off by default: on the default recipe it
-    read the held-out scene better, but the noon-only DAgger runs on it collided; README: Perception)."""
+    weight averaging, Izmailov et al. 2018; torch's ``AveragedModel`` keeps the mean): a point amid
+    the region that the last steps wander over instead of the last step (``perception.swa``; off by
+    default: on the default recipe it read the held-out scene better, but the noon-only DAgger runs
+    on it collided; README: Perception)."""
 
-    def __init__(self, params: list[nn.Parameter], start: int) -> None:
-        self.params, self.start = params, start
+    def __init__(self, part: nn.Module, start: int) -> None:
+        self.part, self.start = part, start
         self.steps = 0  # optimiser steps seen
-        self.count = 0  # steps averaged
-        self.mean = [p.detach().clone() for p in params]
+        self.mean = torch.optim.swa_utils.AveragedModel(part)
+
+    @property
+    def count(self) -> int:
+        """Steps averaged so far."""
+        return int(self.mean.n_averaged)
 
     def update(self) -> None:
         """After an optimiser step: count it, and average it in from ``start`` on."""
         self.steps += 1
-        if self.steps <= self.start:
-            return
-        self.count += 1
-        with torch.no_grad():
-            for m, p in zip(self.mean, self.params, strict=True):
-                m.add_(p - m, alpha=1.0 / self.count)
+        if self.steps > self.start:
+            self.mean.update_parameters(self.part)
 
     def apply(self) -> None:
-        """Put the averaged values into the parameters (nothing when no step was averaged)."""
+        """Put the averaged values into the trained parameters (nothing when no step was averaged)."""
         if self.count:
             with torch.no_grad():
-                for m, p in zip(self.mean, self.params, strict=True):
-                    p.copy_(m)
+                for m, p in zip(self.mean.module.parameters(), self.part.parameters(), strict=True):
+                    if p.requires_grad:
+                        p.copy_(m)
 
 
 def _train(
@@ -267,7 +269,7 @@ def _train(
     losses: list[float] = []
     batches = _batches(len(grouped), max(1, cfg.batch_size // looks))
     steps = epochs * len(batches)
-    average = WeightAverage(params, round(steps * (1.0 - cfg.swa))) if cfg.swa > 0 else None
+    average = WeightAverage(part, round(steps * (1.0 - cfg.swa))) if cfg.swa > 0 else None
     with task("training", steps, "batches") as bar:
         for epoch in range(epochs):
             bar.update(description=f"training epoch {epoch + 1}/{epochs}")
