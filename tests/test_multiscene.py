@@ -113,7 +113,6 @@ def test_per_scene_columns_match_driving_each_scene_alone(interleaved: Path) -> 
 
     from imitcli.commands.train import resume_config
     from imitcli.learn.dagger import DaggerSettings, evaluate, evaluation_poses
-    from imitcli.learn.parallel import WorldPool
     from imitcli.learn.parts import OnlineAgent, StartPoseSampler, expert_distance
     from imitcli.learn.policy import Agent
     from imitcli.sim import Autopilot, SimWorld, load_scene
@@ -140,11 +139,7 @@ def test_per_scene_columns_match_driving_each_scene_alone(interleaved: Path) -> 
         )
         for row in rows:
             agent = OnlineAgent(Agent.load(interleaved / "policies" / f"pi_{row['iteration']}.pt"))
-            # In world processes, one episode each, as the run drove them: driven one after another
-            # in one world the episodes differ (lane_keep's progress by 1%), while the CNN's and the
-            # heads' bits do not depend on which frames share a batch.
-            with WorldPool(world, expert, d.eval_episodes) as pool:
-                alone = evaluate(world, expert, agent, starts, settings, pool)
+            alone = evaluate(world, expert, agent, starts, settings)
             assert alone.aef() == pytest.approx(float(row[f"aef@{name}"]), rel=1e-5, abs=1e-7)
             assert alone.progress() == pytest.approx(float(row[f"progress@{name}"]), rel=1e-5)
             checked += 1

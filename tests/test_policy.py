@@ -207,31 +207,3 @@ def test_the_whitened_linear_fit_reaches_the_optimum_plain_lbfgs_approaches() ->
     more = np.concatenate([X, X[:300] + 0.01])
     warm = train_heads(whitened, more, np.concatenate([steer, steer[:300]]), np.concatenate([throttle, throttle[:300]]))
     assert warm.iterations <= 15
-
-
-@pytest.mark.parametrize("threads", [1, 2])
-def test_a_frames_hypervector_and_action_do_not_depend_on_its_batch(threads: int) -> None:
-    """The default NatureCNN agent: 7 frames in one call give, bit for bit, what each gives alone
-    (lock-step episodes in world processes then drive as they would one by one), at 1 and 2 threads."""
-    cfg = compose("train", [])
-    perception = build_perception(cfg.backbone, cfg.pooling, seed=0)
-    heads = Heads(perception.hypervector_size, cfg.head, seed=0)
-    with torch.no_grad():  # heads that act: random weights and a spread of hypervectors
-        for p in heads.parameters():
-            p.normal_(0.0, 0.3)
-    agent = Agent(perception, heads)
-    frames = np.random.default_rng(3).integers(0, 256, size=(7, cfg.camera.height, cfg.camera.width, 3), dtype=np.uint8)
-    before = torch.get_num_threads()
-    torch.set_num_threads(threads)
-    try:
-        H = agent.features(frames)
-        alone = np.concatenate([agent.features(frames[k : k + 1]) for k in range(len(frames))])
-        steer, throttle = agent.act_hypervectors(H)
-        one_by_one = [agent.act_hypervectors(H[k : k + 1]) for k in range(len(frames))]
-    finally:
-        torch.set_num_threads(before)
-    assert np.abs(H).max() > 0 and np.ptp(steer) > 1e-3
-    assert np.array_equal(H, alone)
-    assert np.array_equal(steer, np.concatenate([s for s, _ in one_by_one]))
-    assert np.array_equal(throttle, np.concatenate([t for _, t in one_by_one]))
-    assert torch.backends.mkldnn.enabled  # training keeps oneDNN's convolutions

@@ -240,11 +240,9 @@ class WorldPool:
 
         Each tick gathers the current frame of every episode that needs the agent and runs ONE CNN
         call on them. The batch holds those frames only (padding the tail of a longer episode to
-        the pool's width cost 100 CNN rows of 4 per training rollout). With the NatureCNN a frame's
-        hypervector and action are the same bits in any batch (``Trunk.native_inference``, and the
-        heads in float64); with oneDNN's convolutions (MobileNet) an episode's last bits may depend
-        on which episodes share its ticks, so the callers drive the same episodes together on a
-        resume as the first time (:func:`imitcli.learn.dagger.dagger`). ``learner`` None
+        the pool's width cost 100 CNN rows of 4 per training rollout), so an episode's last bits
+        may depend on which episodes share its ticks: the callers drive the same episodes together
+        on a resume as the first time (:func:`imitcli.learn.dagger.dagger`). ``learner`` None
         drives expert-only episodes (no CNN), each world process on its own.
         """
         if len(episodes) > len(self._conns):

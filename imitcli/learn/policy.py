@@ -367,16 +367,9 @@ class Agent:
 
     @torch.no_grad()
     def act_hypervectors(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Hypervectors ``(N, D)`` -> (steer ``(N,)``, throttle ``(N,)``) float32.
-
-        Computed in float64 and rounded: a row's action is then the same in any batch (a float32
-        matrix product of one row and of several differ in the last bit), so driving episodes in
-        lock-step gives what driving them one by one gives.
-        """
-        x = torch.as_tensor(np.asarray(X, dtype=np.float32)).double()
-        params = {k: v.double() for k, v in self.heads.state_dict().items()}
-        s, t = torch.func.functional_call(self.heads, params, (x,))
-        return s.float().numpy(), t.float().numpy()
+        """Hypervectors ``(N, D)`` -> (steer ``(N,)``, throttle ``(N,)``) float32."""
+        s, t = self.heads(torch.as_tensor(np.asarray(X, dtype=np.float32)))
+        return s.numpy(), t.numpy()
 
     def act_batch(self, frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """uint8 frames ``(N, H, W, 3)`` -> (steer ``(N,)``, throttle ``(N,)``)."""

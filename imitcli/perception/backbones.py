@@ -30,20 +30,13 @@ MIN_INPUT: dict[str, int] = {"mobilenet": 32, "vgg19": 32, "inceptionv3": 75, "n
 class Trunk(nn.Module):
     """A convolutional feature extractor split into units: (N, 3, H, W) -> (N, C, h, w)."""
 
-    def __init__(
-        self, name: str, body: nn.Module, units: Sequence[nn.Module], out_channels: int, native_inference: bool = False
-    ) -> None:
+    def __init__(self, name: str, body: nn.Module, units: Sequence[nn.Module], out_channels: int) -> None:
         super().__init__()
         self.name = name
         self.body = body
         # A plain list: the units reuse body's modules, so registering them would duplicate keys.
         self.units: list[nn.Module] = list(units)
         self.out_channels = out_channels
-        # Inference with PyTorch's own convolution instead of oneDNN's: a frame's hypervector is then
-        # the same bits in any batch and at any thread count (oneDNN's differs in the last bit with
-        # the batch), and for the NatureCNN it is faster at the loop's batches of 1-8; MobileNet's
-        # depthwise convolutions would be 7x slower (see Perception.features).
-        self.native_inference = native_inference
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """Run every unit."""
@@ -127,7 +120,7 @@ def _nature_cnn() -> Trunk:
         _conv_bn_relu(64, 64, 3, 1),
         nn.Sequential(nn.AdaptiveAvgPool2d(4), _conv_bn_relu(64, OUT_CHANNELS["nature_cnn"], 4, 1)),
     ]
-    return Trunk("nature_cnn", nn.Sequential(*units), units, OUT_CHANNELS["nature_cnn"], native_inference=True)
+    return Trunk("nature_cnn", nn.Sequential(*units), units, OUT_CHANNELS["nature_cnn"])
 
 
 def build_trunk(name: str, seed: int = 0, mobilenet_padding: str = "keras") -> Trunk:

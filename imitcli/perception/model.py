@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import contextlib
 from collections.abc import Iterator, Sequence
 from typing import Any
 
@@ -17,19 +16,6 @@ from imitcli.perception.init import delta_orthogonal_
 from imitcli.perception.pooling import GlobalPool
 from imitcli.perception.preprocess import preprocess_frames
 from imitcli.perception.weights import check_preprocessing, load_weights
-
-NATIVE_BATCH = 8  # frames per batch of a trunk's native inference (NatureCNN: 1.1 ms a frame at 8, 1.9 at 32)
-
-
-@contextlib.contextmanager
-def _onednn(enabled: bool) -> Iterator[None]:
-    """oneDNN convolutions on or off inside (torch's own ``mkldnn.flags`` also warns about TF32)."""
-    before = bool(torch.backends.mkldnn.enabled)
-    torch.backends.mkldnn.enabled = enabled  # type: ignore[assignment]  # a module property
-    try:
-        yield
-    finally:
-        torch.backends.mkldnn.enabled = before  # type: ignore[assignment]
 
 
 class Perception(nn.Module):
@@ -97,11 +83,7 @@ class Perception(nn.Module):
         x = torch.as_tensor(frames)
         if x.ndim == 3:
             x = x.unsqueeze(0)
-        native = self.trunk.native_inference
-        if native:  # batch-invariant bits (see Trunk); batches of 8 are its fastest per frame
-            batch_size = min(batch_size, NATIVE_BATCH)
-        with _onednn(enabled=not native):
-            out = [self(self.preprocess(x[i : i + batch_size])) for i in range(0, x.shape[0], batch_size)]
+        out = [self(self.preprocess(x[i : i + batch_size])) for i in range(0, x.shape[0], batch_size)]
         if not out:
             return np.zeros((0, self.hypervector_size), dtype=np.float32)
         return torch.cat(out).numpy().astype(np.float32, copy=False)
