@@ -113,6 +113,7 @@ def test_per_scene_columns_match_driving_each_scene_alone(interleaved: Path) -> 
 
     from imitcli.commands.train import resume_config
     from imitcli.learn.dagger import DaggerSettings, evaluate, evaluation_poses
+    from imitcli.learn.parallel import WorldPool
     from imitcli.learn.parts import OnlineAgent, StartPoseSampler, expert_distance
     from imitcli.learn.policy import Agent
     from imitcli.sim import Autopilot, SimWorld, load_scene
@@ -139,7 +140,11 @@ def test_per_scene_columns_match_driving_each_scene_alone(interleaved: Path) -> 
         )
         for row in rows:
             agent = OnlineAgent(Agent.load(interleaved / "policies" / f"pi_{row['iteration']}.pt"))
-            alone = evaluate(world, expert, agent, starts, settings)
+            # In world processes, one episode each, as the run drove them. Driven one after another
+            # in one world they came out otherwise: lane_keep's progress 4.7e-5 off the run's once
+            # in a one-worker pytest, and 1% off with another CNN arithmetic.
+            with WorldPool(world, expert, d.eval_episodes) as pool:
+                alone = evaluate(world, expert, agent, starts, settings, pool)
             assert alone.aef() == pytest.approx(float(row[f"aef@{name}"]), rel=1e-5, abs=1e-7)
             assert alone.progress() == pytest.approx(float(row[f"progress@{name}"]), rel=1e-5)
             checked += 1
