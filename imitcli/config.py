@@ -242,7 +242,7 @@ class PerceptionConfig:
     scenes: list[str] = spec(factory=lambda: ["lane_keep", "obstacle", "brake_wall", "overtake"], doc="scenes drawn")
     conditions: list[str] | None = spec(None, doc="conditions to draw; null = every condition of the first scene")
     holdout_conditions: int = spec(2, low=0, doc="conditions left out of training, for the R^2 report")
-    images_per_condition: int = spec(3000, low=1, doc="scene images per condition (the paper: 500 x 10)")
+    images_per_condition: int = spec(4000, low=1, doc="scene images per condition (the paper: 500 x 10)")
     trainable_layers: int | None = spec(
         None, low=0, doc="last layers (units) trained, the others frozen; null: the backbone's default (see describe)"
     )

@@ -96,8 +96,8 @@ class InputsAsCache:
     """The "cache" when every layer trains (``start`` 0) and memory is short: the frames themselves,
     preprocessed per batch when read.
 
-    Used when a float16 copy of every network input (36,000 NatureCNN inputs at 96 px: 2.0 GB beside
-    1.8 GB of uint8 frames) would not fit in half the available memory. Preprocessing a frame does
+    Used when a float16 copy of every network input (48,000 NatureCNN inputs at 96 px: 2.7 GB beside
+    2.4 GB of uint8 frames) would not fit in half the available memory. Preprocessing a frame does
     not depend on the batch it is in, so the values are those the float16 cache holds and the
     trained weights are the same; it costs 0.8x a training step per batch.
     """
