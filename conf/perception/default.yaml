@@ -3,7 +3,7 @@ checkpoint: null
 scenes: [lane_keep, obstacle, brake_wall, overtake]
 conditions: null
 holdout_conditions: 2
-images_per_condition: 4000  # 48,000 images: held-out scene heading R^2 0.691 at 2000, 0.681-0.703 at 3000, 0.73 at 4000 (README: Perception)
+images_per_condition: 4000  # 48,000 images: held-out scene heading R^2 0.691 at 2000, 0.681-0.703 at 3000, 0.685-0.731 over three draws at 4000 (README: Perception)
 trainable_layers: null   # null: the backbone's default (MobileNet 6, NatureCNN all 4)
 random_looks: 0.75
 sensor_jitter: true
