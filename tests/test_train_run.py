@@ -185,6 +185,36 @@ def test_drive_watches_a_trained_policy_with_the_expert_beside_it(full_run: Path
     assert (out / "trajectory.png").read_bytes()[:4] == b"\x89PNG"
 
 
+PROBE = """
+import sys
+from imitcli.__main__ import run_as_module
+
+def interrupted_inside_an_eval_then_handled() -> None:
+    try:
+        eval("(_ for _ in ()).throw(KeyboardInterrupt)")  # as a Ctrl-C landing in a dataclass's exec
+    except KeyboardInterrupt:
+        raise SystemExit(130) from None  # as supervise does
+
+if sys.argv[1] == "kept":
+    run_as_module(interrupted_inside_an_eval_then_handled)
+else:
+    interrupted_inside_an_eval_then_handled()
+"""
+
+
+def test_a_ctrl_c_handled_after_landing_in_an_eval_still_exits_130_under_python_m(tmp_path: Path) -> None:
+    # CI once saw `python -m imitcli train` print "interrupted; resume with" and end by SIGINT (-2).
+    (tmp_path / "probe.py").write_text(PROBE)
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(tmp_path), str(REPO)]))
+
+    def status(how: str) -> int:
+        probe = [sys.executable, "-m", "probe", how]
+        return subprocess.run(probe, cwd=tmp_path, env=env, capture_output=True, timeout=120).returncode
+
+    assert status("bare") == -signal.SIGINT  # the interpreter's own behaviour, which this guards against
+    assert status("kept") == 130
+
+
 def test_ctrl_c_marks_the_run_interrupted_and_it_resumes(full_run: Path, cache: Path, tmp_path: Path) -> None:
     out = tmp_path / "interrupted"
     proc = start_smoke_run(cache, out, stderr=subprocess.PIPE)
