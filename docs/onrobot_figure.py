@@ -26,11 +26,11 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 from omegaconf import OmegaConf  # noqa: E402
 
+from imitcli.commands.train import load_block  # noqa: E402
 from imitcli.config import SCHEMAS, validate  # noqa: E402
 from imitcli.learn.policy import Agent, Heads, train_heads  # noqa: E402
 from imitcli.runs import RunDir  # noqa: E402
 from imitcli.sim import Autopilot, Pose, load_scene  # noqa: E402
-from imitcli.commands.train import load_block  # noqa: E402
 
 
 def autopilot_steer(poses: np.ndarray, scene, autopilot: Autopilot) -> np.ndarray:
