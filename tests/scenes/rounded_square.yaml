@@ -1,7 +1,7 @@
 # A scene written for the tests that no shipped config names: a closed rounded square (four
 # 90-degree bends of radius 0.9 m) with two obstacles in the right lane, in new colours. The
-# perception never renders it while pretraining; tests/test_unseen_scene.py and the README's
-# unseen-scene figure train DAgger on it.
+# perception never renders it while pretraining; tests/test_gym_env.py loads it, and the README's
+# unseen-scene figures train DAgger on it.
 name: rounded_square
 description: closed rounded square, four 90-degree bends, two obstacles in the right lane; new colours
 track:
