@@ -17,13 +17,13 @@ setup: apt $(STAMP)
 # Debian packages the firmware build and the simavr tests need, the single-node SLURM cluster of
 # tests/test_slurm.py and the headless browser of the MLflow UI test; installed only when root and missing.
 # Another apt-get (a second checkout's `make`, unattended upgrades) is waited for, up to 10 minutes.
+APT_GET := apt-get -o DPkg::Lock::Timeout=600
 apt:
 	@missing=""; for p in $(APT_PKGS); do dpkg -s $$p >/dev/null 2>&1 || missing="$$missing $$p"; done; \
 	if [ -n "$$missing" ]; then \
 	  if [ "$$(id -u)" = "0" ]; then \
 	    echo "apt-get install$$missing"; \
-	    apt-get -o DPkg::Lock::Timeout=600 update -qq && \
-	      DEBIAN_FRONTEND=noninteractive apt-get -o DPkg::Lock::Timeout=600 install -y -qq $$missing >/dev/null; \
+	    $(APT_GET) update -qq && DEBIAN_FRONTEND=noninteractive $(APT_GET) install -y -qq $$missing >/dev/null; \
 	  else echo "note: Debian packages missing ($$missing); the firmware, SLURM and MLflow UI tests will be skipped unless installed"; fi; \
 	fi
 
