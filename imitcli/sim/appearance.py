@@ -21,10 +21,17 @@ def surface_texture(scene: Scene, cond: Condition, surface: str) -> str:
 def apply_condition(cid: int, built: Built, scene: Scene, cond: Condition) -> None:
     """Recolour and retexture every scene body for ``cond`` (the robot keeps its own colours)."""
     for surface, bodies in built.surfaces.items():
-        texture = built.textures[surface_texture(scene, cond, surface)]
+        surface_kind = surface_texture(scene, cond, surface)
         for i, body in enumerate(bodies):
-            colour = surface_colour(scene, cond, surface)
+            colour, kind = surface_colour(scene, cond, surface), surface_kind
             if surface == "objects" and surface not in cond.colours:
                 # Roadside objects carry their own colour in the scene file.
                 colour = scene.objects[i].colour
+            if surface == "obstacles":
+                # An obstacle may carry its own colour and texture, which a condition's change overrides.
+                ob = scene.obstacles[i]
+                if ob.colour is not None and surface not in cond.colours:
+                    colour = ob.colour
+                kind = ob.texture if ob.texture is not None and surface not in cond.textures else kind
+            texture = built.textures[kind]
             p.changeVisualShape(body, -1, rgbaColor=[*colour, 1.0], textureUniqueId=texture, physicsClientId=cid)

@@ -117,15 +117,19 @@ def _solids(cid: int, built: Built, scene: Scene, pieces: Path | None) -> None:
         _box(cid, built, "walls", (x, y, h), (wall.thickness / 2, half_span, wall.height / 2), pieces)
     if scene.arena is not None:
         _arena(cid, built, track, scene, pieces)
+    # One body per obstacle and per object, in scene order: appearance.py colours body i as item i.
     for ob in scene.obstacles:
         x, y, h = track.point_at(ob.s, ob.lateral(track.lane_width))
-        _box(cid, built, "obstacles", (x, y, h), (ob.length / 2, ob.width / 2, ob.height / 2), pieces)
+        if ob.shape == "box":
+            _box(cid, built, "obstacles", (x, y, h), (ob.length / 2, ob.width / 2, ob.height / 2), pieces)
+        else:
+            _cylinder(cid, built, "obstacles", (x, y), ob.length / 2, ob.height)
     for obj in scene.objects:
         x, y, h = track.point_at(obj.s, obj.lateral(track.lane_width))
         if obj.shape == "box":
             _box(cid, built, "objects", (x, y, h), (obj.size[0] / 2, obj.size[1] / 2, obj.size[2] / 2), pieces)
         else:
-            _cylinder(cid, built, (x, y), obj.size[0] / 2, obj.size[2])
+            _cylinder(cid, built, "objects", (x, y), obj.size[0] / 2, obj.size[2])
 
 
 def _strip(track: Track, lat_low: float, lat_high: float, z: float, idx: np.ndarray) -> Mesh:
@@ -253,11 +257,12 @@ def _box(
     built.collidable.append(body)
 
 
-def _cylinder(cid: int, built: Built, xy: tuple[float, float], radius: float, height: float) -> None:
+def _cylinder(cid: int, built: Built, surface: str, xy: tuple[float, float], radius: float, height: float) -> None:
+    """A static upright cylinder standing on the ground at ``xy``."""
     col = p.createCollisionShape(p.GEOM_CYLINDER, radius=radius, height=height, physicsClientId=cid)
     vis = p.createVisualShape(p.GEOM_CYLINDER, radius=radius, length=height, physicsClientId=cid)
     body = p.createMultiBody(0, col, vis, [xy[0], xy[1], height / 2], physicsClientId=cid)
-    built.surfaces["objects"].append(body)
+    built.surfaces[surface].append(body)
     built.collidable.append(body)
 
 

@@ -16,6 +16,7 @@ from imitcli.sim.track import Track
 RGB = tuple[float, float, float]
 SURFACES = ("road", "verge", "walls", "arena", "obstacles", "objects", "markings")
 TEXTURES = ("plain", "noise", "checker", "stripes", "gravel")
+SHAPES = ("box", "cylinder")
 
 
 @dataclass(frozen=True)
@@ -50,7 +51,11 @@ class Wall:
 
 @dataclass(frozen=True)
 class Obstacle:
-    """A static box on the road: centred at ``s`` in a lane (plus a lateral ``offset``)."""
+    """A static box or cylinder on the road: centred at ``s`` in a lane (plus a lateral ``offset``).
+
+    A cylinder's diameter is its ``length`` and ``width`` alike. ``colour`` and ``texture`` (None:
+    the scene's obstacle colour and texture) give one obstacle its own look.
+    """
 
     s: float
     lane: str  # "right" (the driving lane) or "left"
@@ -58,6 +63,9 @@ class Obstacle:
     width: float
     height: float
     offset: float = 0.0
+    shape: str = "box"
+    colour: RGB | None = None
+    texture: str | None = None
 
     def lateral(self, lane_width: float) -> float:
         """Lateral position of its centre (positive left)."""

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 from pathlib import Path
 from typing import Any, NoReturn
 
@@ -14,6 +15,7 @@ from imitcli.errors import SceneError
 from imitcli.paths import scenes_dir
 from imitcli.sim.scene import (
     RGB,
+    SHAPES,
     SURFACES,
     TEXTURES,
     Arena,
@@ -142,12 +144,21 @@ class _Reader:
         return size
 
 
+LAYOUT = re.compile(r"^layout:(\d+)$")
+
+
 def load_scene(name_or_path: str | Path) -> Scene:
-    """Load and validate a shipped scene by name or a scene file by path.
+    """Load and validate a shipped scene by name, a scene file by path, or ``layout:<seed>``: the
+    procedural layout of that seed (:mod:`imitcli.sim.procedural`, the same scene every time).
 
     Raises:
         SceneError: one line naming the file and the key, for any malformed content.
     """
+    match = LAYOUT.match(str(name_or_path))
+    if match:
+        from imitcli.sim.procedural import layout
+
+        return layout(int(match.group(1)))
     path = resolve_file(str(name_or_path), scenes_dir())
     if not path.is_file():
         known = ", ".join(sorted(p.stem for p in scenes_dir().glob("*.yaml")))
@@ -303,8 +314,11 @@ def _wall(r: _Reader, value: Any, key: str, track: Track) -> Wall:
 
 
 def _obstacle(r: _Reader, value: Any, key: str, track: Track) -> Obstacle:
-    m = r.mapping(value, key, {"s", "lane", "size", "offset"}, ("s", "lane", "size"))
+    m = r.mapping(value, key, {"s", "lane", "size", "offset", "shape", "colour", "texture"}, ("s", "lane", "size"))
     size = r.size(m["size"], f"{key}.size")
+    shape = r.choice(m, "shape", key, SHAPES, "box")
+    if shape == "cylinder" and size[0] != size[1]:
+        r.fail(f"{key}.size", f"a cylinder's length and width are its diameter; got {size[0]} and {size[1]}")
     ob = Obstacle(
         s=_s_on_track(r, m, key, track),
         lane=r.choice(m, "lane", key, ("right", "left")),
@@ -312,6 +326,9 @@ def _obstacle(r: _Reader, value: Any, key: str, track: Track) -> Obstacle:
         width=size[1],
         height=size[2],
         offset=r.number(m, "offset", key, 0.0),
+        shape=shape,
+        colour=r.triple(m["colour"], f"{key}.colour", unit=True) if "colour" in m else None,
+        texture=r.choice(m, "texture", key, TEXTURES) if "texture" in m else None,
     )
     x, y, _ = track.point_at(ob.s, ob.lateral(track.lane_width))
     if abs(ob.lateral(track.lane_width)) + 0.5 * ob.width > track.lane_width or not track.road.contains(Point(x, y)):
@@ -327,7 +344,7 @@ def _object(r: _Reader, value: Any, key: str, track: Track) -> RoadsideObject:
         s=_s_on_track(r, m, key, track),
         side=r.choice(m, "side", key, ("left", "right")),
         distance=r.number(m, "distance", key, 0.15, low=0.0),
-        shape=r.choice(m, "shape", key, ("box", "cylinder"), "box"),
+        shape=r.choice(m, "shape", key, SHAPES, "box"),
         size=size,
         colour=colour,
     )
