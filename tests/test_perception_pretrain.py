@@ -64,7 +64,9 @@ def test_pretrain_changes_only_the_last_layers(tmp_path) -> None:
         "heading_error",
         "curvature_ahead",
         "obstacle_distance",
+        "obstacle_gap",
         "obstacle_side",
+        "time_to_collision",
         "wall_distance",
     }
     assert set(report["r2_within"]) == set(report["r2_heldout"])
@@ -206,7 +208,7 @@ def test_nature_cnn_trains_every_layer_and_has_no_imagenet_weights(tmp_path) -> 
 
 def test_target_weights_of_the_wrong_length_are_refused_in_one_line(tmp_path) -> None:
     cfg = _tiny(tmp_path, "perception.target_weights=[1,2]")
-    with pytest.raises(UserError, match=r"perception.target_weights=\[1.0, 2.0\]: give 6 finite weights") as info:
+    with pytest.raises(UserError, match=r"perception.target_weights=\[1.0, 2.0\]: give 8 finite weights") as info:
         transfer_module.pretrain(cfg.backbone, cfg.pooling, cfg.perception, cfg.camera, cfg.expert, log=str)
     assert "\n" not in str(info.value)
 
@@ -248,7 +250,7 @@ def test_mirrored_rows_are_the_flipped_frames_with_their_mirrored_targets(tmp_pa
     """A flipped row's input is the network input of the frame flipped left-right (NatureCNN: the
     frames themselves, flipped per batch; MobileNet: a mirrored cache of the frozen part), and its
     targets are the scene targets of the mirror image (lateral about the centreline, heading,
-    curvature and obstacle side negated)."""
+    curvature and the obstacle's side negated)."""
     from imitcli.perception.scenedata import generate_scene_images
 
     cfg = _tiny(tmp_path, "perception.mirror=0.5")  # without it, no mirrored targets are computed
@@ -256,7 +258,7 @@ def test_mirrored_rows_are_the_flipped_frames_with_their_mirrored_targets(tmp_pa
     assert images.mirrored is not None
     np.testing.assert_allclose(images.mirrored[:, 0], 0.45 - images.targets[:, 0], atol=1e-5)
     np.testing.assert_array_equal(images.mirrored[:, 1:3], -images.targets[:, 1:3])
-    np.testing.assert_array_equal(images.mirrored[:, 3:], images.targets[:, 3:] * [1, -1, 1])
+    np.testing.assert_array_equal(images.mirrored[:, 3:], images.targets[:, 3:] * [1, 1, -1, 1, 1])
     idx = torch.tensor([0, 2, 3])
     flip = torch.tensor([True, False, True])
     targets = torch.as_tensor(images.mirrored)

@@ -48,3 +48,53 @@ def test_a_clockwise_loop_renders_and_reads_a_right_bend_ahead() -> None:
         curvature_ahead = world.scene_targets()[2]
     assert frame.std() > 5.0
     assert curvature_ahead < -0.3  # 1/m, negative: the road bends right
+
+
+def test_layouts_are_reproducible_from_their_seed_and_test_seeds_are_disjoint() -> None:
+    from imitcli.sim.procedural import SPLIT_SIZE, SPLITS, expand_scene_names, layout, layout_data, layout_seeds
+
+    test = layout_seeds("test", 20)
+    assert layout_data(test[3]) == layout_data(test[3])  # the same data from the same seed
+    assert layout_data(test[3]) != layout_data(test[4])
+    # Every pretraining layout of any perception seed, and every training layout, lies below the test split.
+    pretrain = {int(s.name.split("_")[1]) for seed in (0, 1, 7, 12345) for s in random_scenes(16, seed, "overtake")}
+    assert max(pretrain) < SPLITS["pretrain"] + SPLIT_SIZE <= SPLITS["train"]
+    assert max(layout_seeds("train", SPLIT_SIZE)) < min(test) and not pretrain & set(test)
+    assert expand_scene_names(["procedural:2", "chicane"]) == [f"layout:{test[0]}", f"layout:{test[1]}", "chicane"]
+    names = expand_scene_names(["procedural:train:1"])
+    assert names == [f"layout:{SPLITS['train']}"] and layout(SPLITS["train"]).name == f"layout_{SPLITS['train']}"
+
+
+def test_a_written_layout_opens_as_the_same_scene(tmp_path) -> None:  # noqa: ANN001
+    from imitcli.sim import load_scene
+    from imitcli.sim.procedural import write_layout
+
+    seed = 2_000_007
+    path = write_layout(seed, tmp_path / "layout.yaml")
+    written, named = load_scene(path), load_scene(f"layout:{seed}")
+    assert written.obstacles == named.obstacles and written.objects == named.objects
+    assert abs(written.track.length - named.track.length) < 1e-9
+    assert written.condition_names == named.condition_names and len(named.condition_names) == 12
+
+
+def test_layouts_hold_obstacles_of_every_kind_the_autopilot_drives_past() -> None:
+    """Obstacles of both shapes, in both lanes, offset in their lane, with their own colours and
+    textures, in bends too; the autopilot drives 10 of them without touching one."""
+    from imitcli.config import CameraConfig
+    from imitcli.sim import Autopilot
+    from imitcli.sim.procedural import layout, layout_seeds
+
+    scenes = [layout(s) for s in layout_seeds("test", 20)]
+    obstacles = [ob for sc in scenes for ob in sc.obstacles]
+    assert len(obstacles) >= 40
+    assert {ob.shape for ob in obstacles} == {"box", "cylinder"} and {ob.lane for ob in obstacles} == {"left", "right"}
+    assert len({ob.colour for ob in obstacles}) > 20 and len({ob.texture for ob in obstacles}) >= 4
+    assert np.ptp([ob.offset for ob in obstacles]) > 0.1
+    assert sum(abs(sc.track.curvature_at(ob.s)) > 0.3 for sc in scenes for ob in sc.obstacles) >= 5  # in bends
+    expert = Autopilot()
+    for scene in scenes[:10]:
+        with SimWorld(scene, CameraConfig(width=16, height=16)) as world:
+            world.reset(pose=world.random_pose(np.random.default_rng(0), 0.04, 0.1, ahead_m=2.0))
+            for _ in range(200):
+                world.step(*expert.act(world), render=False)
+                assert world.errors().collision == 0.0, scene.name

@@ -92,15 +92,39 @@ def test_collision_with_an_obstacle_and_a_wall() -> None:
 
 def test_scene_targets_have_documented_meaning() -> None:
     world = SimWorld("obstacle", SMALL)
-    ob = world.scene.obstacles[0]
+    ob = world.scene.obstacles[0]  # 0.2 x 0.15 m, centred in the right lane, on a straight
     x, y, h = world.track.point_at(ob.s - 1.0, -0.225 + 0.05)
     world.reset(pose=Pose(x, y, h + 0.1))
     t = dict(zip(SimWorld.TARGET_NAMES, world.scene_targets(), strict=True))
     assert t["lateral_offset"] == pytest.approx(0.05, abs=1e-3)
     assert t["heading_error"] == pytest.approx(0.1, abs=1e-2)
-    assert t["obstacle_distance"] == pytest.approx(1.0 - ob.length / 2 - 0.11, abs=1e-2)
-    assert t["obstacle_side"] == -1.0
+    free = 1.0 - ob.length / 2 - 0.11  # from the robot's front edge to the obstacle's near face
+    assert t["obstacle_distance"] == pytest.approx(free, abs=1e-2)
+    assert t["obstacle_gap"] == pytest.approx(0.05 - (0.16 + ob.width) / 2, abs=1e-3)  # overlapping: in its path
+    assert t["obstacle_side"] == pytest.approx(-0.05 / 0.3, abs=1e-3)  # 5 cm right of the robot's centre line
     assert t["wall_distance"] == 3.0 and t["curvature_ahead"] == 0.0
+    # Straight on at 0.3 m/s its footprint's right half meets the obstacle (within the 0.1 rad turn's cm).
+    assert t["time_to_collision"] == pytest.approx(free / 0.3, abs=0.03 / 0.3)
+    world.reset(pose=Pose(x, y, h + 1.3))  # turned 75 degrees left: the obstacle is out of view
+    t = dict(zip(SimWorld.TARGET_NAMES, world.scene_targets(), strict=True))
+    assert (t["obstacle_distance"], t["obstacle_gap"], t["obstacle_side"], t["time_to_collision"]) == (2.5, 0.5, 0, 4)
+    x, y, h = world.track.point_at(ob.s - 1.0, 0.225 - 0.12)  # the other lane: in view, clear of its path
+    world.reset(pose=Pose(x, y, h))
+    t = dict(zip(SimWorld.TARGET_NAMES, world.scene_targets(), strict=True))
+    assert t["obstacle_distance"] == 2.5 and t["time_to_collision"] == 4.0
+    assert t["obstacle_gap"] == pytest.approx(0.33 - (0.16 + ob.width) / 2, abs=1e-3)
+    assert t["obstacle_side"] == -1.0  # 33 cm to the right: beyond the 0.3 m unit
+    world.close()
+
+
+def test_time_to_collision_is_the_free_distance_straight_ahead_at_cruise() -> None:
+    world = SimWorld("brake_wall", SMALL)
+    wall = world.scene.walls[0]
+    for gap in (0.3, 0.9):
+        x, y, h = world.track.point_at(wall.s - wall.thickness / 2 - 0.11 - gap, -0.225)
+        world.reset(pose=Pose(x, y, h))
+        ttc = world.scene_targets()[SimWorld.TARGET_NAMES.index("time_to_collision")]
+        assert ttc == pytest.approx(gap / 0.3, abs=0.02)
     world.close()
 
 
@@ -197,10 +221,17 @@ def test_mirrored_targets_are_those_of_the_mirrored_pose(tmp_path: Path) -> None
 def test_mirrored_targets_negate_curvature_and_obstacle_side() -> None:
     world = SimWorld("obstacle", SMALL)
     ob = world.scene.obstacles[0]
-    x, y, h = world.track.point_at(ob.s - 1.0, -0.225)
+    x, y, h = world.track.point_at(ob.s - 1.0, -0.225 + 0.05)
     world.reset(pose=Pose(x, y, h))
     t, m = world.scene_targets(), world.scene_targets(mirrored=True)
-    assert t[4] == -1.0 and m[4] == 1.0 and m[3] == t[3] and m[5] == t[5]
+    side = SimWorld.TARGET_NAMES.index("obstacle_side")
+    assert t[side] < 0 and m[side] == pytest.approx(-t[side])
+    same = [
+        i
+        for i, name in enumerate(SimWorld.TARGET_NAMES)
+        if "distance" in name or name in ("obstacle_gap", "time_to_collision")
+    ]
+    np.testing.assert_array_equal(m[same], t[same])
     world.close()
     world = SimWorld("lane_keep", SMALL)  # a loop of left bends
     s = next(s for s in np.linspace(0, world.track.length, 200) if world.track.mean_curvature(s, s + 0.5) > 0.3)

@@ -14,7 +14,7 @@ holdout_scene_images: 500
 dropout: 0.5
 epochs: null             # null: the backbone's default (MobileNet 6, NatureCNN 10)
 lr: 0.001
-target_weights: [3, 3, 1, 1, 1, 1]  # lateral offset and heading weigh 3x (SimWorld.TARGET_NAMES order); null: equal
+target_weights: [3, 3, 1, 1, 1, 1, 1, 1]  # lateral offset and heading weigh 3x (imitcli.sim.targets.TARGET_NAMES order); null: equal
 weight_decay: 0.0001
 batch_size: 64
 bn_reestimate: auto

@@ -1,7 +1,7 @@
 """The World of on-robot training: frames from a camera (or the simulator), commands to the board.
 
 :class:`LoopWorld` satisfies the same ``World`` protocol as ``SimWorld`` (``reset``, ``step``,
-``pose``, ``errors``, ``scene_targets``), so :func:`imitcli.learn.dagger.dagger` drives it unchanged.
+``pose``, ``errors``, ``lane_state``), so :func:`imitcli.learn.dagger.dagger` drives it unchanged.
 Each ``step`` polls the :class:`Operator` (the gamepad's buttons act before anything is sent),
 holds while paused or e-stopped, sends DRIVE with the executed command, advances the frame
 source, paces to the loop rate, and logs the frame: time, command sent, DRIVE seq and the board's
@@ -169,9 +169,9 @@ class CameraSource:
         """No ground truth on a robot."""
         return FrameErrors(0.0, 0.0, 0.0)
 
-    def scene_targets(self) -> np.ndarray:
+    def lane_state(self) -> tuple[float, float]:
         """No ground truth on a robot."""
-        return np.zeros(6, dtype=np.float32)
+        return 0.0, 0.0
 
 
 class StandStill:
@@ -252,9 +252,9 @@ class LoopWorld:
         """The source's AEF components (zeros on a robot)."""
         return self.source.errors()
 
-    def scene_targets(self) -> np.ndarray:
-        """The source's scene targets (zeros on a robot)."""
-        return self.source.scene_targets()
+    def lane_state(self) -> tuple[float, float]:
+        """The source's lane state (zeros on a robot)."""
+        return self.source.lane_state()
 
     @property
     def frame_dt(self) -> float:

@@ -28,7 +28,9 @@ from imitcli.runs import atomic_path, write_text
 
 CHECKPOINT_FORMAT = "imitcli-perception/1"
 # Bump when a change to the pretraining code changes what the same config produces.
-PRETRAIN_VERSION = 2
+# 3: the obstacle targets of what the camera sees (imitcli.sim.targets) and procedural obstacles; the
+#    expert config counts only where the autopilot drives between images (perception.drive_steps).
+PRETRAIN_VERSION = 3
 # The manifest keys a consumer of hypervectors depends on; a mismatch on any of them is refused.
 CONTRACT_KEYS = (
     "backbone",
@@ -106,7 +108,9 @@ def content_key(
     for option in ("mirror", "right_loops", "swa"):  # keys from before the options, for the same images and training
         if not perception[option]:
             perception.pop(option)
-    scenes = {name: _file_digest(Path(load_scene(name).path)) for name in cfg.scenes}
+    # A scene file by its bytes; a procedural layout (layout:<seed>) is its name, the seed that makes it.
+    paths = {name: Path(load_scene(name).path) for name in cfg.scenes}
+    scenes = {name: _file_digest(path) if path.is_file() else name for name, path in paths.items()}
     payload = {
         "code": [imitcli.__version__, PRETRAIN_VERSION],
         # MobileNet's Keras padding changed what the same config computes: new keys for it only.
@@ -114,9 +118,10 @@ def content_key(
         "pooling": dataclasses.asdict(pooling),
         "perception": perception,
         "camera": dataclasses.asdict(camera),
-        "expert": dataclasses.asdict(expert or ExpertConfig()),
         "scenes": scenes,
     }
+    if cfg.drive_steps:  # the autopilot drives between the images only then: otherwise it draws nothing
+        payload["expert"] = dataclasses.asdict(expert or ExpertConfig())
     return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()
 
 

@@ -14,6 +14,7 @@ scene file does; the same generator state gives the same scene.
 
 from __future__ import annotations
 
+import colorsys
 import copy
 from pathlib import Path
 from typing import Any
@@ -72,6 +73,49 @@ def _closed_segments(rng: np.random.Generator, clockwise: bool) -> list[dict[str
     ]  # fmt: skip
 
 
+SAME_LANE_GAP_M = 0.9  # centre to centre along the road, two obstacles in one lane
+OTHER_LANE_GAP_M = 1.9  # ... in different lanes: the autopilot can pass the one and return before the other
+
+
+def _obstacles(rng: np.random.Generator, end: float, closed: bool, length: float) -> list[dict[str, Any]]:
+    """Obstacles of random shape, size, colour, texture, lane and place in the lane, about one per
+    1.4 m of road, in bends and straights alike, each far enough from the next that the autopilot
+    can pass it (see the gaps above)."""
+    wanted = int(rng.integers(1, max(2, round(end / 1.4)) + 1))
+    out: list[dict[str, Any]] = []
+    for s in sorted(rng.uniform(0.8, max(0.9, end - 0.6), size=wanted)):
+        lane = "right" if rng.random() < 0.65 else "left"
+        if any(_too_close(s, other, lane, closed, length) for other in out):
+            continue
+        if rng.random() < 0.6:
+            shape, size = "box", [_round(rng.uniform(0.08, 0.35)), _round(rng.uniform(0.08, 0.28))]
+        else:
+            shape, d = "cylinder", _round(rng.uniform(0.08, 0.25))
+            size = [d, d]
+        size.append(_round(rng.uniform(0.07, 0.3)))
+        room = max(0.0, 0.5 * (LANE_WIDTH - size[1]) - 0.01)  # the obstacle stays inside its lane
+        ob: dict[str, Any] = {"s": _round(s), "lane": lane, "size": size, "offset": _round(rng.uniform(-room, room))}
+        ob["shape"] = shape
+        if rng.random() < 0.7:
+            ob["colour"] = list(_any_colour(rng))
+            ob["texture"] = str(rng.choice(TEXTURES))
+        out.append(ob)
+    return out
+
+
+def _too_close(s: float, other: dict[str, Any], lane: str, closed: bool, length: float) -> bool:
+    d = abs(s - other["s"])
+    if closed:
+        d = min(d, length - d)
+    return d < (SAME_LANE_GAP_M if other["lane"] == lane else OTHER_LANE_GAP_M)
+
+
+def _any_colour(rng: np.random.Generator) -> tuple[float, float, float]:
+    """Any hue, from pale to deep, never so dark it vanishes in the shade."""
+    r, g, b = colorsys.hsv_to_rgb(float(rng.uniform()), float(rng.uniform(0.0, 1.0)), float(rng.uniform(0.25, 1.0)))
+    return (_round(r), _round(g), _round(b))
+
+
 def _length(segments: list[dict[str, Any]]) -> float:
     total = 0.0
     for s in segments:
@@ -92,13 +136,7 @@ def random_scene_data(
     if not closed and rng.random() < 0.5:
         end = length - 0.3
         walls.append({"s": _round(end), "height": 0.3, "thickness": 0.05, "extend": 0.3})
-    obstacles: list[dict[str, Any]] = []
-    for s in sorted(rng.uniform(1.0, max(1.1, end - 1.0), size=int(rng.integers(0, 4)))):
-        if obstacles and s - obstacles[-1]["s"] < 1.2:
-            continue
-        size = [_round(rng.uniform(0.15, 0.3)), _round(rng.uniform(0.1, 0.2)), _round(rng.uniform(0.1, 0.2))]
-        lane = "right" if rng.random() < 0.8 else "left"
-        obstacles.append({"s": _round(s), "lane": lane, "size": size})
+    obstacles = _obstacles(rng, end, closed, length)
     objects: list[dict[str, Any]] = []
     for s in rng.uniform(0.3, max(0.4, end - 0.3), size=int(rng.integers(0, 5))):
         shape = "box" if rng.random() < 0.5 else "cylinder"
@@ -111,6 +149,13 @@ def random_scene_data(
             {"s": _round(s), "side": side, "distance": _round(rng.uniform(0.1, 0.4)), "shape": shape,
              "size": size, "colour": _colour(rng)}
         )  # fmt: skip
+    for ob in obstacles:  # now and then something beside an obstacle, on its side of the road
+        if rng.random() < 0.3:
+            d = _round(rng.uniform(0.08, 0.2))
+            objects.append(
+                {"s": ob["s"], "side": ob["lane"], "distance": _round(rng.uniform(0.05, 0.2)), "shape": "cylinder",
+                 "size": [d, d, _round(rng.uniform(0.15, 0.35))], "colour": _colour(rng)}
+            )  # fmt: skip
     surfaces = ("road", "verge", "walls", "arena", "obstacles")
     colours = {s: _colour(rng) for s in surfaces}
     road = road_colour(rng)
@@ -149,14 +194,75 @@ def template_conditions(template: str | Path) -> dict[str, Any]:
     return dict(yaml.safe_load(path.read_text())["conditions"])
 
 
+# Layout seeds by split, so that no test layout is ever one that pretraining or training drew
+# (Procgen's disjoint level ranges): pretraining [0, 1e6), training [1e6, 2e6), testing [2e6, 3e6).
+SPLITS = {"pretrain": 0, "train": 1_000_000, "test": 2_000_000}
+SPLIT_SIZE = 1_000_000
+TEMPLATE = "overtake"  # whose twelve named looks a layout carries
+
+
+def layout_seeds(split: str, count: int, start: int = 0) -> list[int]:
+    """The seeds of layouts ``start .. start + count - 1`` of a split (a ValueError past its range)."""
+    if split not in SPLITS:
+        raise ValueError(f"unknown layout split {split!r}; one of {', '.join(SPLITS)}")
+    if start < 0 or count < 0 or start + count > SPLIT_SIZE:
+        raise ValueError(f"layouts {start}..{start + count - 1} are outside the {split} split's {SPLIT_SIZE}")
+    return [SPLITS[split] + start + k for k in range(count)]
+
+
+def split_of(seed: int) -> str:
+    """The split a layout seed belongs to."""
+    for name, base in SPLITS.items():
+        if base <= seed < base + SPLIT_SIZE:
+            return name
+    raise ValueError(f"layout seed {seed} is in no split")
+
+
+def layout_data(seed: int, template: str | Path = TEMPLATE, right_loops: float = 0.5) -> dict[str, Any]:
+    """Scene-file data of the layout with this seed; a closed loop turns right with probability
+    ``right_loops`` (its own stream: the layout is otherwise the same)."""
+    rng = np.random.default_rng([seed, 11])
+    clockwise = bool(np.random.default_rng([seed, 12]).random() < right_loops)
+    return random_scene_data(rng, template_conditions(template), f"layout_{seed}", clockwise)
+
+
+def layout(seed: int, template: str | Path = TEMPLATE, right_loops: float = 0.5) -> Scene:
+    """The layout with this seed, as a scene."""
+    data = layout_data(seed, template, right_loops)
+    return scene_from_data(data, Path(f"<{data['name']}>"))
+
+
+def write_layout(seed: int, path: Path, template: str | Path = TEMPLATE, right_loops: float = 0.5) -> Path:
+    """Write the layout with this seed as a scene file that ``scene.name=<path>`` opens and drives."""
+    data = layout_data(seed, template, right_loops)
+    data["description"] = f"procedural layout {seed} ({split_of(seed)} split; imitcli.sim.procedural)"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    return path
+
+
+def expand_scene_names(names: list[str]) -> list[str]:
+    """Scene lists with layouts by count: ``procedural:N`` is the first N test layouts and
+    ``procedural:train:N`` the first N training layouts, as ``layout:<seed>`` names; other names stay.
+
+    Raises:
+        ValueError: a malformed ``procedural:`` entry (the message names it and the forms).
+    """
+    out: list[str] = []
+    for name in names:
+        if not str(name).startswith("procedural:"):
+            out.append(str(name))
+            continue
+        parts = str(name).split(":")[1:]
+        split, count = ("test", parts[0]) if len(parts) == 1 else (parts[0], parts[1] if len(parts) == 2 else "")
+        if split not in ("test", "train") or not count.isdigit() or int(count) < 1:
+            raise ValueError(f"{name}: give procedural:N (test layouts) or procedural:train:N, N >= 1")
+        out += [f"layout:{seed}" for seed in layout_seeds(split, int(count))]
+    return out
+
+
 def random_scenes(count: int, seed: int, template: str | Path, right_loops: float = 0.0) -> list[Scene]:
-    """``count`` random scenes with the named conditions of ``template``, seeded by ``seed``; a closed
-    loop turns right with probability ``right_loops`` (its own stream: the layouts stay the same)."""
-    conditions = template_conditions(template)
-    scenes = []
-    for k in range(count):
-        rng = np.random.default_rng([seed, 11, k])
-        clockwise = bool(np.random.default_rng([seed, 12, k]).random() < right_loops)
-        name = f"random_{seed}_{k}"
-        scenes.append(scene_from_data(random_scene_data(rng, conditions, name, clockwise), Path(f"<{name}>")))
-    return scenes
+    """``count`` pretraining layouts for the perception seed ``seed``, with the named conditions of
+    ``template``; a closed loop turns right with probability ``right_loops``."""
+    start = (seed * 1009) % (SPLIT_SIZE - count) if count < SPLIT_SIZE else 0
+    return [layout(k, template, right_loops) for k in layout_seeds("pretrain", count, start)]

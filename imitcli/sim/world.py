@@ -18,7 +18,6 @@ import pybullet as p
 from imitcli.config import CameraConfig
 from imitcli.errors import SceneError
 from imitcli.sim.aef import FrameErrors
-from imitcli.sim.ahead import obstacles_near, wall_gap
 from imitcli.sim.appearance import apply_condition
 from imitcli.sim.build import build_scene
 from imitcli.sim.camera import Camera
@@ -26,22 +25,14 @@ from imitcli.sim.lanes import LaneAreas
 from imitcli.sim.robot import LENGTH, Pose, integrate, wheel_speeds, write_urdf
 from imitcli.sim.scene import Condition, Scene
 from imitcli.sim.scene_file import load_scene
+from imitcli.sim.targets import TARGET_NAMES, scene_targets
 from imitcli.sim.track import Track, wrap_angle
-
-TARGET_RANGE_M = 3.0  # obstacle and wall distances are clipped here ("nothing ahead")
 
 
 class SimWorld:
     """One scene in its own pybullet client, with the robot, camera, AEF and ground-truth targets."""
 
-    TARGET_NAMES = (
-        "lateral_offset",  # m from the right-lane centre, positive left, clipped to [-1, 1]
-        "heading_error",  # rad, robot yaw minus track heading, clipped to [-pi/2, pi/2]
-        "curvature_ahead",  # 1/m, mean centreline curvature over the next 0.5 m, clipped to [-3, 3]
-        "obstacle_distance",  # m of free road to the nearest obstacle ahead, clipped to [0, 3]
-        "obstacle_side",  # -1 that obstacle is in the right lane, +1 in the left, 0 none within 3 m
-        "wall_distance",  # m of free road to the next wall ahead, clipped to [0, 3]
-    )
+    TARGET_NAMES = TARGET_NAMES
 
     def __init__(
         self,
@@ -153,34 +144,21 @@ class SimWorld:
         return FrameErrors(collision=1.0 if self.collision() else 0.0, other_lane=x2, offroad=x3)
 
     def scene_targets(self, mirrored: bool = False) -> np.ndarray:
-        """Ground-truth scene quantities (see TARGET_NAMES) for pretraining perception, float32.
+        """Ground-truth scene quantities (see TARGET_NAMES) for pretraining perception, float32;
+        ``mirrored``: those of the frame flipped left-right (:mod:`imitcli.sim.targets`)."""
+        return scene_targets(self, mirrored)
 
-        ``mirrored``: the quantities of the left-right mirror image of this state (what a camera
-        frame flipped about its vertical axis shows; the camera sits on the robot's axis): the
-        robot as far left of the road's centreline as it is right of it, heading and curvature
-        negated, an obstacle in the other lane; distances ahead are the same.
-        """
+    def lane_state(self) -> tuple[float, float]:
+        """(lateral offset from the right-lane centre in m, heading error in rad), clipped as the first two
+        targets are: what the gated mixer's envelope reads, without the cost of the obstacle targets."""
         tp = self.track.project(self._pose.x, self._pose.y)
-        sign = -1.0 if mirrored else 1.0
-        lateral = sign * tp.lateral + 0.5 * self.track.lane_width
-        heading = sign * wrap_angle(self._pose.yaw - tp.heading)
-        curv = self.track.mean_curvature(tp.s, tp.s + 0.5) if self.track.closed or tp.s < self.track.length else 0.0
-        curv *= sign
-        dist, side = TARGET_RANGE_M, 0.0
-        for near in obstacles_near(self.scene, tp.s):
-            gap = max(near.gap, 0.0)
-            if near.behind < 0.0 and gap < dist:
-                dist, side = gap, sign * (-1.0 if near.obstacle.lane == "right" else 1.0)
-        wall = min(wall_gap(self.scene, tp.s), TARGET_RANGE_M)
-        values = [
-            np.clip(lateral, -1.0, 1.0),
-            np.clip(heading, -math.pi / 2, math.pi / 2),
-            np.clip(curv, -3.0, 3.0),
-            np.clip(dist, 0.0, TARGET_RANGE_M),
-            side,
-            np.clip(wall, 0.0, TARGET_RANGE_M),
-        ]
-        return np.asarray(values, dtype=np.float32)
+        lateral = min(max(tp.lateral + 0.5 * self.track.lane_width, -1.0), 1.0)
+        return lateral, min(max(wrap_angle(self._pose.yaw - tp.heading), -math.pi / 2), math.pi / 2)
+
+    def view_projection(self) -> np.ndarray:
+        """The camera's 4x4 projection @ view matrix for the current pose (world -> clip coordinates)."""
+        view = np.asarray(self.camera.view(self._pose)).reshape(4, 4).T
+        return np.asarray(self.camera.projection).reshape(4, 4).T @ view
 
     def random_pose(
         self,
