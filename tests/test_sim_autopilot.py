@@ -96,3 +96,61 @@ def test_labels_any_state_within_the_action_box() -> None:
         steer, throttle = expert.act(world)
         assert -1.0 <= steer <= 1.0 and 0.0 <= throttle <= 1.0
     world.close()
+
+
+def _aimed_at_obstacle(world: SimWorld, ahead: float) -> Pose:
+    """A pose in the right lane ``ahead`` m (centre to centre) before the first obstacle, aimed straight at it."""
+    ob = world.scene.obstacles[0]
+    x, y, h = world.track.point_at(ob.s - ahead, -0.225)
+    return Pose(x, y, h)
+
+
+def _collides(world: SimWorld, expert: Autopilot, pose: Pose, frames: int = 40) -> tuple[bool, float]:
+    """(whether it touched anything, its lowest throttle) driving ``frames`` from ``pose``."""
+    world.reset(pose=pose)
+    hit, lowest = False, 1.0
+    for _ in range(frames):
+        steer, throttle = expert.act(world)
+        lowest = min(lowest, throttle)
+        world.step(steer, throttle, render=False)
+        hit |= world.errors().collision > 0
+    return hit, lowest
+
+
+def test_foresight_steers_clear_of_an_obstacle_its_own_path_would_touch() -> None:
+    """Dropped 0.36 m before an obstacle, aimed at it: pure pursuit alone clips it; looking along its own
+    path, the autopilot turns harder and slows (the label the throttle head learns to brake from)."""
+    world = SimWorld("obstacle", TINY)
+    pose = _aimed_at_obstacle(world, 0.36)
+    blind = Autopilot(ExpertConfig(foresight_m=0.0))
+    hit, lowest = _collides(world, blind, pose)
+    assert hit and lowest == ExpertConfig().cruise_throttle
+    seeing = Autopilot(ExpertConfig())
+    hit, lowest = _collides(world, seeing, pose)
+    assert not hit and lowest <= ExpertConfig().evade_throttle
+    world.close()
+
+
+def test_foresight_brakes_to_a_stop_where_no_steer_avoids_it() -> None:
+    world = SimWorld("obstacle", TINY)
+    pose = _aimed_at_obstacle(world, 0.26)  # 5 cm from its face: no turn clears it
+    expert = Autopilot(ExpertConfig())
+    world.reset(pose=pose)
+    steer, throttle = expert.act(world)
+    assert throttle == 0.0
+    world.close()
+
+
+def test_stops_at_the_end_of_an_open_road_without_a_wall(tmp_path) -> None:  # noqa: ANN001
+    from imitcli.sim.procedural import layout, layout_seeds
+
+    seed = next(s for s in layout_seeds("test", 60) if not layout(s).track.closed and not layout(s).walls)
+    world = SimWorld(layout(seed), TINY)
+    track = world.track
+    x, y, h = track.point_at(track.length - 1.2, -0.225)
+    _, rows, acc = drive(world.scene, 120, Pose(x, y, h))
+    assert acc.collision == 0.0 and rows[-1, 6] == 0.0  # it stands
+    cfg = ExpertConfig()  # it stops where the ramped throttle falls below min_throttle, as before a wall
+    stop = cfg.brake_distance_m + cfg.slow_zone_m * cfg.min_throttle / cfg.cruise_throttle
+    assert track.length - rows[-1, 0] - LENGTH / 2 == pytest.approx(stop, abs=0.02)
+    world.close()

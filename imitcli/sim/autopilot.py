@@ -17,10 +17,13 @@ from typing import Protocol
 from imitcli.config import ExpertConfig
 from imitcli.mixing import clamp
 from imitcli.sim.ahead import obstacles_near, signed_delta, wall_gap
+from imitcli.sim.foresight import REACH_M, STEP_M, Solids, first_touch, follow, sweep
 from imitcli.sim.robot import LENGTH, WHEEL_BASE, WIDTH, Pose
 from imitcli.sim.scene import Obstacle, Scene
 
 EDGE_MARGIN = 0.02  # the passing robot keeps this far inside the road's left edge
+STOP_MARGIN_M = 0.04  # when nothing steers clear, it stops this far short of the touch
+EVASIONS = (0.25, 0.5, 1.0)  # how much harder than its own steer it tries, either way, nearest first
 
 
 class WorldView(Protocol):
@@ -37,12 +40,51 @@ class Autopilot:
 
     def __init__(self, cfg: ExpertConfig | None = None) -> None:
         self.cfg = cfg or ExpertConfig()
+        self._solids_of: dict[int, Solids] = {}
 
     def act(self, world: WorldView) -> tuple[float, float]:
         """(steer in [-1, 1], throttle in [0, 1]) for the world's current state."""
         scene, pose = world.scene, world.pose
         s = scene.track.project(pose.x, pose.y).s
-        return self.steer(scene, pose, s), self.throttle(scene, s)
+        steer, throttle = self.steer(scene, pose, s), self.throttle(scene, s)
+        if self.cfg.foresight_m > 0.0 and throttle > 0.0:
+            return self.safe(scene, pose, s, steer, throttle)
+        return steer, throttle
+
+    # --------------------------------------------------------------------------- foresight
+    def safe(self, scene: Scene, pose: Pose, s: float, steer: float, throttle: float) -> tuple[float, float]:
+        """The command once the path ahead is looked at (:mod:`imitcli.sim.foresight`).
+
+        Its own steering's path over the next ``foresight_m`` touches nothing: the command as it is.
+        Otherwise the constant steer nearest its own that touches nothing, at ``evade_throttle`` at
+        most; when none does, it brakes to a stop just short of the touch. Closer than the solids'
+        margin it stops; already in a collision, it drives on (standing would keep it there).
+        """
+        solids = self._solids(scene)
+        shapes = solids.near(s, self.cfg.foresight_m + REACH_M)
+        if not shapes:
+            return steer, throttle
+        if solids.touches(pose, shapes):  # within the margin: stop; in a collision already: drive out of it
+            return (steer, throttle) if solids.inside(pose) else (steer, 0.0)
+        look = self.cfg.foresight_m
+        path = follow(pose, lambda q: self.steer(scene, q, scene.track.project(q.x, q.y).s), look)
+        touch = first_touch(path, solids, shapes)
+        if touch is None:
+            return steer, throttle
+        for candidate in _evasions(steer):
+            if first_touch(sweep(pose, candidate, look), solids, shapes) is None:
+                return candidate, min(throttle, self.cfg.evade_throttle)
+        room = touch * STEP_M - STOP_MARGIN_M
+        t = throttle * clamp(room / self.cfg.slow_zone_m, 0.0, 1.0)
+        return steer, t if t >= self.cfg.min_throttle else 0.0
+
+    def _solids(self, scene: Scene) -> Solids:
+        """The scene's solids it steers clear of: every obstacle but those it stops for, and the objects."""
+        cached = self._solids_of.get(id(scene))
+        if cached is None or cached.scene is not scene:
+            cached = Solids(scene, skip=lambda ob: self._stops_for(scene, ob))
+            self._solids_of[id(scene)] = cached
+        return cached
 
     # --------------------------------------------------------------------------- steering
     def reference_lateral(self, scene: Scene, s: float) -> float:
@@ -110,13 +152,19 @@ class Autopilot:
 
     # --------------------------------------------------------------------------- throttle
     def stop_gap(self, scene: Scene, s: float) -> float:
-        """Free road to the nearest thing it must stop for: a wall or an obstacle it cannot pass."""
+        """Free road to the nearest thing it must stop for: a wall, an obstacle it cannot pass, or
+        the end of an open road."""
         gap = wall_gap(scene, s)
+        if not scene.track.closed:
+            gap = min(gap, scene.track.length - s - 0.5 * LENGTH)
         for near in obstacles_near(scene, s):
-            passes = near.obstacle.lane == "right" and self.passable(scene, near.obstacle)
-            if near.behind < 0.0 and not passes and self._blocks(scene, near.obstacle):
+            if near.behind < 0.0 and self._stops_for(scene, near.obstacle):
                 gap = min(gap, near.gap)
         return gap
+
+    def _stops_for(self, scene: Scene, ob: Obstacle) -> bool:
+        """Whether it brakes to a stop before ``ob`` (in its way and not passable) rather than steer round it."""
+        return not (ob.lane == "right" and self.passable(scene, ob)) and self._blocks(scene, ob)
 
     def _blocks(self, scene: Scene, ob: Obstacle) -> bool:
         """Whether ``ob`` is in the way of the robot on its (unshifted) right-lane path."""
@@ -132,6 +180,18 @@ class Autopilot:
         t = cfg.cruise_throttle * clamp(room / cfg.slow_zone_m, 0.0, 1.0)
         # Below a creeping throttle it stops outright, so a stop really is a stop (speed 0).
         return t if t >= cfg.min_throttle else 0.0
+
+
+def _evasions(steer: float) -> list[float]:
+    """Constant steers to try when its own path touches something: harder its own way first, then the other."""
+    side = 1.0 if steer >= 0.0 else -1.0
+    own = [clamp(steer + side * k, -1.0, 1.0) for k in EVASIONS]
+    other = [clamp(steer - side * k, -1.0, 1.0) for k in EVASIONS]
+    out: list[float] = []
+    for u in [v for pair in zip(own, other, strict=True) for v in pair]:
+        if u not in out:
+            out.append(u)
+    return out
 
 
 def _smooth(u: float) -> float:
