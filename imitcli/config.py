@@ -89,6 +89,10 @@ class ExpertConfig:
     )
     slow_zone_m: float = spec(0.5, low=0.01, high=5.0, doc="throttle ramps down over this distance")
     min_throttle: float = spec(0.08, low=0.0, high=1.0, doc="below this the expert stops outright")
+    foresight_m: float = spec(
+        0.8, low=0.0, high=5.0, doc="looks this far along its own path for obstacles and objects it would touch; 0: off"
+    )
+    evade_throttle: float = spec(0.3, low=0.0, high=1.0, doc="throttle at most while it steers away from a touch")
 
     def check(self, prefix: str = "") -> None:
         """The move-out ramp must fit inside the approach distance."""
@@ -225,6 +229,9 @@ class HeadConfig:
         choices=("lbfgs", "ridge"),
         doc="lbfgs: cross-entropy by L-BFGS; ridge: closed-form incremental (linear heads, ~10x faster)",
     )
+    memory: int = spec(
+        0, low=0, high=16, doc="the heads also see the k hypervectors before the frame (imitcli.memory); 0: the paper's"
+    )
 
     def check(self, prefix: str) -> None:
         """Hidden sizes are positive."""
@@ -254,8 +261,8 @@ class PerceptionConfig:
     )
     lr: float = spec(1e-3, low=0.0, open_low=True, doc="Adam learning rate of the trained layers")
     target_weights: list[float] | None = spec(
-        factory=lambda: [3.0, 3.0, 1.0, 1.0, 1.0, 1.0],
-        doc="weight of each scene-state target in the loss (SimWorld.TARGET_NAMES order); null: equal",
+        factory=lambda: [3.0, 3.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0],
+        doc="weight of each scene-state target in the loss (imitcli.sim.targets.TARGET_NAMES order); null: equal",
     )
     weight_decay: float = spec(1e-4, low=0.0, doc="AdamW weight decay of the trained layers")
     batch_size: int = spec(64, low=1, doc="batch size of feature extraction and training")
@@ -409,6 +416,9 @@ class TrainApp:
     seed: int = spec(0, low=0, doc="seed of every random choice of the run")
     run_name: str = spec("train", doc="name prefix of the run directory")
     resume: str | None = spec(None, doc="a run directory to continue from its last completed iteration")
+    init: str | None = spec(
+        None, doc="a policy file whose heads the run starts from (a driving prior); it must share the run's perception"
+    )
     threads: int = spec(
         0, low=0, doc="torch threads of the run's CNN; 0 = the cores less one per world process (at least 1)"
     )

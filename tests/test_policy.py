@@ -80,7 +80,7 @@ def test_hidden_layout_trains() -> None:
 
 def test_bad_shapes_are_refused() -> None:
     X, steer, throttle = _dataset(n=10)
-    with pytest.raises(ValueError, match="do not fit D=512"):
+    with pytest.raises(ValueError, match="do not fit the heads. input of 512"):
         train_heads(Heads(512), X, steer, throttle)
 
 

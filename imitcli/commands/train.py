@@ -147,6 +147,11 @@ class CountedLearner:
     def __init__(self, learner: Any, bar: Bar) -> None:
         self.learner, self.bar = learner, bar
 
+    @property
+    def memory(self) -> int:
+        """The learner's heads' memory."""
+        return int(self.learner.memory)
+
     def hypervector(self, frame: np.ndarray) -> np.ndarray:
         """The learner's hypervector of ``frame``; one frame done."""
         self.bar.advance()

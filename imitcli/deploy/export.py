@@ -138,16 +138,23 @@ class PerceptionGraph(nn.Module):
 
 
 class PolicyGraph(PerceptionGraph):
-    """uint8 frames -> (steer, throttle, hypervector), the Agent's computation in exportable operations."""
+    """uint8 frames -> (steer, throttle, hypervector), the Agent's computation in exportable operations.
+
+    With ``head.memory`` k the graph has a second input, ``memory`` ``(N, k D)``: the k hypervectors
+    before each frame, newest first (:mod:`imitcli.memory`), which the caller keeps; the heads read
+    the frame's hypervector and them side by side.
+    """
 
     def __init__(self, agent: Agent, frame_shape: tuple[int, int]) -> None:
         super().__init__(agent.perception, frame_shape)
         self.heads = copy.deepcopy(agent.heads)
 
-    def forward(self, frames: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:  # type: ignore[override]
-        """Frames -> steer ``(N,)``, throttle ``(N,)``, hypervector ``(N, D)``."""
+    def forward(  # type: ignore[override]
+        self, frames: torch.Tensor, memory: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Frames (and memory) -> steer ``(N,)``, throttle ``(N,)``, hypervector ``(N, D)``."""
         h = self.perception(self.preprocess(frames))
-        steer, throttle = self.heads(h)
+        steer, throttle = self.heads(h if memory is None else torch.cat([h, memory], dim=1))
         return steer, throttle, h
 
 
@@ -161,27 +168,41 @@ def graph_of(agent: Agent) -> PolicyGraph:
     return graph
 
 
-def _example(frame_shape: Sequence[int]) -> torch.Tensor:
-    return torch.zeros((2, int(frame_shape[0]), int(frame_shape[1]), 3), dtype=torch.uint8)
+def _example(frame_shape: Sequence[int], memory_size: int = 0) -> tuple[torch.Tensor, ...]:
+    """Example inputs of a graph: two frames, and their memory rows when the heads have memory."""
+    frames = torch.zeros((2, int(frame_shape[0]), int(frame_shape[1]), 3), dtype=torch.uint8)
+    return (frames, torch.zeros((2, memory_size))) if memory_size else (frames,)
+
+
+def memory_size(agent: Agent) -> int:
+    """Length of the ``memory`` input of ``agent``'s graph: k hypervectors (0 without memory)."""
+    return agent.memory * agent.heads.hypervector_size
 
 
 def _onnx_model(
-    graph: nn.Module, frame_shape: Sequence[int], outputs: list[str], meta: dict[str, str], doc: str
+    graph: nn.Module,
+    frame_shape: Sequence[int],
+    outputs: list[str],
+    meta: dict[str, str],
+    doc: str,
+    memory: int = 0,
 ) -> Any:
-    """``graph`` traced to ONNX with a dynamic batch, ``meta`` in its metadata; checked by ``onnx.checker``."""
+    """``graph`` traced to ONNX with a dynamic batch, ``meta`` in its metadata; checked by ``onnx.checker``.
+    ``memory`` > 0: the graph's second input, ``memory`` of that many values a row."""
     import io
 
     import onnx
 
+    inputs = ["frames", "memory"] if memory else ["frames"]
     buffer = io.BytesIO()
     with torch.no_grad():
         torch.onnx.export(
             graph,
-            (_example(frame_shape),),
+            _example(frame_shape, memory),
             buffer,  # type: ignore[arg-type]  # the TorchScript exporter writes to any binary file object
-            input_names=["frames"],
+            input_names=inputs,
             output_names=outputs,
-            dynamic_axes={name: {0: "batch"} for name in ["frames", *outputs]},
+            dynamic_axes={name: {0: "batch"} for name in [*inputs, *outputs]},
             opset_version=OPSET,
             dynamo=False,
         )
@@ -198,8 +219,10 @@ def _onnx_model(
 def policy_onnx(agent: Agent) -> Any:
     """``agent`` as an ONNX model: frames -> steer, throttle, hypervector, its manifest in the metadata."""
     meta = {"imitcli_format": ONNX_FORMAT, MANIFEST_KEY: json.dumps(agent.manifest, sort_keys=True)}
-    doc = "imitcli policy: uint8 frames (N, H, W, 3) -> steer, throttle, hypervector"
-    return _onnx_model(graph_of(agent), agent.manifest["frame_shape"], ["steer", "throttle", "hypervector"], meta, doc)
+    memory = f", memory (N, {agent.memory} x D)" if agent.memory else ""
+    doc = f"imitcli policy: uint8 frames (N, H, W, 3){memory} -> steer, throttle, hypervector"
+    outputs = ["steer", "throttle", "hypervector"]
+    return _onnx_model(graph_of(agent), agent.manifest["frame_shape"], outputs, meta, doc, memory_size(agent))
 
 
 def perception_onnx(perception: Perception, frame_shape: tuple[int, int]) -> Any:
@@ -224,7 +247,7 @@ def export_torchscript(agent: Agent, out: Path) -> Path:
     """Write ``agent`` as a traced TorchScript module; ``imitcli_manifest.json`` rides as an extra file."""
     graph = graph_of(agent)
     with torch.no_grad():
-        traced = torch.jit.trace(graph, (_example(agent.manifest["frame_shape"]),), check_trace=False)
+        traced = torch.jit.trace(graph, _example(agent.manifest["frame_shape"], memory_size(agent)), check_trace=False)
     extra = {f"{MANIFEST_KEY}.json": json.dumps(agent.manifest, sort_keys=True)}
     with atomic_path(out) as tmp:
         torch.jit.save(traced, str(tmp), _extra_files=extra)

@@ -24,6 +24,7 @@ from imitcli.deploy.link import BoardLink, LinkLost
 from imitcli.deploy.policy_file import Policy, load_policy
 from imitcli.deploy.recording import Recorder, check_target
 from imitcli.errors import UserError
+from imitcli.memory import Recall
 
 PARTS = ("camera", "cnn", "heads", "serial")
 
@@ -172,6 +173,7 @@ def _loop(
     report: DeployReport,
     recorder: Recorder | None,
 ) -> None:
+    recall = Recall(agent.memory)  # the frames before this one, for heads with memory
     period = 1.0 / opts.rate if opts.rate > 0 else 0.0
     start = time.perf_counter()
     next_at = start
@@ -185,7 +187,7 @@ def _loop(
             break
         h = agent.features(frame[None])
         t2 = time.perf_counter()
-        s, u = agent.act_hypervectors(h)
+        s, u = agent.act_hypervectors(recall.push(h[0])[None])
         steer, throttle = float(s[0]), min(float(u[0]), opts.max_throttle)
         t3 = time.perf_counter()
         sent = False

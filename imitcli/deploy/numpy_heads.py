@@ -11,6 +11,7 @@ gives a linear :class:`~imitcli.learn.policy.Heads` (``heads.x_mean``, ``heads.x
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -25,9 +26,14 @@ FITTED_KEY = "imitcli_heads_fitted"
 
 @dataclass
 class NumpyHeads:
-    """Two linear heads on a ``size``-long hypervector; untrained: zero weights (steer 0, throttle 0.5)."""
+    """Two linear heads on a ``size``-long input; untrained: zero weights (steer 0, throttle 0.5).
+
+    With ``memory`` k the input is k + 1 hypervectors side by side (:mod:`imitcli.memory`), and in an
+    ONNX graph the k before the frame come in as the graph's ``memory`` input.
+    """
 
     size: int
+    memory: int = 0
     mean: np.ndarray = field(default_factory=lambda: np.zeros(0, np.float32))
     scale: float = 1.0
     weight: np.ndarray = field(default_factory=lambda: np.zeros((2, 0), np.float32))  # (2, D) on normalised rows
@@ -78,12 +84,19 @@ class NumpyHeads:
         return out
 
     def append_to(self, graph: Any, hypervector: str = "hypervector") -> tuple[str, str]:
-        """Add the heads after ``hypervector`` to an ONNX graph; return the names of (steer, throttle)."""
-        from onnx import helper, numpy_helper
+        """Add the heads after ``hypervector`` to an ONNX graph (with memory, and the graph input
+        ``memory`` beside it); return the names of (steer, throttle)."""
+        from onnx import TensorProto, helper, numpy_helper
 
         for name, value in {**self.initializers(), "heads.squeeze_axes": np.array([1], np.int64)}.items():
             graph.initializer.append(numpy_helper.from_array(value, name))
-        nodes = [
+        nodes = []
+        if self.memory:
+            width = self.size // (self.memory + 1) * self.memory
+            graph.input.append(helper.make_tensor_value_info("memory", TensorProto.FLOAT, ["batch", width]))
+            nodes.append(helper.make_node("Concat", [hypervector, "memory"], ["heads.input"], axis=1))
+            hypervector = "heads.input"
+        nodes += [
             helper.make_node("Sub", [hypervector, "heads.x_mean"], ["heads.centred"]),
             helper.make_node("Div", ["heads.centred", "heads.x_scale"], ["heads.z"]),
         ]
@@ -117,8 +130,10 @@ class NumpyHeads:
         arr = {n: numpy_helper.to_array(tensors[n]).astype(np.float32) for n in names}
         meta = {p.key: p.value for p in model.metadata_props}
         mean = arr["heads.x_mean"].reshape(-1)
+        memory = int(json.loads(meta.get("imitcli_manifest", "{}")).get("head", {}).get("memory", 0))
         return cls(
             size=len(mean),
+            memory=memory,
             mean=mean,
             scale=float(arr["heads.x_scale"]),
             weight=np.concatenate([arr[f"heads.{h}.0.weight"].reshape(1, -1) for h in HEADS]),

@@ -82,12 +82,19 @@ class NumpyLearner:
             "scene": cfg.scene.name,
             "onrobot": True,
         }
-        learner = cls(perception, NumpyHeads(perception.hypervector_size), manifest, cfg.head.l2)
+        memory = int(cfg.head.memory)
+        heads = NumpyHeads(perception.hypervector_size * (memory + 1), memory=memory)
+        learner = cls(perception, heads, manifest, cfg.head.l2)
         if cfg.onrobot.start_policy:
             learner.load_heads(Path(cfg.onrobot.start_policy))
         return learner
 
     # --------------------------------------------------------------- what Algorithm 1 asks of it
+    @property
+    def memory(self) -> int:
+        """How many hypervectors before a frame the heads also see (``head.memory``)."""
+        return self.heads.memory
+
     def hypervector(self, frame: np.ndarray) -> np.ndarray:
         """One frame -> its hypervector (D,)."""
         return self.perception.features(frame[None])[0]

@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from imitcli.errors import UserError
+from imitcli.memory import Recall, stacked
 
 ONNX_FORMAT = "imitcli-policy-onnx/1"
 PERCEPTION_FORMAT = "imitcli-perception-onnx/1"  # frames -> hypervector only (the torch-free `deploy --train`)
@@ -130,23 +131,34 @@ class OnnxPolicy:
         """
         self.path = Path(path)
         self.model, self.manifest = read_model(self.path, ONNX_FORMAT, "policy", HINT)
+        self.memory = int(self.manifest.get("head", {}).get("memory", 0))
+        inputs = ["frames", "memory"] if self.memory else ["frames"]
         outputs = [o.name for o in self.model.graph.output]
-        if outputs != ["steer", "throttle", "hypervector"] or [i.name for i in self.model.graph.input] != ["frames"]:
+        if outputs != ["steer", "throttle", "hypervector"] or [i.name for i in self.model.graph.input] != inputs:
             raise UserError(f"ONNX policy {self.path} has inputs/outputs other than an imitcli policy's; {HINT}")
         self.session, self.heads_session = sessions(
-            self.model, self.path, HINT, threads, (["hypervector"], ["steer", "throttle"])
+            self.model, self.path, HINT, threads, (["hypervector", *inputs[1:]], ["steer", "throttle"])
         )
         self.hypervector_size = int(self.manifest["hypervector_size"])
+        self.recall = Recall(self.memory)
 
-    def run(self, frames: np.ndarray, batch_size: int = 64) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """uint8 frames ``(N, H, W, 3)`` -> (steer ``(N,)``, throttle ``(N,)``, hypervectors ``(N, D)``)."""
+    def run(
+        self, frames: np.ndarray, memory: np.ndarray | None = None, batch_size: int = 64
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """uint8 frames ``(N, H, W, 3)`` (and with memory their ``memory`` rows ``(N, k D)``; zeros when
+        None, which leaves the hypervectors right) -> (steer ``(N,)``, throttle ``(N,)``, hypervectors ``(N, D)``)."""
         frames = np.asarray(frames)
         if frames.ndim == 3:
             frames = frames[None]
         check_frames(self.manifest, frames)
-        parts = [
-            self.session.run(None, {"frames": frames[i : i + batch_size]}) for i in range(0, len(frames), batch_size)
-        ]
+        if self.memory and memory is None:
+            memory = np.zeros((len(frames), self.memory * self.hypervector_size), np.float32)
+        parts = []
+        for i in range(0, len(frames), batch_size):
+            feed = {"frames": frames[i : i + batch_size]}
+            if memory is not None:
+                feed["memory"] = np.asarray(memory[i : i + batch_size], dtype=np.float32)
+            parts.append(self.session.run(None, feed))
         if not parts:
             return np.zeros(0, np.float32), np.zeros(0, np.float32), np.zeros((0, self.hypervector_size), np.float32)
         s, t, h = (np.concatenate([p[k] for p in parts]).astype(np.float32, copy=False) for k in range(3))
@@ -157,16 +169,31 @@ class OnnxPolicy:
         return self.run(frames)[2]
 
     def act_hypervectors(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Hypervectors ``(N, D)`` -> (steer ``(N,)``, throttle ``(N,)``) float32."""
-        s, t = self.heads_session.run(None, {"hypervector": np.asarray(X, dtype=np.float32)})
+        """Heads' inputs ``(N, (memory + 1) D)`` -> (steer ``(N,)``, throttle ``(N,)``) float32."""
+        X = np.asarray(X, dtype=np.float32)
+        feed = {"hypervector": X[:, : self.hypervector_size]}
+        if self.memory:
+            feed["memory"] = X[:, self.hypervector_size :]
+        s, t = self.heads_session.run(None, feed)
         return s.astype(np.float32, copy=False), t.astype(np.float32, copy=False)
 
     def act_batch(self, frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """uint8 frames ``(N, H, W, 3)`` -> (steer ``(N,)``, throttle ``(N,)``)."""
+        """uint8 frames ``(N, H, W, 3)`` -> (steer ``(N,)``, throttle ``(N,)``): independent frames, or with
+        memory the consecutive frames of one episode from its start."""
+        if self.memory:
+            return self.act_hypervectors(stacked(self.features(frames), self.memory))
         s, t, _ = self.run(frames)
         return s, t
 
+    def reset(self) -> None:
+        """Start a new stream of frames for :meth:`act` (an episode)."""
+        self.recall.reset()
+
     def act(self, frame: np.ndarray) -> tuple[float, float]:
-        """One uint8 RGB frame ``(H, W, 3)`` -> (steer in [-1, 1], throttle in [0, 1])."""
-        s, t = self.act_batch(np.asarray(frame)[None])
+        """The next uint8 RGB frame ``(H, W, 3)`` of a stream -> (steer in [-1, 1], throttle in [0, 1])."""
+        if self.memory:
+            x = self.recall.push(self.features(np.asarray(frame)[None])[0])
+            s, t = self.act_hypervectors(x[None])
+        else:
+            s, t = self.act_batch(np.asarray(frame)[None])
         return float(s[0]), float(t[0])

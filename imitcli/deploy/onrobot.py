@@ -41,6 +41,7 @@ from imitcli.errors import UserError
 from imitcli.learn.dagger import Dataset, IterationResult, StartPoseSampler, Trainable, dagger
 from imitcli.learn.mixed_policy import Action
 from imitcli.learn.rollout import Rollout, World
+from imitcli.memory import stacked
 from imitcli.runs import METRIC_COLUMNS, RUNNING, RunDir, supervise
 from imitcli.threads import apply_threads
 
@@ -70,6 +71,11 @@ class RetrainingAgent:
 
     def __init__(self, learner: Learner, log: Log) -> None:
         self.learner, self.log = learner, log
+
+    @property
+    def memory(self) -> int:
+        """The learner's heads' memory."""
+        return int(self.learner.memory)
 
     def hypervector(self, frame: np.ndarray) -> np.ndarray:
         """One frame -> its hypervector (D,)."""
@@ -107,13 +113,13 @@ class Reference:
 
     def steer(self, D_i: Rollout, frames: list[np.ndarray]) -> np.ndarray:
         """The reference's steering on each frame of ``D_i``."""
+        if not D_i.n:
+            return np.zeros(0)
         if self.shares_perception:
-            return self.agent.act_hypervectors(D_i.hypervectors)[0].astype(np.float64)
-        out = [
-            self.agent.act_hypervectors(self.agent.features(np.stack(frames[k : k + 32])))[0]
-            for k in range(0, D_i.n, 32)
-        ]
-        return np.concatenate(out).astype(np.float64) if out else np.zeros(0)
+            H = D_i.hypervectors
+        else:
+            H = np.concatenate([self.agent.features(np.stack(frames[k : k + 32])) for k in range(0, D_i.n, 32)])
+        return self.agent.act_hypervectors(stacked(H, self.agent.memory))[0].astype(np.float64)
 
 
 def label_lag(raw: np.ndarray, filtered: np.ndarray, dt: float) -> float:

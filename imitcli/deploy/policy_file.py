@@ -22,6 +22,11 @@ class Policy(Protocol):
 
     manifest: dict[str, Any]
 
+    @property
+    def memory(self) -> int:
+        """Hypervectors before a frame that the heads also see (:mod:`imitcli.memory`)."""
+        ...
+
     def features(self, frames: np.ndarray) -> np.ndarray: ...
     def act_hypervectors(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]: ...
     def act(self, frame: np.ndarray) -> tuple[float, float]: ...
@@ -57,6 +62,11 @@ class PolicyLearner:
 
     def __init__(self, policy: Policy) -> None:
         self.policy = policy
+
+    @property
+    def memory(self) -> int:
+        """The policy's heads' memory."""
+        return int(self.policy.memory)
 
     def hypervector(self, frame: np.ndarray) -> np.ndarray:
         """One frame -> its hypervector (D,)."""

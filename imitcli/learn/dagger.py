@@ -31,6 +31,7 @@ import numpy as np
 from imitcli.learn.mixed_policy import Envelope, Mixer, beta_schedule
 from imitcli.learn.parallel import EpisodeSpec, WorldPool
 from imitcli.learn.rollout import ExpertLike, Learner, Rollout, World, rollout
+from imitcli.memory import stacked
 from imitcli.sim import Pose
 
 if TYPE_CHECKING:
@@ -114,9 +115,10 @@ class Dataset:
     def __len__(self) -> int:
         return sum(b.n for b in self.blocks)
 
-    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(X, steer, throttle) of all of D, ready for training."""
-        X = np.concatenate([b.hypervectors for b in self.blocks])
+    def arrays(self, memory: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(X, steer, throttle) of all of D, ready for training; with ``memory`` each row of X holds its
+        frame's hypervector and the ``memory`` before it in the same episode (:mod:`imitcli.memory`)."""
+        X = np.concatenate([stacked(b.hypervectors, memory) for b in self.blocks])
         labels = np.concatenate([b.expert for b in self.blocks])
         return X, labels[:, 0].astype(np.float32), labels[:, 1].astype(np.float32)
 
@@ -279,7 +281,7 @@ def dagger(
         frames = 0 if D_next is not None else D_i.n
         D.add(D_i)
         t0 = time.perf_counter()
-        agent.fit(*D.arrays(), seed=int(rng_for(seed, i, _TRAIN).integers(2**31)))
+        agent.fit(*D.arrays(getattr(agent, "memory", 0)), seed=int(rng_for(seed, i, _TRAIN).integers(2**31)))
         train_seconds = time.perf_counter() - t0
         episodes = evaluation_episodes(agent, eval_starts, settings) if settings.eval_episodes else []
         if episodes:

@@ -199,7 +199,7 @@ def multiscene_dagger(
         D_i = merge(list(rollouts), step.scenes)
         D.add(D_i)
         t0 = time.perf_counter()
-        agent.fit(*D.arrays(), seed=int(rng_for(seed, step.i, _TRAIN).integers(2**31)))
+        agent.fit(*D.arrays(getattr(agent, "memory", 0)), seed=int(rng_for(seed, step.i, _TRAIN).integers(2**31)))
         train_seconds = time.perf_counter() - t0
         following = steps[n + 1] if n + 1 < len(steps) else None
         evaluations = []

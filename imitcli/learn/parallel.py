@@ -31,6 +31,7 @@ import numpy as np
 
 from imitcli.learn.mixed_policy import Mixer
 from imitcli.learn.rollout import Episode, ExpertLike, Learner, Rollout, batch_act, merge_hypervectors
+from imitcli.memory import with_memory
 from imitcli.sim import Pose
 
 if TYPE_CHECKING:
@@ -152,16 +153,17 @@ def _episodes(conn: Connection, world: SimWorld, expert: ExpertLike) -> None:
             break
 
 
-def _drive_to_agent(episode: Episode, with_agent: bool) -> np.ndarray | None:
+def _drive_to_agent(episode: Episode, with_agent: bool | str) -> np.ndarray | None:
     """Drive the frames that need no agent action; the next frame that does, or None when the episode ends.
 
     Without an agent (the expert's own episodes) that is the whole episode; with one, the frames
-    the expert alone drives are deferred (their agent actions come in a batch at the end).
+    the expert alone drives are deferred (their agent actions come in a batch at the end), but
+    with ``"every"`` (heads with memory) every frame goes to the agent as it comes.
     """
     while not episode.done:
         if not with_agent:
             episode.advance(None, (0.0, 0.0))
-        elif episode.needs_agent():
+        elif with_agent == "every" or episode.needs_agent():
             return episode.frame
         else:
             episode.advance_deferred()
@@ -248,9 +250,11 @@ class WorldPool:
         if len(episodes) > len(self._conns):
             raise ValueError(f"{len(episodes)} episodes need {len(episodes)} world processes, the pool has {len(self)}")
         conns = self._conns[: len(episodes)]
-        with_agent = learner is not None
+        # With memory every frame's hypervector is needed as it comes: the world processes defer none.
+        memory = getattr(learner, "memory", 0) if learner is not None else 0
+        agent = "every" if memory else learner is not None
         for conn, ep in zip(conns, episodes, strict=True):
-            spec = (ep.mixer, ep.frames, ep.start, ep.constant_throttle, ep.keep_frames, ep.condition, with_agent)
+            spec = (ep.mixer, ep.frames, ep.start, ep.constant_throttle, ep.keep_frames, ep.condition, agent)
             conn.send(("begin", spec))
         frames: list[np.ndarray | None] = [self._reply(conn) for conn in conns]
         hyper: list[list[np.ndarray]] = [[] for _ in episodes]
@@ -258,7 +262,7 @@ class WorldPool:
         while active:
             assert learner is not None
             batch = np.stack([frames[k] for k in active])  # type: ignore[misc]
-            H, actions = _act_rows(learner, batch)
+            H, actions = _act_rows(learner, batch, [hyper[k] for k in active])
             for row, k in enumerate(active):
                 hyper[k].append(H[row])
                 conns[k].send(("advance", (float(actions[row, 0]), float(actions[row, 1]))))
@@ -282,11 +286,17 @@ class WorldPool:
         return result
 
 
-def _act_rows(learner: Learner, batch: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Hypervectors and actions of a tick's frames in one CNN call (one at a time for a learner without batches)."""
-    if hasattr(learner, "hypervectors") and hasattr(learner, "act_hypervectors"):
+def _act_rows(learner: Learner, batch: np.ndarray, histories: list[list[np.ndarray]]) -> tuple[np.ndarray, np.ndarray]:
+    """Hypervectors and actions of a tick's frames in one CNN call (one at a time for a learner without
+    batches); ``histories``: each row's episode's hypervectors so far, for the heads' memory."""
+    batched = hasattr(learner, "hypervectors") and hasattr(learner, "act_hypervectors")
+    if batched:
         H = np.asarray(learner.hypervectors(batch), np.float32)  # type: ignore[attr-defined]
-        steer, throttle = learner.act_hypervectors(H)  # type: ignore[attr-defined]
+    else:
+        H = np.stack([learner.hypervector(frame) for frame in batch]).astype(np.float32)
+    m = getattr(learner, "memory", 0)
+    X = np.stack([with_memory(h, past[-m:], m) for past, h in zip(histories, H, strict=True)]) if m else H
+    if batched:
+        steer, throttle = learner.act_hypervectors(X)  # type: ignore[attr-defined]
         return H, np.stack([np.asarray(steer, np.float64), np.asarray(throttle, np.float64)], axis=1)
-    H = np.stack([learner.hypervector(frame) for frame in batch]).astype(np.float32)
-    return H, np.array([learner.act_hypervector(h) for h in H], np.float64)
+    return H, np.array([learner.act_hypervector(x) for x in X], np.float64)

@@ -38,6 +38,11 @@ class OnlineAgent:
         self.ridge = RidgeHeads()
         self.prior: tuple[np.ndarray, np.ndarray] | None = None
 
+    @property
+    def memory(self) -> int:
+        """How many hypervectors before a frame the heads also see (``head.memory``)."""
+        return self.agent.memory
+
     def hypervector(self, frame: np.ndarray) -> np.ndarray:
         """One frame -> its hypervector (D,)."""
         return self.agent.features(frame[None])[0]
@@ -220,6 +225,8 @@ def build_parts(cfg: Any, out: Path) -> Parts:
     perception = load_or_pretrain(cfg)
     torch.set_num_threads(run_threads(cfg, out))
     heads = Heads(perception.hypervector_size, cfg.head, seed=cfg.seed)
+    if getattr(cfg, "init", None):  # a driving prior: its heads are pi_0 (checked to fit before any folder was made)
+        heads.load_state_dict(Agent.load(Path(cfg.init).expanduser()).heads.state_dict())
     frame = world.reset(start=cfg.scene.start)
     agent = Agent(perception, heads, {"frame_shape": list(frame.shape[:2]), "scene": scene.name})
     counts = parameter_counts(perception.trunk)

@@ -23,6 +23,7 @@ from torch import nn
 
 from imitcli.config import HeadConfig
 from imitcli.errors import UserError
+from imitcli.memory import Recall, stacked
 from imitcli.perception.checkpoint import check_manifest, damaged_file, read_manifest, read_payload
 from imitcli.perception.model import Perception, perception_from_manifest
 from imitcli.storage import write_bytes
@@ -63,13 +64,16 @@ class Heads(nn.Module):
         super().__init__()
         self.config = layout or HeadConfig()
         self.hypervector_size = int(hypervector_size)
+        self.memory = int(self.config.memory)
+        # With memory k the heads read k + 1 hypervectors side by side (imitcli.memory).
+        self.input_size = self.hypervector_size * (self.memory + 1)
         self.hidden = hidden_sizes(self.config, self.hypervector_size)
-        sizes = [self.hypervector_size, *self.hidden, 1]
+        sizes = [self.input_size, *self.hidden, 1]
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(seed)
             self.steer = _mlp(sizes)
             self.throttle = _mlp(sizes)
-        self.register_buffer("x_mean", torch.zeros(self.hypervector_size))
+        self.register_buffer("x_mean", torch.zeros(self.input_size))
         self.register_buffer("x_scale", torch.ones(()))
         self.register_buffer("fitted", torch.zeros((), dtype=torch.bool))
 
@@ -88,7 +92,7 @@ class Heads(nn.Module):
         return self.steer(z).squeeze(-1), self.throttle(z).squeeze(-1)
 
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Hypervectors ``(N, D)`` -> steer ``(N,)`` in [-1, 1], throttle ``(N,)`` in [0, 1]."""
+        """Heads' inputs ``(N, (memory + 1) D)`` -> steer ``(N,)`` in [-1, 1], throttle ``(N,)`` in [0, 1]."""
         a, b = self.logits(x)
         return torch.tanh(a), torch.sigmoid(b)
 
@@ -96,14 +100,15 @@ class Heads(nn.Module):
         """Per-feature weight of one head, in hypervector units, shape ``(D,)``.
 
         For the linear layout these are the weights themselves; with hidden layers it is the product
-        of the layer matrices (the network with its ReLUs taken as identities).
+        of the layer matrices (the network with its ReLUs taken as identities). With memory, the
+        weights on the current frame's hypervector (the first D inputs).
         """
         head = self.steer if which == "steer" else self.throttle
         mats = [m.weight.detach() for m in _linears(head)]
         w = mats[-1]
         for m in reversed(mats[:-1]):
             w = w @ m
-        return (w[0] / self.x_scale).numpy().astype(np.float32)
+        return (w[0, : self.hypervector_size] / self.x_scale).numpy().astype(np.float32)
 
 
 @dataclass
@@ -314,9 +319,9 @@ def train_heads(
     x = torch.as_tensor(np.asarray(X, dtype=np.float32))
     s = torch.as_tensor(np.asarray(steer, dtype=np.float32)).clamp(-1.0, 1.0)
     u = torch.as_tensor(np.asarray(throttle, dtype=np.float32)).clamp(0.0, 1.0)
-    if x.ndim != 2 or x.shape[1] != heads.hypervector_size or len(s) != len(x) or len(u) != len(x):
+    if x.ndim != 2 or x.shape[1] != heads.input_size or len(s) != len(x) or len(u) != len(x):
         shapes = f"X {tuple(x.shape)}, steer {tuple(s.shape)}, throttle {tuple(u.shape)}"
-        raise ValueError(f"{shapes} do not fit D={heads.hypervector_size}")
+        raise ValueError(f"{shapes} do not fit the heads' input of {heads.input_size}")
     if len(x) == 0:
         raise ValueError("train_heads needs at least one row")
     iters = heads.config.max_iter if max_iter is None else max_iter
@@ -327,7 +332,7 @@ def train_heads(
         heads.throttle.load_state_dict(fresh.throttle.state_dict())
         mean = x.mean(dim=0)
         # RMS of the centred rows without materialising them: E|x|^2 - |mean|^2.
-        var = (x.pow(2).sum(dim=1).mean() - mean.pow(2).sum()) / heads.hypervector_size
+        var = (x.pow(2).sum(dim=1).mean() - mean.pow(2).sum()) / heads.input_size
         heads.x_mean.copy_(mean)
         heads.x_scale.copy_(var.clamp_min(0.0).sqrt().clamp_min(1e-6))
         heads.fitted.fill_(True)
@@ -358,6 +363,16 @@ class Agent:
         self.perception = perception.freeze()
         self.heads = heads.eval()
         self.manifest = {**perception.manifest(), "head": asdict(heads.config), **(manifest or {})}
+        self.recall = Recall(heads.memory)  # act()'s stream of frames; reset() starts a new one
+
+    @property
+    def memory(self) -> int:
+        """How many hypervectors before a frame the heads also see (``head.memory``)."""
+        return self.heads.memory
+
+    def reset(self) -> None:
+        """Start a new stream of frames for :meth:`act` (an episode): its memory forgets the last one."""
+        self.recall.reset()
 
     @torch.no_grad()
     def features(self, frames: np.ndarray) -> np.ndarray:
@@ -367,17 +382,21 @@ class Agent:
 
     @torch.no_grad()
     def act_hypervectors(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Hypervectors ``(N, D)`` -> (steer ``(N,)``, throttle ``(N,)``) float32."""
+        """Heads' inputs ``(N, (memory + 1) D)`` (hypervectors with memory 0) -> (steer ``(N,)``,
+        throttle ``(N,)``) float32."""
         s, t = self.heads(torch.as_tensor(np.asarray(X, dtype=np.float32)))
         return s.numpy(), t.numpy()
 
     def act_batch(self, frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """uint8 frames ``(N, H, W, 3)`` -> (steer ``(N,)``, throttle ``(N,)``)."""
-        return self.act_hypervectors(self.features(frames))
+        """uint8 frames ``(N, H, W, 3)`` -> (steer ``(N,)``, throttle ``(N,)``): N independent frames, or
+        with memory the N consecutive frames of one episode from its start."""
+        return self.act_hypervectors(stacked(self.features(frames), self.memory))
 
     def act(self, frame: np.ndarray) -> tuple[float, float]:
-        """One uint8 RGB frame ``(H, W, 3)`` -> (steer in [-1, 1], throttle in [0, 1])."""
-        s, t = self.act_batch(np.asarray(frame)[None])
+        """The next uint8 RGB frame ``(H, W, 3)`` of a stream -> (steer in [-1, 1], throttle in [0, 1]);
+        with memory the heads also see the stream's frames before it (:meth:`reset` starts a new one)."""
+        x = self.recall.push(self.features(np.asarray(frame)[None])[0])
+        s, t = self.act_hypervectors(x[None])
         return float(s[0]), float(t[0])
 
     def _check_frames(self, frames: np.ndarray) -> None:

@@ -173,7 +173,7 @@ class RidgeHeads:
             # Normalisation from the first training, kept for every later one (as train_heads does).
             x = torch.as_tensor(np.asarray(X, dtype=np.float32))
             mean = x.mean(dim=0)
-            var = (x.pow(2).sum(dim=1).mean() - mean.pow(2).sum()) / heads.hypervector_size
+            var = (x.pow(2).sum(dim=1).mean() - mean.pow(2).sum()) / heads.input_size
             heads.x_mean.copy_(mean)
             heads.x_scale.copy_(var.clamp_min(0.0).sqrt().clamp_min(1e-6))
             heads.fitted.fill_(True)

@@ -15,13 +15,14 @@ from typing import Any, Protocol
 import numpy as np
 
 from imitcli.learn.mixed_policy import Action, Mixer
+from imitcli.memory import with_memory
 from imitcli.sim import FrameErrors, Pose
 
 
 class World(Protocol):
     """What an episode drives: the simulator (``SimWorld``) or the robot (``deploy.robot_world``).
 
-    ``errors`` and ``scene_targets`` are ground truth in the simulator; a robot has none and
+    ``errors`` and ``lane_state`` are ground truth in the simulator; a robot has none and
     reports zeros (its AEF is Eq. 2, from the steering alone).
     """
 
@@ -31,7 +32,7 @@ class World(Protocol):
     def reset(self, pose: Pose | None = None) -> np.ndarray: ...
     def step(self, steer: float, throttle: float, render: bool = True) -> np.ndarray | None: ...
     def errors(self) -> FrameErrors: ...
-    def scene_targets(self) -> np.ndarray: ...
+    def lane_state(self) -> tuple[float, float]: ...
 
 
 class ExpertLike(Protocol):
@@ -45,7 +46,13 @@ class Learner(Protocol):
 
     A learner may also have the batch forms ``hypervectors(frames) -> (N, D)`` and
     ``act_hypervectors(X) -> (steer (N,), throttle (N,))``; :func:`batch_act` uses them where it can.
+    With ``memory`` k > 0 the heads' input of a frame is its hypervector and the k before it in the
+    episode (:func:`imitcli.memory.with_memory`), which the episode keeps; then every frame's hypervector is
+    computed as it comes, none deferred. A learner without ``memory`` has none (k = 0).
     """
+
+    @property
+    def memory(self) -> int: ...
 
     def hypervector(self, frame: np.ndarray) -> np.ndarray: ...
     def act_hypervector(self, h: np.ndarray) -> Action: ...
@@ -55,7 +62,8 @@ DEFER_BATCH = 32  # frames per CNN call for the agent's actions of expert-driven
 
 
 def batch_act(learner: Learner, frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Hypervectors (N, D) float32 and actions (N, 2) of ``frames``, DEFER_BATCH frames per CNN call."""
+    """Hypervectors (N, D) float32 and actions (N, 2) of ``frames``, DEFER_BATCH frames per CNN call
+    (a learner without memory: with memory no frame is deferred)."""
     if not len(frames):
         return np.zeros((0, 0), np.float32), np.zeros((0, 2))
     batched = hasattr(learner, "hypervectors") and hasattr(learner, "act_hypervectors")
@@ -180,8 +188,8 @@ class Episode:
     def needs_agent(self) -> bool:
         """Whether frame j's executed action needs the agent's (decides the frame's mix, once)."""
         if self._decided != self.j:
-            targets = self.world.scene_targets()
-            self._expert_drives = self.mixer.decide(float(targets[0]), float(targets[1]))
+            lateral, heading = self.world.lane_state()
+            self._expert_drives = self.mixer.decide(lateral, heading)
             self._decided = self.j
         return not self._expert_drives
 
@@ -305,9 +313,9 @@ def rollout(
     while not episode.done:
         if learner is None:
             episode.advance(None, (0.0, 0.0))
-        elif episode.needs_agent():
-            h = learner.hypervector(episode.frame)
-            episode.advance(h, learner.act_hypervector(h))
+        elif getattr(learner, "memory", 0) or episode.needs_agent():
+            h, m = learner.hypervector(episode.frame), getattr(learner, "memory", 0)
+            episode.advance(h, learner.act_hypervector(with_memory(h, episode.hyper[-m:] if m else [], m)))
         else:
             episode.advance_deferred()
     if learner is None:
