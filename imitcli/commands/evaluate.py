@@ -33,6 +33,8 @@ from imitcli.learn.rollout import Rollout
 from imitcli.progress import task
 from imitcli.runs import atomic_path, write_text
 from imitcli.sim import Autopilot, Pose, SimWorld, load_scene
+from imitcli.sim.procedural import expand_scene_names, split_of, write_layout
+from imitcli.sim.scene_file import LAYOUT
 from imitcli.threads import choose_threads
 
 EXPERT_FLOOR = 0.01  # the ratio's denominator is at least this: an expert at AEF 0 still gives a finite ratio
@@ -209,7 +211,7 @@ def evaluate_matrix(cfg: Any, policies: list[tuple[str, Path]], log: Any = print
     from imitcli.deploy.policy_file import PolicyLearner, load_policy
 
     e = cfg.evaluate
-    scenes = [load_scene(name) for name in e.scenes]
+    scenes = [load_scene(name) for name in scene_names(e.scenes)]
     plan = [(scene, conditions_of(e.conditions, scene.condition_names, scene.name)) for scene in scenes]
     agents = []
     threads = choose_threads(int(cfg.threads), e.episodes if e.world_processes else 0)
@@ -324,10 +326,31 @@ def plot_heatmap(cells: list[Cell], path: Path) -> None:
     plt.close(fig)
 
 
+def scene_names(names: list[str]) -> list[str]:
+    """``evaluate.scenes`` with ``procedural:N`` (N test layouts) spelt out as ``layout:<seed>`` names."""
+    try:
+        return expand_scene_names(list(names))
+    except ValueError as exc:
+        raise UserError(f"config error: evaluate.scenes: {exc}") from None
+
+
+def write_layouts(names: list[str], folder: Path) -> list[str]:
+    """Write each procedural layout among ``names`` as a scene file in ``folder``; one line per layout."""
+    lines = []
+    for name in names:
+        match = LAYOUT.match(name)
+        if match:
+            seed = int(match.group(1))
+            path = write_layout(seed, folder / f"layout_{seed}.yaml")
+            lines.append(f"layout_{seed}: seed {seed} ({split_of(seed)} layouts), scene file {path}")
+    return lines
+
+
 def run_evaluate(cfg: Any, target: Path, every: bool = False) -> str:
     """`imitcli evaluate TARGET [overrides]`: the matrix, written and returned as markdown."""
     policies = policies_of(target, every)
-    for scene in cfg.evaluate.scenes:  # bad names fail before anything runs or is written
+    names = scene_names(cfg.evaluate.scenes)
+    for scene in names:  # bad names fail before anything runs or is written
         conditions_of(cfg.evaluate.conditions, load_scene(scene).condition_names, scene)
     out = Path(cfg.evaluate.out) if cfg.evaluate.out else default_out(target)
     cells = evaluate_matrix(cfg, policies)
@@ -336,7 +359,8 @@ def run_evaluate(cfg: Any, target: Path, every: bool = False) -> str:
     except OSError as exc:
         raise UserError(f"evaluate.out={out}: cannot create it ({exc.strerror}); pass a writable folder") from None
     write_csv(cells, out / "evaluation.csv")
-    table = markdown(cells)
+    layouts = write_layouts(names, out / "layouts")
+    table = markdown(cells) + "".join(f"\n{line}" for line in layouts) + ("\n" if layouts else "")
     write_text(out / "evaluation.md", table)
     plot_heatmap(cells, out / "heatmap.png")
     return table + f"\nwritten: {out}/evaluation.csv, evaluation.md, heatmap.png"

@@ -42,6 +42,8 @@ def check_scene_choices(cfg: Any) -> None:
                 f"{scene.path}: starts: start pose {scene_cfg.start} does not exist; "
                 f"the scene has {n} (scene.start=0..{n - 1})"
             )
+    if getattr(cfg, "init", None):
+        check_init_policy(cfg)
     perception = getattr(cfg, "perception", None)
     if perception is None or str(perception.checkpoint or "").lower().endswith(".onnx"):
         return  # an ONNX perception (the torch-free robot) is fixed by its file: no scenes to draw
@@ -58,6 +60,48 @@ def check_scene_choices(cfg: Any) -> None:
         from imitcli.perception.scenedata import resolve_conditions
 
         resolve_conditions(perception)
+
+
+HEAD_LAYOUT = ("hidden", "scale_hidden", "memory")  # what must match for a policy's heads to fit the run's
+
+
+def check_init_policy(cfg: Any) -> None:
+    """Refuse (one UserError line) an ``init`` policy that is missing, damaged, of another perception
+    than the run's (by content key) or of another head layout; reads the file's manifest only."""
+    from dataclasses import asdict
+
+    from imitcli.errors import UserError
+    from imitcli.learn.policy import POLICY_FORMAT
+    from imitcli.perception.checkpoint import read_manifest, read_payload
+
+    path = Path(cfg.init).expanduser()
+    hint = "pass init=runs/<run>/policies/pi_N.pt"
+    manifest = read_manifest(read_payload(path, POLICY_FORMAT, "init policy", hint), path, "init policy")
+    theirs, ours = str(manifest.get("perception_key") or ""), run_perception_key(cfg)
+    if theirs != ours:
+        raise UserError(
+            f"init={path}: its perception is {manifest.get('backbone')}-{theirs[:16] or '?'}, this run's is "
+            f"{cfg.backbone.name}-{ours[:16]}; start from a policy trained on this run's perception"
+        )
+    head, saved = asdict(cfg.head), manifest.get("head", {})
+    for key in HEAD_LAYOUT:
+        theirs_value = saved.get(key, 0 if key == "memory" else None)  # policies before head.memory had none
+        if theirs_value != head[key]:
+            raise UserError(
+                f"init={path}: its heads have {key}={theirs_value}, this run's head.{key}={head[key]}; "
+                f"pass head.{key}={theirs_value} or another policy"
+            )
+
+
+def run_perception_key(cfg: Any) -> str:
+    """The content key of the perception a train config runs on (an explicit checkpoint's own key)."""
+    from imitcli.perception.checkpoint import CHECKPOINT_FORMAT, content_key, read_manifest, read_payload
+
+    if cfg.perception.checkpoint:
+        path = Path(cfg.perception.checkpoint).expanduser()
+        payload = read_payload(path, CHECKPOINT_FORMAT, "perception checkpoint", "set perception.checkpoint")
+        return str(read_manifest(payload, path, "perception checkpoint").get("perception_key") or "")
+    return content_key(cfg.backbone, cfg.pooling, cfg.perception, cfg.camera, getattr(cfg, "expert", None))
 
 
 def check_checkpoint_file(path: Path) -> None:

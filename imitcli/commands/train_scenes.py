@@ -45,11 +45,12 @@ def scene_names(cfg: Any) -> list[str]:
     from imitcli.sim import load_scene
 
     d = cfg.dagger
-    names = [load_scene(s).name for s in d.scenes]
+    specs = dagger_scenes(cfg)
+    names = [load_scene(s).name for s in specs]
     twice = [n for n in names if names.count(n) > 1]
     if twice:
         raise ConfigError(f"config error: dagger.scenes names {twice[0]} twice; list each scene once")
-    for s in d.scenes:
+    for s in specs:
         run_conditions(cfg, s)
     if d.anchor > 0:
         if d.scene_order != "sequential":
@@ -61,6 +62,16 @@ def scene_names(cfg: Any) -> list[str]:
                 "config error: dagger.anchor needs the closed-form linear heads: head=linear head.solver=ridge"
             )
     return names
+
+
+def dagger_scenes(cfg: Any) -> list[str]:
+    """``dagger.scenes`` with ``procedural:train:N`` (N training layouts) spelt out as ``layout:<seed>`` names."""
+    from imitcli.sim.procedural import expand_scene_names
+
+    try:
+        return expand_scene_names(list(cfg.dagger.scenes))
+    except ValueError as exc:
+        raise ConfigError(f"config error: dagger.scenes: {exc}") from None
 
 
 def metric_columns(names: list[str]) -> list[str]:
@@ -105,7 +116,7 @@ def multi_row(result: MultiResult, expert: list[Evaluation], names: list[str]) -
 
 def first_scene_config(cfg: Any) -> Any:
     """``cfg`` with ``scene.name`` the first of ``dagger.scenes`` (the parts are built in it)."""
-    return dataclasses.replace(cfg, scene=dataclasses.replace(cfg.scene, name=cfg.dagger.scenes[0]))
+    return dataclasses.replace(cfg, scene=dataclasses.replace(cfg.scene, name=dagger_scenes(cfg)[0]))
 
 
 def build_tasks(cfg: Any, parts: Any, names: list[str]) -> list[SceneTask]:
@@ -116,7 +127,7 @@ def build_tasks(cfg: Any, parts: Any, names: list[str]) -> list[SceneTask]:
 
     base = dagger_settings(cfg)
     tasks = []
-    for k, (spec, name) in enumerate(zip(cfg.dagger.scenes, names, strict=True)):
+    for k, (spec, name) in enumerate(zip(dagger_scenes(cfg), names, strict=True)):
         world = parts.world if k == 0 else SimWorld(load_scene(spec), cfg.camera, cfg.scene.condition, cfg.seed)
         conditions, eval_conditions = run_conditions(cfg, spec)
         settings = dataclasses.replace(base, conditions=conditions, eval_conditions=eval_conditions)
