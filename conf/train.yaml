@@ -17,6 +17,7 @@ defaults:
 seed: 0
 run_name: train
 resume: null
+init: null      # a policy file whose heads the run starts from (a driving prior, e.g. +experiment=prior's last)
 threads: 0
 
 hydra:

@@ -10,3 +10,5 @@ ramp_m: 0.7
 brake_distance_m: 0.25
 slow_zone_m: 0.5
 min_throttle: 0.08
+foresight_m: 0.8     # looks this far along its own path: steers harder or brakes before what it would touch
+evade_throttle: 0.3  # at most this throttle while it steers away

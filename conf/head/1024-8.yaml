@@ -5,3 +5,4 @@ scale_hidden: true
 l2: 0.001
 max_iter: 100
 solver: lbfgs  # lbfgs: cross-entropy by L-BFGS | ridge: closed-form incremental, linear heads only
+memory: 0        # the k hypervectors before the frame that the heads also see (imitcli.memory); 0: the paper's
