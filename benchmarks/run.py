@@ -1,4 +1,4 @@
-"""Run every benchmark of issue 8, print one table and write ``benchmarks/results/<date>.json``.
+"""Run every benchmark, print one table and write ``benchmarks/results/<date>.json``.
 
 Usage: python -m benchmarks.run [--quick] [--only NAME ...] [--out FILE] [--threads N]
 (``make bench``, ``make bench-quick``, ``imitcli bench [--quick]``).
@@ -128,7 +128,7 @@ def print_table(sections: list[Section], desc: dict[str, Any], path: Path) -> No
 
 
 def markdown_table(sections: list[Section]) -> str:
-    """The rows as a Markdown table (for the README)."""
+    """The rows as a Markdown table (for the docs)."""
     lines = ["| benchmark | measure | value | unit | target |", "|---|---|---:|---|---|"]
     for section in sections:
         for row in section.rows:

@@ -1,6 +1,6 @@
-"""The figure of issue 7 from a sim-in-the-loop run with the scripted person (see README, On-robot training).
+"""The sim-in-the-loop figure (the paper's Fig. 11) from a run with the scripted person (docs/robot).
 
-    python docs/onrobot_figure.py runs/fig11_siminloop docs/onrobot_fig11.png
+    python docs/onrobot_figure.py runs/fig11_siminloop fig11.png
 
 Left: Eq. 2 AEF per iteration, pi_i on iteration i's frames, against the person's filtered labels
 (what `deploy --train` logs without a reference policy) and against the noiseless autopilot on

@@ -131,7 +131,7 @@ def bench(
     only: list[str] = typer.Option([], help="run only this benchmark (repeatable)"),
     out: Path | None = typer.Option(None, help="JSON file (default benchmarks/results/<date>.json)"),
 ) -> None:
-    """Speed and memory benchmarks of issue 8: a table and benchmarks/results/<date>.json."""
+    """Speed and memory benchmarks: a table and benchmarks/results/<date>.json."""
 
     def call() -> None:
         try:

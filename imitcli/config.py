@@ -191,7 +191,7 @@ class BackboneConfig:
         "fixed",
         choices=NORMALISATIONS,
         doc="fixed: (x - mean) / std; per_frame: each frame's own channel mean and std (brightness and "
-        "colour-cast invariant; see the README for what it does to training)",
+        "colour-cast invariant; see the perception guide for what it does to training)",
     )
 
     def check(self, prefix: str) -> None:

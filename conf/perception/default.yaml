@@ -3,12 +3,12 @@ checkpoint: null
 scenes: [lane_keep, obstacle, brake_wall, overtake]
 conditions: null
 holdout_conditions: 2
-images_per_condition: 4000  # 48,000 images: held-out scene heading R^2 0.691 at 2000, 0.681-0.703 at 3000, 0.685-0.731 over three draws at 4000 (README: Perception)
+images_per_condition: 4000  # 48,000 images: held-out scene heading R^2 0.691 at 2000, 0.681-0.703 at 3000, 0.685-0.731 over three draws at 4000 (docs/guide/perception.md)
 trainable_layers: null   # null: the backbone's default (MobileNet 6, NatureCNN all 4)
 random_looks: 0.75
 sensor_jitter: true
 random_scenes: 16
-right_loops: 0.5        # share of the random closed loops that turn right (README: Perception)
+right_loops: 0.5        # share of the random closed loops that turn right (docs/guide/perception.md)
 holdout_scenes: [chicane]
 holdout_scene_images: 500
 dropout: 0.5
@@ -25,9 +25,9 @@ drive_steps: 0          # independent poses: a drive's frames are near-copies, f
 left_lane_poses: 0.3     # overtaking states: the autopilot drives there to pass
 looks_per_pose: 1
 consistency: 0.0
-mirror: 0.0             # share of training images flipped left-right with their targets (README: Perception)
+mirror: 0.0             # share of training images flipped left-right with their targets (docs/guide/perception.md)
 render_processes: 0     # 0: one per core (the images are the same for any number)
-swa: 0.0               # share of the last steps whose weights are averaged; 0.5 reads the held-out scene better but its [noon] policies collided (README: Perception)
+swa: 0.0               # share of the last steps whose weights are averaged; 0.5 reads the held-out scene better but its [noon] policies collided (docs/guide/perception.md)
 ridge: null
 seed: 0
 cache_dir: runs/perception_cache

@@ -213,7 +213,7 @@ class WeightAverage:
     weight averaging, Izmailov et al. 2018; torch's ``AveragedModel`` keeps the mean): a point amid
     the region that the last steps wander over instead of the last step (``perception.swa``; off by
     default: on the default recipe it read the held-out scene better, but the noon-only DAgger runs
-    on it collided; README: Perception)."""
+    on it collided; docs/records/2026-12-17-weight-averaging.md)."""
 
     def __init__(self, part: nn.Module, start: int) -> None:
         self.part, self.start = part, start
