@@ -10,7 +10,7 @@ WORKERS ?= $(shell n=$$(nproc 2>/dev/null || echo 1); [ $$n -gt 4 ] && n=4; echo
 APT_PKGS := gcc-avr avr-libc arduino-core-avr simavr libsimavr-dev libelf-dev pkg-config make gcc libc6-dev \
             munge slurmctld slurmd slurm-client chromium
 
-.PHONY: setup apt train test lint typecheck pytest drive firmware bench bench-quick clean
+.PHONY: setup apt train test lint typecheck pytest drive docs firmware bench bench-quick clean
 
 setup: apt $(STAMP)
 
@@ -30,7 +30,7 @@ apt:
 $(STAMP): pyproject.toml
 	@test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
-	$(BIN)/pip install -q -e ".[dev,sweep,track]"
+	$(BIN)/pip install -q -e ".[dev,sweep,track,docs]"
 	@touch $(STAMP)
 
 train: setup
@@ -55,6 +55,11 @@ test: setup
 	$(BIN)/pytest -q -n $(WORKERS) --dist loadfile --durations=15 -m "not alone"
 	$(BIN)/pytest -q -m alone
 
+# The docs site into site/; strict: a broken link, an unknown anchor or a page missing from the
+# navigation fails it. The CLI and config references are generated from the code at build time.
+docs: setup
+	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict --quiet
+
 firmware: apt
 	$(MAKE) -C firmware
 
@@ -65,4 +70,4 @@ bench-quick: setup
 	$(BIN)/python -m benchmarks.run --quick
 
 clean:
-	rm -rf $(VENV) .mypy_cache .ruff_cache .pytest_cache firmware/build
+	rm -rf $(VENV) .mypy_cache .ruff_cache .pytest_cache firmware/build site
