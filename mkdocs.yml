@@ -6,6 +6,7 @@ site_description: Lightweight direct-policy imitation learning (DAgger) for robo
 docs_dir: docs
 site_dir: site
 strict: true
+use_directory_urls: false   # site/index.html opens from the disk, no server needed
 exclude_docs: |
   _hooks/
   *.py

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import html
 import http.server
 import importlib.util
 import json
@@ -59,7 +60,7 @@ def test_cli_reference_lists_every_command_and_option() -> None:
     assert sorted(headings) == sorted(commands)
     for path, cmd in commands.items():
         section = text.split(f"## `{path}`", 1)[1].split("\n## ", 1)[0]
-        assert (cmd.help or "").strip() in section  # type: ignore[attr-defined]
+        assert html.escape((cmd.help or "").strip(), quote=False) in section  # type: ignore[attr-defined]
         for param in cmd.params:  # type: ignore[attr-defined]
             name = param.opts[0] if param.param_type_name == "option" else param.name.upper()
             assert f"`{name}`" in section, f"{path}: {name} missing"
@@ -243,13 +244,12 @@ def site(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 def test_site_holds_every_page_of_the_navigation_and_the_generated_reference(site: Path) -> None:
     for page in _nav_pages():
-        html = page.removesuffix(".md").removesuffix("index") + "/index.html"
-        assert (site / html.lstrip("/").replace("//", "/")).is_file(), page
-    cli = (site / "reference" / "cli" / "index.html").read_text()
+        assert (site / page).with_suffix(".html").is_file(), page
+    cli = (site / "reference" / "cli.html").read_text()
     assert all(path in cli for path, _ in _walk("imitcli", typer.main.get_command(app)))
-    config = (site / "reference" / "config" / "index.html").read_text()
+    config = (site / "reference" / "config.html").read_text()
     assert "dagger.beta0" in config and "onrobot.cutoff_hz" in config
-    assert "<!-- generated:" not in cli + config + (site / "benchmarks" / "index.html").read_text()
+    assert "<!-- generated:" not in cli + config + (site / "benchmarks.html").read_text()
 
 
 @pytest.fixture(scope="module")
@@ -289,24 +289,24 @@ def _probe(url: str, page: str, user_data: Path) -> dict[str, object]:
 
 @pytest.mark.skipif(CHROMIUM is None, reason="chromium not installed (make setup as root installs it)")
 def test_index_and_a_guide_page_render_in_chromium(served: str, tmp_path: Path) -> None:
-    index = _probe(served, "/", tmp_path / "profile")
+    index = _probe(served, "/index.html", tmp_path / "profile")
     assert index["title"] == "imitcli"
     nav = index["nav"]
     assert isinstance(nav, list)
     assert {"Getting started", "Guide", "Robot", "Results", "Reference", "Records"} <= set(nav)
-    guide = _probe(served, "/guide/simulator/", tmp_path / "profile")
+    guide = _probe(served, "/guide/simulator.html", tmp_path / "profile")
     assert guide["title"] == "The simulator and scene files - imitcli"
     assert str(guide["h1"]).rstrip("¶") == "The simulator and scene files"  # ¶: the heading's permalink
     images = guide["images"]
     assert isinstance(images, list)
     scene = [i for i in images if str(i["src"]).endswith("scene.png")]
     assert scene and scene[0]["width"] == 800, images  # the figure loaded: docs/assets/scene.png is 800 px wide
-    results = _probe(served, "/results/", tmp_path / "profile")
+    results = _probe(served, "/results.html", tmp_path / "profile")
     widths = [i["width"] for i in results["images"] if "records/" in str(i["src"])]  # type: ignore[union-attr]
     assert len(widths) == 3 and min(widths) > 0, results["images"]
     # Screenshots of the index and the results page (IMITCLI_DOCS_SCREENSHOTS=docs/assets keeps them).
     keep = os.environ.get("IMITCLI_DOCS_SCREENSHOTS")
-    for name, page in (("site_index.png", "/"), ("site_results.png", "/results/")):
+    for name, page in (("site_index.png", "/index.html"), ("site_results.png", "/results.html")):
         shot = (Path(keep) if keep else tmp_path) / name
         shot.parent.mkdir(parents=True, exist_ok=True)
         chromium(

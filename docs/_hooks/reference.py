@@ -16,6 +16,7 @@ with the Markdown that one of the functions below makes:
 from __future__ import annotations
 
 import dataclasses
+import html
 import json
 import re
 from pathlib import Path
@@ -39,6 +40,17 @@ COMMANDS = {
 def _cell(text: Any) -> str:
     """Text for one cell of a Markdown table (pipes escaped, no line breaks)."""
     return " ".join(str(text).split()).replace("|", "\\|")
+
+
+def _text(text: Any) -> str:
+    """Prose for a table cell: as :func:`_cell`, with ``<`` and ``>`` kept as text, not read as HTML tags."""
+    return html.escape(_cell(text), quote=False)
+
+
+def _type(f: dataclasses.Field[Any]) -> str:
+    """A field's annotation as a reader writes it (``str or None``)."""
+    typ = f.type if isinstance(f.type, str) else getattr(f.type, "__name__", str(f.type))
+    return f"`{typ.replace(' | ', ' or ')}`"
 
 
 def _code(value: Any) -> str:
@@ -79,7 +91,7 @@ def _param_row(param: Any) -> str:
         name = f"`{param.name.upper()}`" + (" ..." if param.nargs == -1 else "")
         kind = "argument, required" if param.required else "argument"
         default = ""
-    return f"| {name} | {kind} | {default} | {_cell(getattr(param, 'help', '') or '')} |"
+    return f"| {name} | {kind} | {default} | {_text(getattr(param, 'help', '') or '')} |"
 
 
 def _usage(path: str, params: list[Any]) -> str:
@@ -101,7 +113,8 @@ def cli_markdown() -> str:
     lines = []
     for path, cmd in commands():
         params = [p for p in cmd.params if p.name != "help"]
-        lines += [f"## `{path}`", "", (cmd.help or "").strip(), "", "```", _usage(path, params), "```", ""]
+        lines += [f"## `{path}`", "", html.escape((cmd.help or "").strip(), quote=False), ""]
+        lines += ["```", _usage(path, params), "```", ""]
         if params:
             lines += ["| name | kind | default | help |", "|---|---|---|---|"]
             lines += [_param_row(p) for p in params]
@@ -187,10 +200,9 @@ def _key_table(schema: type, composed: dict[str, Any], prefix: str) -> list[str]
         default = _code(value)
         if value != schema_value:
             default += f" (schema: {_code(schema_value)})"
-        typ = f.type if isinstance(f.type, str) else getattr(f.type, "__name__", str(f.type))
         lines.append(
-            f"| `{prefix}{f.name}` | `{_cell(typ)}` | {default} | {_allowed(f.metadata)} | "
-            f"{_cell(f.metadata.get('doc', ''))} |"
+            f"| `{prefix}{f.name}` | {_type(f)} | {default} | {_allowed(f.metadata)} | "
+            f"{_text(f.metadata.get('doc', ''))} |"
         )
     return lines
 
@@ -205,15 +217,14 @@ def config_markdown() -> str:
     for key, used in top_level_keys().items():
         f = next(f for f in dataclasses.fields(SCHEMAS[used[0]]) if f.name == key)
         defaults = {json.dumps(composed[c].get(key, _schema_default(f))) for c in used}
-        typ = f.type if isinstance(f.type, str) else str(f.type)
         lines.append(
-            f"| `{key}` | {', '.join(COMMANDS[c] for c in used)} | `{_cell(typ)}` | "
+            f"| `{key}` | {', '.join(COMMANDS[c] for c in used)} | {_type(f)} | "
             f"{' / '.join(f'`{_cell(d)}`' for d in sorted(defaults))} | {_allowed(f.metadata)} | "
-            f"{_cell(f.metadata.get('doc', ''))} |"
+            f"{_text(f.metadata.get('doc', ''))} |"
         )
     lines.append("")
     for name, (schema, used) in groups().items():
-        doc = (schema.__doc__ or "").strip().splitlines()[0]
+        doc = html.escape((schema.__doc__ or "").strip().splitlines()[0], quote=False)
         options = _options(name)
         lines += [f"## `{name}`", "", doc, ""]
         lines.append(f"Composed by: {', '.join(f'`imitcli {COMMANDS[c]}`' for c in used)}.")
