@@ -153,6 +153,7 @@ def test_every_record_opens_with_its_provenance_and_is_indexed() -> None:
         assert DATE.match(record.name) and lines[0].startswith(f"# {record.name[:10]} · ")
         heads = [line.split("|")[1].strip() for line in lines[4:8]]
         assert heads == ["command", "commit", "machine", "perception"], record.name
+        assert all(re.sub(r"\\\|", "", line).count("|") == 3 for line in lines[4:8]), f"{record.name}: a | in a cell"
         assert f"]({record.name})" in index and f"records/{record.name}" in nav, record.name
         folder = record.with_suffix("")
         for link in re.findall(r"\]\(([^)#]+)\)", record.read_text()):
