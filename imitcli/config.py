@@ -133,6 +133,9 @@ class DaggerConfig:
 
     iterations: int = spec(15, low=1, high=1000, doc="N, the number of DAgger iterations")
     frames: int = spec(300, low=1, doc="f, frames sampled per iteration with pi_mix")
+    rollouts: int = spec(
+        1, low=1, high=32, doc="episodes the f frames come from, each from its own start pose (1: the paper's)"
+    )
     beta0: float = spec(0.7, low=0.0, high=1.0, open_low=True, open_high=True, doc="beta = beta0^(i-1)")
     schedule: str = spec("exponential", choices=("exponential", "linear", "constant"), doc="beta schedule")
     mixing: str = spec("blend", choices=("blend", "sample", "gated"), doc="how pi_mix mixes the actions")

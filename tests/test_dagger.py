@@ -96,3 +96,30 @@ def test_gated_hands_control_to_the_expert_outside_the_envelope(world, agent) ->
     np.testing.assert_array_equal(ep.executed[by_expert], ep.expert[by_expert])
     np.testing.assert_array_equal(ep.executed[~by_expert], ep.agent[~by_expert])
     assert ep.errors[:, 2].max() < 0.5  # the expert kept it mostly on the road
+
+
+def test_rollouts_split_the_f_frames_over_start_poses_and_world_processes_change_nothing(world, agent) -> None:
+    """dagger.rollouts=3: each iteration's f frames come from three episodes from three start poses,
+    tagged in D; driven in world processes (beside the evaluation) they are the same rollouts."""
+    from imitcli.learn.parallel import WorldPool
+    from imitcli.learn.rollout import EPISODE_META, episodes_of
+
+    settings = DaggerSettings(iterations=2, frames=3 * F + 1, beta0=0.7, eval_episodes=1, eval_frames=5, rollouts=3)
+    assert settings.rollout_frames() == [F + 1, F, F]
+    poses = StartPoseSampler(world, 0.05, 0.1)
+    fresh = lambda: OnlineAgent(Agent(agent.agent.perception, Heads(1024, HeadConfig(max_iter=5), seed=0)), 5)  # noqa: E731
+    alone: list[IterationResult] = []
+    dagger(settings, 3, world, poses, Autopilot(), fresh(), Dataset(), 1, alone.append)
+    block = alone[0].D_i
+    assert block.n == 3 * F + 1 and [s.stop - s.start for s in episodes_of(block)] == [F + 1, F, F]
+    assert list(np.unique(block.meta[EPISODE_META])) == [0, 1, 2]
+    firsts = [block.poses[s.start] for s in episodes_of(block)]
+    assert min(np.linalg.norm(a[:2] - b[:2]) for k, a in enumerate(firsts) for b in firsts[k + 1 :]) > 0.05
+    pooled: list[IterationResult] = []
+    with WorldPool(world, Autopilot(), settings.eval_episodes + settings.rollouts) as pool:
+        dagger(settings, 3, world, poses, Autopilot(), fresh(), Dataset(), 1, pooled.append, pool=pool)
+    np.testing.assert_array_equal(alone[0].D_i.poses, pooled[0].D_i.poses)  # beta = 1: the expert drives
+    for a, b in zip(alone, pooled, strict=True):
+        starts = [s.start for s in episodes_of(a.D_i)]
+        np.testing.assert_array_equal(a.D_i.poses[starts], b.D_i.poses[starts])  # the same three starts
+        assert a.D_i.aef() == pytest.approx(b.D_i.aef(), abs=1e-3)

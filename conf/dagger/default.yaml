@@ -1,6 +1,7 @@
 # Algorithm 1 of the paper: beta = beta0^(i-1), the expert labels every visited frame.
 iterations: 15
 frames: 300
+rollouts: 1          # the f frames of an iteration come from this many episodes, each from its own start (1: the paper's)
 beta0: 0.7
 schedule: exponential   # exponential | linear | constant
 mixing: blend           # blend | sample | gated

@@ -47,6 +47,7 @@ def dagger_settings(cfg: Any, conditions: bool = True) -> DaggerSettings:
     return DaggerSettings(
         iterations=d.iterations,
         frames=d.frames,
+        rollouts=d.rollouts,
         beta0=d.beta0,
         schedule=d.schedule,
         mixing=d.mixing,
@@ -232,7 +233,7 @@ def _train(cfg: Any, run: RunDir, parts: Any, first: int, on_saved: Callable[[],
     with contextlib.ExitStack() as stack:
         pool = None
         if cfg.dagger.world_processes:
-            pool = stack.enter_context(WorldPool(world, parts.expert, settings.eval_episodes + 1))
+            pool = stack.enter_context(WorldPool(world, parts.expert, settings.eval_episodes + settings.rollouts))
         with task("expert's floor: evaluation episodes"):
             expert_eval = evaluate(world, parts.expert, None, starts, settings, pool)
         progress = Progress(settings.iterations)

@@ -45,6 +45,11 @@ def scene_names(cfg: Any) -> list[str]:
     from imitcli.sim import load_scene
 
     d = cfg.dagger
+    if d.rollouts > 1:
+        raise ConfigError(
+            "config error: dagger.rollouts: a run over dagger.scenes drives one rollout per scene per iteration; "
+            "leave dagger.rollouts=1"
+        )
     specs = dagger_scenes(cfg)
     names = [load_scene(s).name for s in specs]
     twice = [n for n in names if names.count(n) > 1]

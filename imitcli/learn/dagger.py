@@ -30,7 +30,7 @@ import numpy as np
 
 from imitcli.learn.mixed_policy import Envelope, Mixer, beta_schedule
 from imitcli.learn.parallel import EpisodeSpec, WorldPool
-from imitcli.learn.rollout import ExpertLike, Learner, Rollout, World, rollout
+from imitcli.learn.rollout import ExpertLike, Learner, Rollout, World, episodes_of, join, rollout
 from imitcli.memory import stacked
 from imitcli.sim import Pose
 
@@ -88,14 +88,20 @@ class DaggerSettings:
     keep_frames: bool = False
     conditions: list[str] | None = None  # the training rollouts' looks, one drawn per rollout; None: the world's
     eval_conditions: list[str] | None = None  # evaluation episode k drives in [k % len]; None: the world's
+    rollouts: int = 1  # the f frames of an iteration come from this many episodes, each from its own start
 
-    def training_condition(self, seed: int, i: int) -> str | None:
-        """The condition of iteration i's training rollout: drawn from ``conditions`` on its own stream."""
+    def training_condition(self, seed: int, i: int, j: int = 0) -> str | None:
+        """The condition of iteration i's training rollout j: drawn from ``conditions`` on its own stream."""
         if not self.conditions:
             return None
         if len(self.conditions) == 1:
             return self.conditions[0]
-        return str(rng_for(seed, i, _CONDITION).choice(self.conditions))
+        return str(rng_for(seed, i, _CONDITION, *([j] if j else [])).choice(self.conditions))
+
+    def rollout_frames(self) -> list[int]:
+        """The frames of each of an iteration's ``rollouts`` training episodes: f in all, the first the longest."""
+        share, rest = divmod(self.frames, self.rollouts)
+        return [share + (1 if j < rest else 0) for j in range(self.rollouts)]
 
     def eval_condition(self, k: int) -> str | None:
         """The condition of evaluation episode k."""
@@ -118,7 +124,7 @@ class Dataset:
     def arrays(self, memory: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(X, steer, throttle) of all of D, ready for training; with ``memory`` each row of X holds its
         frame's hypervector and the ``memory`` before it in the same episode (:mod:`imitcli.memory`)."""
-        X = np.concatenate([stacked(b.hypervectors, memory) for b in self.blocks])
+        X = np.concatenate([stacked(b.hypervectors[e], memory) for b in self.blocks for e in episodes_of(b)])
         labels = np.concatenate([b.expert for b in self.blocks])
         return X, labels[:, 0].astype(np.float32), labels[:, 1].astype(np.float32)
 
@@ -260,23 +266,32 @@ def dagger(
     eval_starts = evaluation_poses(poses, seed, settings.eval_episodes)
     ahead = pool is not None and end_early is None and in_simulator(world)
 
-    def training_episode(i: int) -> EpisodeSpec:
-        pi_mix = Mixer(settings.mixing, beta_of(i), rng_for(seed, i, _MIX), settings.envelope)
-        start = poses.random_pose(rng_for(seed, i, _START))
-        condition = settings.training_condition(seed, i)
-        return EpisodeSpec(pi_mix, settings.frames, start, settings.constant_throttle, settings.keep_frames, condition)
+    def training_episodes(i: int) -> list[EpisodeSpec]:
+        """Iteration i's training rollouts: f frames from ``settings.rollouts`` start poses (one: the paper's)."""
+        starts = rng_for(seed, i, _START)
+        out = []
+        for j, frames in enumerate(settings.rollout_frames()):
+            mixing = rng_for(seed, i, _MIX, *([j] if j else []))
+            pi_mix = Mixer(settings.mixing, beta_of(i), mixing, settings.envelope)
+            condition = settings.training_condition(seed, i, j)
+            spec = EpisodeSpec(
+                pi_mix, frames, poses.random_pose(starts), settings.constant_throttle, settings.keep_frames, condition
+            )
+            out.append(spec)
+        return out
 
+    E = settings.eval_episodes
     D_next: Rollout | None = None  # D_i, driven beside the evaluation of pi_(i-1)
-    if ahead and first > 1 and settings.eval_episodes:
+    if ahead and first > 1 and E:
         # A resumed run drives D_first beside the evaluation of pi_(first-1) again, as the
         # uninterrupted run did: the same episodes share the same CNN batches, so the same bits.
-        replay = evaluation_episodes(agent, eval_starts, settings) + [training_episode(first)]
-        D_next = drive(world, expert, agent, replay, pool)[settings.eval_episodes]
+        replay = evaluation_episodes(agent, eval_starts, settings) + training_episodes(first)
+        D_next = join(drive(world, expert, agent, replay, pool)[E:])
     for i in range(first, settings.iterations + 1):
         beta = beta_of(i)
         driving = 0.0
         t0 = time.perf_counter()
-        D_i = D_next if D_next is not None else drive(world, expert, agent, [training_episode(i)], pool, end_early)[0]
+        D_i = D_next if D_next is not None else join(drive(world, expert, agent, training_episodes(i), pool, end_early))
         driving += time.perf_counter() - t0
         frames = 0 if D_next is not None else D_i.n
         D.add(D_i)
@@ -288,13 +303,13 @@ def dagger(
             assert in_simulator(world), "evaluation episodes need the simulator"
         # D_(i+1) depends only on pi_i, like the evaluation: with world processes it runs beside it.
         if ahead and i < settings.iterations:
-            episodes.append(training_episode(i + 1))
+            episodes += training_episodes(i + 1)
         t0 = time.perf_counter()
         driven = drive(world, expert, agent, episodes, pool) if episodes else []
         driving += time.perf_counter() - t0
         frames += sum(r.n for r in driven)
-        evaluation = Evaluation(driven[: settings.eval_episodes])
-        D_next = driven[settings.eval_episodes] if len(driven) > settings.eval_episodes else None
+        evaluation = Evaluation(driven[:E])
+        D_next = join(driven[E:]) if len(driven) > E else None
         if on_iteration is not None:
             fps = frames / driving if driving > 0 else 0.0
             on_iteration(IterationResult(i, beta, D_i, len(D), train_seconds, evaluation, fps))

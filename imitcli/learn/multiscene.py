@@ -43,7 +43,7 @@ from imitcli.learn.dagger import (
 )
 from imitcli.learn.mixed_policy import Mixer, beta_schedule
 from imitcli.learn.parallel import EpisodeSpec, WorldPool
-from imitcli.learn.rollout import ExpertLike, Rollout
+from imitcli.learn.rollout import ExpertLike, Rollout, join
 from imitcli.sim import Pose, SimWorld
 
 ORDERS = ("interleaved", "sequential")
@@ -88,27 +88,8 @@ def stage_ends(order: str, scenes: int, iterations: int) -> list[int]:
 
 def merge(rollouts: list[Rollout], scenes: tuple[int, ...]) -> Rollout:
     """One block of D from an iteration's rollouts, in scene order, each row tagged with its scene index."""
-    if len(rollouts) == 1:
-        r = rollouts[0]
-        r.meta = {**r.meta, SCENE_META: np.full(r.n, scenes[0], dtype=np.int16)}
-        return r
-    cat = lambda key: np.concatenate([getattr(r, key) for r in rollouts])  # noqa: E731
-    return Rollout(
-        hypervectors=cat("hypervectors"),
-        expert=cat("expert"),
-        agent=cat("agent"),
-        executed=cat("executed"),
-        errors=cat("errors"),
-        poses=cat("poses"),
-        expert_in_control=cat("expert_in_control"),
-        seconds=sum(r.seconds for r in rollouts),
-        takeovers=sum(r.takeovers for r in rollouts),
-        meta={
-            SCENE_META: np.concatenate([np.full(r.n, s, dtype=np.int16) for r, s in zip(rollouts, scenes, strict=True)])
-        },
-        progress=float(np.mean([r.progress for r in rollouts])),
-        condition=";".join(r.condition for r in rollouts),
-    )
+    tags = np.concatenate([np.full(r.n, s, dtype=np.int16) for r, s in zip(rollouts, scenes, strict=True)])
+    return join(rollouts, {SCENE_META: tags})
 
 
 def training_condition(settings: DaggerSettings, seed: int, i: int, scene: int) -> str | None:

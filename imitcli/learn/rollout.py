@@ -263,6 +263,45 @@ class Episode:
         )
 
 
+EPISODE_META = "episode"  # the per-frame column of a joined block: which of its episodes a row was driven in
+
+
+def join(rollouts: list[Rollout], meta: dict[str, np.ndarray] | None = None) -> Rollout:
+    """One block of D from several episodes, in order, each row tagged with its episode's index
+    (``EPISODE_META``, so the heads' memory never reaches across two); ``meta``: more per-frame columns.
+    A single episode is returned as it is, with ``meta`` added."""
+    extra = dict(meta or {})
+    if len(rollouts) == 1:
+        r = rollouts[0]
+        r.meta = {**r.meta, **extra}
+        return r
+    cat = lambda key: np.concatenate([getattr(r, key) for r in rollouts])  # noqa: E731
+    episode = np.concatenate([np.full(r.n, k, dtype=np.int16) for k, r in enumerate(rollouts)])
+    return Rollout(
+        hypervectors=cat("hypervectors"),
+        expert=cat("expert"),
+        agent=cat("agent"),
+        executed=cat("executed"),
+        errors=cat("errors"),
+        poses=cat("poses"),
+        expert_in_control=cat("expert_in_control"),
+        seconds=sum(r.seconds for r in rollouts),
+        takeovers=sum(r.takeovers for r in rollouts),
+        meta={EPISODE_META: episode, **extra},
+        progress=float(np.mean([r.progress for r in rollouts])),
+        condition=";".join(r.condition for r in rollouts),
+    )
+
+
+def episodes_of(block: Rollout) -> list[slice]:
+    """The rows of each episode in a block of D (the whole block when it holds one)."""
+    tags = block.meta.get(EPISODE_META)
+    if tags is None or len(tags) == 0:
+        return [slice(0, block.n)]
+    cuts = [0, *(np.flatnonzero(np.diff(tags)) + 1).tolist(), len(tags)]
+    return [slice(a, b) for a, b in zip(cuts[:-1], cuts[1:], strict=True)]
+
+
 def progress(world: World, poses: np.ndarray, complete: bool) -> float:
     """Metres along the centreline from the first recorded pose to where the world stands now.
 
