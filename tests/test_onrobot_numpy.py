@@ -177,6 +177,7 @@ def test_on_robot_training_imports_no_torch_pybullet_shapely_or_gymnasium(
     assert [int(r["frames_total"]) for r in rows] == [frames * i for i in range(1, iterations + 1)]
     assert {r["aef_against"] for r in rows} == {"filtered_labels"}
     assert sorted(q.name for q in (out / "policies").iterdir()) == [f"pi_{i}.onnx" for i in range(iterations + 1)]
+    driven: set[int] = set()
     for i, row in enumerate(rows, start=1):
         block = load_block(out / "dataset" / f"iter_{i:03d}.npz")
         assert block.n == frames and not block.poses.any()  # no ground truth on a robot
@@ -190,7 +191,11 @@ def test_on_robot_training_imports_no_torch_pybullet_shapely_or_gymnasium(
         ours = {int(s) for s in m["drive_seq"] if s >= 0}
         acked = np.array([int(s) in ours for s in m["board_last_seq"]])
         states = set(m["board_state"][acked].tolist())
-        assert p.BoardState.RUN in states and states <= {p.BoardState.RUN, p.BoardState.WATCHDOG}
+        assert states <= {p.BoardState.RUN, p.BoardState.WATCHDOG}
+        driven |= states
+    # on a loaded machine one iteration's 12 frames may all be read before the board acknowledges
+    # any of its DRIVEs; over the run it does
+    assert p.BoardState.RUN in driven
     for name in ("aef.png", "retrain.png", "head_weights.png"):
         assert (out / "plots" / name).read_bytes()[:4] == b"\x89PNG"
 

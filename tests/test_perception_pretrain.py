@@ -302,35 +302,43 @@ def test_mirror_share_draws_its_own_stream_and_keys_the_checkpoint(tmp_path) -> 
     assert key("perception.right_loops=0") not in keys.values()  # no right-turning random loops: other images
 
 
-def test_cached_network_inputs_train_the_weights_that_per_batch_preprocessing_trains(tmp_path, monkeypatch) -> None:
-    """With every layer trained, the preprocessed inputs are cached once when half the available
-    memory holds them, and preprocessed per batch otherwise: the same values, so bit-identical weights."""
+def test_network_inputs_on_disk_train_the_weights_that_per_batch_preprocessing_trains(tmp_path) -> None:
+    """With every layer trained, the preprocessed inputs are written once to a float16 file and read
+    per batch in their own memory layout; on a disk without room for them the frames are
+    preprocessed per batch instead: the same values, so bit-identical weights. Nothing stays behind."""
+    from imitcli.perception.rowfile import NoRoom, RowFile
     from imitcli.perception.scenedata import generate_scene_images
+    from tests.test_faults import tmpfs
 
     cfg = _tiny(tmp_path, "backbone=nature_cnn", "backbone.input_size=40", "perception.mirror=0.5")
     images = generate_scene_images(cfg.perception, cfg.camera, cfg.expert, ["noon"], 10, 3)
+    assert isinstance(images.frames, RowFile) and images.frames.shape == (10, 32, 32, 3)
     perception = build_perception(cfg.backbone, cfg.pooling, seed=0)
-    need = 2 * 10 * 3 * 40 * 40  # float16 bytes of the ten inputs
-    cached = transfer_module.frozen_activations(perception, images.frames, 0, 4, memory=2 * need)
-    per_batch = transfer_module.frozen_activations(perception, images.frames, 0, 4, memory=2 * need - 1)
-    assert isinstance(cached, torch.Tensor) and cached.dtype == torch.float16
-    assert isinstance(per_batch, transfer_module.InputsAsCache)
+    on_disk = transfer_module.frozen_activations(perception, images.frames, 0, 4)
+    per_batch = transfer_module.InputsAsCache(perception, images.frames)
+    assert isinstance(on_disk, transfer_module.InputFile)
     rows = torch.tensor([7, 0, 3, 9])
-    assert torch.equal(cached[rows], per_batch[rows]) and torch.equal(cached[2:5], per_batch[2:5])
-    assert cached[rows].stride() == per_batch[rows].stride()  # the layout too: convolutions differ by it
-    assert transfer_module.available_memory() > 0
+    assert on_disk[rows].dtype == torch.float16
+    assert torch.equal(on_disk[rows], per_batch[rows]) and torch.equal(on_disk[2:5], per_batch[2:5])
+    assert on_disk[rows].stride() == per_batch[rows].stride()  # the layout too: convolutions differ by it
+    folder = on_disk.rows.path.parent
+    del on_disk
+    assert not folder.exists()  # a temporary folder goes with its cache
 
+    frames = 3 * 6 * 32 * 32 * 3  # the uint8 frames of the tiny config's 3 conditions x 6 images
     states, logs = [], []
-    for short_of_memory in (False, True):
-        if short_of_memory:
-            monkeypatch.setattr(transfer_module, "available_memory", lambda: 0)
-        lines: list[str] = []
-        result = transfer_module.pretrain(
-            cfg.backbone, cfg.pooling, cfg.perception, cfg.camera, cfg.expert, log=lines.append
-        )
-        states.append(result.perception.state_dict())
-        logs.append(" ".join(lines))
-    assert "cached the preprocessed inputs" in logs[0] and "preprocessed per batch" in logs[1]
+    with tmpfs(tmp_path / "small_disk", f"{(frames + 8192) // 1024 + 16}k") as small:
+        for cache_dir in (tmp_path / "cache", small / "cache"):
+            lines: list[str] = []
+            c = _tiny(tmp_path, "backbone=nature_cnn", "backbone.input_size=40", f"perception.cache_dir={cache_dir}")
+            result = transfer_module.pretrain(c.backbone, c.pooling, c.perception, c.camera, c.expert, log=lines.append)
+            states.append(result.perception.state_dict())
+            logs.append(" ".join(lines))
+            assert list((cache_dir / transfer_module.WORK_DIR).iterdir()) == []  # its files are gone
+        with pytest.raises(NoRoom, match=r"no room for pretraining's images: .* set perception.cache_dir"):
+            RowFile(small / "big.u8", (10**6, 64, 64, 3), np.uint8)
+        assert not (small / "big.u8").exists()
+    assert "wrote the preprocessed inputs" in logs[0] and "preprocessed per batch" in logs[1]
     assert states[0].keys() == states[1].keys()
     assert all(torch.equal(states[0][k], states[1][k]) for k in states[0])
 

@@ -80,7 +80,7 @@ class Perception(nn.Module):
         """uint8 frames -> float32 hypervectors ``(N, D)``, in eval mode, without gradients."""
         if self.training:  # eval() walks every module: ~1 ms a frame at batch 1 if done each call
             self.eval()
-        x = torch.as_tensor(frames)
+        x = torch.as_tensor(frames if isinstance(frames, np.ndarray | torch.Tensor) else np.asarray(frames))
         if x.ndim == 3:
             x = x.unsqueeze(0)
         out = [self(self.preprocess(x[i : i + batch_size])) for i in range(0, x.shape[0], batch_size)]
@@ -88,7 +88,7 @@ class Perception(nn.Module):
             return np.zeros((0, self.hypervector_size), dtype=np.float32)
         return torch.cat(out).numpy().astype(np.float32, copy=False)
 
-    def input_batches(self, frames: np.ndarray, batch_size: int) -> Iterator[torch.Tensor]:
+    def input_batches(self, frames: Any, batch_size: int) -> Iterator[torch.Tensor]:
         """Preprocessed batches of ``frames`` (for BatchNorm re-estimation and caching)."""
         for i in range(0, len(frames), batch_size):
             yield self.preprocess(frames[i : i + batch_size])

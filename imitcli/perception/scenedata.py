@@ -19,6 +19,7 @@ from collections.abc import Iterator
 from concurrent.futures import ProcessPoolExecutor
 from contextlib import contextmanager
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -26,6 +27,7 @@ import numpy as np
 from imitcli.config import CameraConfig, ExpertConfig, PerceptionConfig
 from imitcli.errors import ConfigError
 from imitcli.perception.augment import sensor_jitter
+from imitcli.perception.rowfile import RowFile
 from imitcli.progress import enabled, polled, task
 
 
@@ -33,7 +35,7 @@ from imitcli.progress import enabled, polled, task
 class SceneImages:
     """Frames, their scene-state targets and the condition each was rendered under."""
 
-    frames: np.ndarray  # (N, H, W, 3) uint8
+    frames: RowFile | np.ndarray  # (N, H, W, 3) uint8, on disk as rendered (indexed like an array)
     targets: np.ndarray  # (N, K) float32
     condition: np.ndarray  # (N,) int, index into ``conditions``
     conditions: list[str]
@@ -92,6 +94,7 @@ class _Job:
     seed: int
 
 
+FLUSH_ROWS = 256  # frames a render process holds before it writes them out
 _WORLDS: list[tuple[_Job, list[Any]]] = []  # a process's worlds, built for its first condition of a job
 _RENDERED: Any = None  # a shared count of rendered images while a progress bar watches it (fork inherits it)
 
@@ -119,10 +122,16 @@ def _close_worlds() -> None:
     _WORLDS.clear()
 
 
-def _render_condition(job: _Job, index: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[str], np.ndarray | None]:
+def _render_condition(
+    job: _Job, index: int, out: RowFile | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[str], np.ndarray | None]:
     """(frames, targets, drive numbers, looks, mirrored targets or None without
     ``perception.mirror``) of condition ``index``; its own seeded streams, so a
-    condition's images do not depend on which process renders it or in what order."""
+    condition's images do not depend on which process renders it or in what order.
+
+    With ``out``, the frames go into its rows of this condition as they are rendered (in blocks),
+    and the returned frames are an empty array: no process holds a condition's frames.
+    """
     from imitcli.sim import Autopilot
     from imitcli.sim.looks import random_look
 
@@ -136,7 +145,17 @@ def _render_condition(job: _Job, index: int) -> tuple[np.ndarray, np.ndarray, np
     randomised = index < len(job.conditions) - cfg.holdout_conditions
     # Images of one pose: its autopilot steps, or (training conditions) its other looks.
     group = (cfg.drive_steps + 1) * (cfg.looks_per_pose if randomised else 1)
-    frames, targets, drives, looks, mirrored = [], [], [], [], []
+    frames: list[np.ndarray] = []
+    targets, drives, looks, mirrored = [], [], [], []
+    written = index * job.per_condition  # the next row of ``out``
+
+    def flush() -> None:
+        nonlocal written
+        if out is not None and frames:
+            out.write(written, np.stack(frames))
+            written += len(frames)
+            frames.clear()
+
     for j in range(job.per_condition):
         # Round-robin over scenes and a fresh perturbed pose every ``group`` images.
         world = worlds[(j // group) % len(worlds)]
@@ -161,6 +180,8 @@ def _render_condition(job: _Job, index: int) -> tuple[np.ndarray, np.ndarray, np
         if randomised and cfg.sensor_jitter:
             frame = sensor_jitter(frame, look_rng)
         frames.append(frame)
+        if len(frames) >= FLUSH_ROWS:
+            flush()
         if _RENDERED is not None:
             with _RENDERED.get_lock():
                 _RENDERED.value += 1
@@ -169,8 +190,9 @@ def _render_condition(job: _Job, index: int) -> tuple[np.ndarray, np.ndarray, np
             mirrored.append(world.scene_targets(mirrored=True))
         drives.append(index * job.per_condition + j // group)
         looks.append(world.condition_name)
+    flush()
     return (
-        np.stack(frames),
+        np.stack(frames) if frames else np.empty((0,), np.uint8),
         np.stack(targets).astype(np.float32),
         np.asarray(drives, dtype=np.int64),
         looks,
@@ -192,6 +214,7 @@ def generate_scene_images(
     per_condition: int,
     seed: int,
     label: str = "rendering scene images",
+    folder: Path | None = None,
 ) -> SceneImages:
     """Render ``per_condition`` images under each condition, spread evenly over ``cfg.scenes`` and
     ``cfg.random_scenes`` random layouts (:mod:`imitcli.sim.procedural`, with the first scene's
@@ -204,7 +227,8 @@ def generate_scene_images(
     (:func:`imitcli.perception.augment.sensor_jitter`). The held-out conditions are always rendered
     as they are. The conditions are rendered in ``render_processes`` forked processes (they never
     touch torch); every condition has its own seeded streams, so the images are the same for any
-    number of processes.
+    number of processes. The processes write the frames straight into a file on disk
+    (:class:`~imitcli.perception.rowfile.RowFile`), read back per batch.
 
     Args:
         cfg: scenes, pose perturbation, autopilot steps, look and sensor randomisation.
@@ -214,7 +238,14 @@ def generate_scene_images(
         per_condition: images per condition.
         seed: seeds the poses; the same arguments give the same images.
         label: what the progress bar (on a terminal) calls this rendering.
+        folder: where the frames' file goes (the caller removes it); None: a temporary folder,
+            removed with the returned images.
+
+    Raises:
+        NoRoom: the disk has not the room for the frames (checked before anything is rendered).
     """
+    import tempfile
+
     from imitcli.sim import SimWorld
 
     if cfg.looks_per_pose > 1 and (cfg.drive_steps or per_condition % cfg.looks_per_pose):
@@ -224,9 +255,23 @@ def generate_scene_images(
         )
     job = _Job(cfg, camera, expert, tuple(conditions), per_condition, seed)
     processes = render_processes(cfg, len(conditions))
-    with _watch_rendering(f"{label} ({processes} processes)", per_condition * len(conditions)):
-        frames, parts = _render_all(job, processes)
-    return SceneImages(
+    own = folder is None
+    where = Path(tempfile.mkdtemp(prefix="imitcli-frames-")) if folder is None else Path(folder)
+    try:
+        frames = RowFile(
+            where / f"frames-{seed}-{len(conditions)}x{per_condition}.u8",
+            (per_condition * len(conditions), camera.height, camera.width, 3),
+            np.uint8,
+        )
+        with _watch_rendering(f"{label} ({processes} processes)", per_condition * len(conditions)):
+            parts = _render_all(job, processes, frames)
+    except BaseException:
+        if own:
+            import shutil
+
+            shutil.rmtree(where, ignore_errors=True)
+        raise
+    images = SceneImages(
         frames,
         np.concatenate([p[0] for p in parts]),
         np.concatenate([np.full(per_condition, i, np.int64) for i in range(len(parts))]),
@@ -236,34 +281,29 @@ def generate_scene_images(
         np.asarray([look for p in parts for look in p[2]], dtype=str),
         None if any(p[3] is None for p in parts) else np.concatenate([p[3] for p in parts]),
     )
+    if own:
+        frames.remove_with(images, where)
+    return images
 
 
 def _render_all(
-    job: _Job, processes: int
-) -> tuple[np.ndarray, list[tuple[np.ndarray, np.ndarray, list[str], np.ndarray | None]]]:
-    """Every condition of ``job``, in order, here or in ``processes`` forked processes: (frames, the rest).
-
-    Each condition's frames go straight into one array as it arrives: no list of parts plus
-    their concatenation (which held every frame twice).
-    """
-    n, per_condition = len(job.conditions), job.per_condition
-    frames: np.ndarray | None = None
+    job: _Job, processes: int, out: RowFile
+) -> list[tuple[np.ndarray, np.ndarray, list[str], np.ndarray | None]]:
+    """Every condition of ``job``, in order, here or in ``processes`` forked processes, its frames
+    written into ``out``: (targets, drives, looks, mirrored targets) per condition."""
+    n = len(job.conditions)
     parts: list[tuple[np.ndarray, np.ndarray, list[str], np.ndarray | None]] = []
     with contextlib.ExitStack() as stack:
         if processes == 1:
             stack.callback(_close_worlds)
-            rendered: Iterator[Any] = (_render_condition(job, i) for i in range(n))
+            rendered: Iterator[Any] = (_render_condition(job, i, out) for i in range(n))
         else:
             pool = ProcessPoolExecutor(processes, mp_context=mp.get_context("fork"), initializer=_in_render_process)
             stack.enter_context(pool)
-            rendered = pool.map(_render_condition, [job] * n, range(n))
-        for i, (condition_frames, targets, drives, looks, mirrored) in enumerate(rendered):
-            if frames is None:
-                frames = np.empty((per_condition * n, *condition_frames.shape[1:]), np.uint8)
-            frames[i * per_condition : (i + 1) * per_condition] = condition_frames
+            rendered = pool.map(_render_condition, [job] * n, range(n), [out] * n)
+        for _, targets, drives, looks, mirrored in rendered:
             parts.append((targets, drives, looks, mirrored))
-    assert frames is not None
-    return frames, parts
+    return parts
 
 
 @contextmanager

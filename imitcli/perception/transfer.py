@@ -12,7 +12,8 @@
 from __future__ import annotations
 
 import dataclasses
-import os
+import shutil
+import tempfile
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
@@ -29,6 +30,7 @@ from imitcli.perception.backbones import DEFAULT_EPOCHS, DEFAULT_TRAINABLE
 from imitcli.perception.batchnorm import batchnorm_layers, reestimate_batchnorm
 from imitcli.perception.model import Perception, build_perception
 from imitcli.perception.ridge import heldout_r2, select_penalty
+from imitcli.perception.rowfile import NoRoom, RowFile, work_folder
 from imitcli.perception.scenedata import SceneImages, generate_scene_images, resolve_conditions
 from imitcli.progress import Bar, task, track
 
@@ -86,29 +88,29 @@ def _batches(n: int, size: int) -> list[slice]:
     return [slice(i, min(i + size, n)) for i in range(0, n, size)]
 
 
-def _input_batches(perception: Perception, frames: np.ndarray, batch_size: int, what: str) -> Iterator[torch.Tensor]:
+def _input_batches(
+    perception: Perception, frames: RowFile | np.ndarray, batch_size: int, what: str
+) -> Iterator[torch.Tensor]:
     """Preprocessed batches of ``frames``, with a progress bar (on a terminal) labelled ``what``."""
     total = len(_batches(len(frames), batch_size))
     return track(perception.input_batches(frames, batch_size), what, total, "batches")
 
 
 class InputsAsCache:
-    """The "cache" when every layer trains (``start`` 0) and memory is short: the frames themselves,
-    preprocessed per batch when read.
+    """The "cache" when every layer trains (``start`` 0) and the disk has no room for the inputs:
+    the frames themselves, preprocessed per batch when read.
 
-    Used when a float16 copy of every network input (48,000 NatureCNN inputs at 96 px: 2.7 GB beside
-    2.4 GB of uint8 frames) would not fit in half the available memory. Preprocessing a frame does
-    not depend on the batch it is in, so the values are those the float16 cache holds and the
-    trained weights are the same; it costs 0.8x a training step per batch.
+    Preprocessing a frame does not depend on the batch it is in, so the values are those the
+    float16 file holds and the trained weights are the same; it costs 0.8x a training step per batch.
     """
 
-    def __init__(self, perception: Perception, frames: np.ndarray) -> None:
+    def __init__(self, perception: Perception, frames: RowFile | np.ndarray) -> None:
         self.perception, self.frames = perception, frames
         n = len(frames)
         probe = perception.preprocess(frames[:1]) if n else None
         self.shape = (n, *probe.shape[1:]) if probe is not None else (0,)
-        # The memory layout of the inputs (channels last, as the frames are): a cache of them keeps
-        # it, since the convolutions take other code paths, and give other bits, on another layout.
+        # The memory layout of the inputs (channels last, as the frames are): the file keeps it,
+        # since the convolutions take other code paths, and give other bits, on another layout.
         channels_last = probe is not None and probe.is_contiguous(memory_format=torch.channels_last)
         self.layout = torch.channels_last if channels_last else torch.contiguous_format
 
@@ -120,50 +122,75 @@ class InputsAsCache:
         rows = index if isinstance(index, slice) else np.asarray(index)
         return self.perception.preprocess(self.frames[rows]).half()
 
-    def cached(self, batch_size: int) -> torch.Tensor:
-        """Every input, preprocessed once (in batches of ``batch_size``) into one float16 tensor."""
-        cache = torch.empty(self.shape, dtype=torch.float16, memory_format=self.layout)
-        slices = _batches(len(self), batch_size)
+
+class InputFile:
+    """Every preprocessed network input in float16, in a file on disk, read per batch (the cache
+    of step 2 when every layer trains): 48,000 NatureCNN inputs at 96 px are 2.7 GB, which no
+    process holds. Read back in the inputs' own memory layout, so the weights are those an
+    in-memory cache trains."""
+
+    def __init__(self, inputs: InputsAsCache, folder: Path, batch_size: int) -> None:
+        self.shape, self.layout = inputs.shape, inputs.layout
+        n, c, h, w = self.shape
+        self.channels_last = inputs.layout == torch.channels_last
+        stored = (n, h, w, c) if self.channels_last else (n, c, h, w)
+        self.rows = RowFile(folder / f"inputs-{n}x{c}x{h}x{w}.f16", stored, np.float16)
+        slices = _batches(n, batch_size)
         for b in track(slices, "preprocessing the network inputs", len(slices), "batches"):
-            cache[b] = self[b]
-        return cache
+            x = inputs[b]
+            self.rows.write(b.start, (x.permute(0, 2, 3, 1) if self.channels_last else x).numpy())
+
+    def __len__(self) -> int:
+        return self.shape[0]
+
+    def __getitem__(self, index: slice | torch.Tensor) -> torch.Tensor:
+        x = torch.from_numpy(self.rows[index])
+        return x.permute(0, 3, 1, 2) if self.channels_last else x
 
 
-def available_memory() -> int:
-    """Bytes of memory available to a new allocation without swapping (Linux's MemAvailable;
-    elsewhere the free physical pages)."""
-    try:
-        for line in Path("/proc/meminfo").read_text().splitlines():
-            if line.startswith("MemAvailable:"):
-                return int(line.split()[1]) * 1024
-    except (OSError, ValueError, IndexError):
-        pass
-    return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+Cache = torch.Tensor | InputFile | InputsAsCache
 
 
 @torch.no_grad()
 def frozen_activations(
-    perception: Perception, frames: np.ndarray, start: int, batch_size: int, memory: int | None = None
-) -> torch.Tensor | InputsAsCache:
+    perception: Perception,
+    frames: RowFile | np.ndarray,
+    start: int,
+    batch_size: int,
+    folder: Path | None = None,
+    log: Log = print,
+) -> Cache:
     """Activations at the input of unit ``start`` for every frame (the cache of step 2), in float16:
     half the memory of float32, read back as float32 per batch. With ``start`` 0 nothing is frozen
     and the cache holds the preprocessed network inputs, computed once instead of once per epoch,
-    when they take at most half of ``memory`` (default: :func:`available_memory`); otherwise the
-    frames stand in for it (:class:`InputsAsCache`, the same values)."""
+    in a file under ``folder`` (None: a temporary folder removed with the cache), or when the disk
+    has no room for them the frames stand in for it (:class:`InputsAsCache`, the same values)."""
     perception.eval()
     if start == 0:
         inputs = InputsAsCache(perception, frames)
-        need = 2 * int(np.prod(inputs.shape))
-        if need == 0 or need > (available_memory() if memory is None else memory) // 2:
+        if not len(inputs):
             return inputs
-        return inputs.cached(batch_size)
+        own = folder is None
+        where = Path(tempfile.mkdtemp(prefix="imitcli-inputs-")) if folder is None else Path(folder)
+        try:
+            cache = InputFile(inputs, where, batch_size)
+        except NoRoom as exc:
+            if own:
+                shutil.rmtree(where, ignore_errors=True)
+            log(f"{exc}: the frames are preprocessed per batch instead (the same weights, slower)")
+            return inputs
+        if own:
+            cache.rows.remove_with(cache, where)
+        return cache
     batches = _input_batches(perception, frames, batch_size, "caching frozen activations")
     out = [perception.trunk.run_units(x, 0, start).half() for x in batches]
     return torch.cat(out)
 
 
 @torch.no_grad()
-def mirrored_activations(perception: Perception, frames: np.ndarray, start: int, batch_size: int) -> torch.Tensor:
+def mirrored_activations(
+    perception: Perception, frames: RowFile | np.ndarray, start: int, batch_size: int
+) -> torch.Tensor:
     """The cache of :func:`frozen_activations` for every frame flipped left-right (the network input
     flipped: resizing and per-frame normalisation commute with the flip)."""
     perception.eval()
@@ -202,7 +229,7 @@ class Mirror:
 
 
 @torch.no_grad()
-def hypervectors_from_cache(part: _TrainedPart, cache: torch.Tensor | InputsAsCache, batch_size: int) -> np.ndarray:
+def hypervectors_from_cache(part: _TrainedPart, cache: Cache, batch_size: int) -> np.ndarray:
     """Hypervectors of cached activations in eval mode."""
     part.eval()
     return torch.cat([part.hypervector(cache[b].float()) for b in _batches(len(cache), batch_size)]).numpy()
@@ -242,7 +269,7 @@ class WeightAverage:
 
 def _train(
     part: _TrainedPart,
-    cache: torch.Tensor | InputsAsCache,
+    cache: Cache,
     Y: torch.Tensor,
     rows: torch.Tensor,
     cfg: PerceptionConfig,
@@ -284,7 +311,7 @@ def _train(
 def _epoch(
     part: _TrainedPart,
     opt: torch.optim.Optimizer,
-    cache: torch.Tensor | InputsAsCache,
+    cache: Cache,
     Y: torch.Tensor,
     grouped: torch.Tensor,
     batches: list[slice],
@@ -334,6 +361,7 @@ def transfer_learn(
     cfg: PerceptionConfig,
     log: Log,
     scene_images: SceneImages | None = None,
+    folder: Path | None = None,
 ) -> dict[str, Any]:
     """Steps 2-5 on given images: train the last layers in place and report.
 
@@ -347,6 +375,7 @@ def transfer_learn(
         scene_images: images of held-out scenes to score too (None: none).
         cfg: trainable layers, dropout, epochs, optimiser, ridge penalty, seed.
         log: progress printer.
+        folder: where the network inputs' file goes (None: a temporary folder).
 
     Returns:
         The report: R^2 per target before and after, losses, timings, which parameters changed.
@@ -362,12 +391,12 @@ def transfer_learn(
     trained_names = perception.trunk.unit_parameter_names(start)
     before = _parameters(perception)
     t0 = time.perf_counter()
-    cache = frozen_activations(perception, images.frames, start, cfg.batch_size)
+    cache = frozen_activations(perception, images.frames, start, cfg.batch_size, folder, log)
     seconds_cache = time.perf_counter() - t0
     if isinstance(cache, InputsAsCache):
-        log(f"every layer trains: the {len(cache)} frames are preprocessed per batch (too little memory to cache them)")
+        log(f"every layer trains: the {len(cache)} frames are preprocessed per batch")
     elif start == 0:
-        log(f"every layer trains: cached the preprocessed inputs {tuple(cache.shape)} in {seconds_cache:.1f} s")
+        log(f"every layer trains: wrote the preprocessed inputs {tuple(cache.shape)} to disk in {seconds_cache:.1f} s")
     else:
         log(f"cached frozen activations {tuple(cache.shape)} in {seconds_cache:.1f} s")
     Y_np = images.targets
@@ -419,7 +448,7 @@ def transfer_learn(
         r2_trained_readout = _scored(H, Y_np, fit, heldout, _penalty(H, Y_np, fit, images.condition, cfg.ridge))
         r2_scene = [float("nan")] * Y_np.shape[1]
         if scene_images is not None:
-            Hs = perception.features(scene_images.frames, cfg.batch_size)
+            Hs = perception.features(np.asarray(scene_images.frames), cfg.batch_size)
             r2_scene = [
                 round(float(v), 4) for v in heldout_r2(H[readout], Y_np[readout], Hs, scene_images.targets, penalty)
             ]
@@ -530,11 +559,36 @@ def pretrain(
 
     target_weights(cfg, len(SimWorld.TARGET_NAMES))  # a bad weight list is refused before any rendering
     t0 = time.perf_counter()
+    resolve_conditions(cfg)  # a bad scene or condition is refused before anything is made
     perception = build_perception(backbone, pooling, seed=cfg.seed)
+    folder = work_folder(Path(cfg.cache_dir).expanduser() / WORK_DIR)
+    try:
+        return _pretrain(perception, backbone, pooling, cfg, camera, expert, log, folder, t0)
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
+
+
+WORK_DIR = ".work"  # under perception.cache_dir: one folder per running pretraining, for its images on disk
+
+
+def _pretrain(
+    perception: Perception,
+    backbone: BackboneConfig,
+    pooling: PoolingConfig,
+    cfg: PerceptionConfig,
+    camera: CameraConfig,
+    expert: ExpertConfig | None,
+    log: Log,
+    folder: Path,
+    t0: float,
+) -> PretrainResult:
+    """:func:`pretrain` with its images' files under ``folder``."""
     train_conditions, heldout = resolve_conditions(cfg)
     conditions = train_conditions + heldout
     per_condition = cfg.images_per_condition
-    images = generate_scene_images(cfg, camera, expert or ExpertConfig(), conditions, per_condition, cfg.seed)
+    images = generate_scene_images(
+        cfg, camera, expert or ExpertConfig(), conditions, per_condition, cfg.seed, folder=folder
+    )
     seconds_images = time.perf_counter() - t0
     log(f"rendered {len(images.frames)} scene images ({len(conditions)} conditions) in {seconds_images:.1f} s")
     train_mask = images.condition < len(train_conditions)
@@ -558,7 +612,7 @@ def pretrain(
             f"rendered {len(scene_images.frames)} images of the held-out scenes ({', '.join(cfg.holdout_scenes)}) "
             f"in {time.perf_counter() - t1:.1f} s"
         )
-    report = transfer_learn(perception, images, train_mask, cfg, log, scene_images)
+    report = transfer_learn(perception, images, train_mask, cfg, log, scene_images, folder)
     report["heldout_scenes"] = list(cfg.holdout_scenes)
     report.update(
         {
