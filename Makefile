@@ -10,7 +10,7 @@ WORKERS ?= $(shell n=$$(nproc 2>/dev/null || echo 1); [ $$n -gt 4 ] && n=4; echo
 APT_PKGS := gcc-avr avr-libc arduino-core-avr simavr libsimavr-dev libelf-dev pkg-config make gcc libc6-dev \
             munge slurmctld slurmd slurm-client chromium
 
-.PHONY: setup apt train test lint typecheck pytest drive docs firmware bench bench-quick clean
+.PHONY: setup apt train test lint typecheck pytest drive docs firmware bench bench-quick checkpoint compare-shipped clean
 
 setup: apt $(STAMP)
 
@@ -59,6 +59,15 @@ test: setup
 # navigation fails it. The CLI and config references are generated from the code at build time.
 docs: setup
 	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict --quiet
+
+# The default perception shipped in the package (imitcli/checkpoints/, found before the cache): pretrain
+# it (or take it from the cache) and copy it in; after a change to the pretraining recipe, then commit it.
+checkpoint: setup
+	$(BIN)/imitcli pretrain ship=true
+
+# Pretrain the default perception afresh and print how far its R^2 read-outs are from the shipped one's.
+compare-shipped: setup
+	$(BIN)/imitcli pretrain compare_shipped=true
 
 firmware: apt
 	$(MAKE) -C firmware

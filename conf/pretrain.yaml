@@ -10,6 +10,8 @@ defaults:
 seed: 0
 run_name: pretrain
 threads: 0
+ship: false             # also copy the checkpoint into the package (make checkpoint)
+compare_shipped: false  # pretrain afresh and compare with the shipped checkpoint (make compare-shipped)
 
 hydra:
   run:

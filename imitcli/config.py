@@ -325,6 +325,12 @@ class PretrainApp:
     seed: int = spec(0, low=0, doc="seed of the run (the perception's own seed is perception.seed)")
     run_name: str = spec("pretrain", doc="name prefix of the run directory")
     threads: int = spec(0, low=0, doc="torch threads; 0 = the cores that are free now")
+    ship: bool = spec(
+        False, doc="also copy the checkpoint into the package (imitcli/checkpoints), found before the cache"
+    )
+    compare_shipped: bool = spec(
+        False, doc="pretrain afresh in the run folder and report how far the R^2 read-outs are from the shipped file's"
+    )
     backbone: BackboneConfig = spec(factory=BackboneConfig)
     pooling: PoolingConfig = spec(factory=PoolingConfig)
     perception: PerceptionConfig = spec(factory=PerceptionConfig)

@@ -213,3 +213,28 @@ def _probe(code: str, site: Path, cwd: Path) -> subprocess.CompletedProcess[str]
     """Run ``code`` in a fresh interpreter that sees only the installed wheel (``site``)."""
     env = {"PYTHONPATH": str(site), "PATH": "/usr/bin:/bin"}
     return subprocess.run([sys.executable, "-c", code], cwd=cwd, env=env, capture_output=True, text=True, timeout=120)
+
+
+def test_a_wheel_ships_the_default_perception_and_trains_from_an_empty_folder_without_pretraining(
+    wheel: Path, tmp_path: Path
+) -> None:
+    names = zipfile.ZipFile(wheel).namelist()
+    shipped = [n for n in names if n.startswith("imitcli/checkpoints/") and n.endswith(".pt")]
+    assert len(shipped) == 1 and shipped[0].replace(".pt", ".json") in names
+    python, site = _venv(tmp_path / "venv")
+    assert _pip(python, "--no-deps", str(wheel)).returncode == 0
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    # the default perception; a tiny DAgger run (dagger settings do not enter the perception's key)
+    args = ["train", "threads=1", "dagger.iterations=1", "dagger.frames=20", "dagger.eval_episodes=1",
+            "dagger.eval_frames=10", "dagger.world_processes=false", "hydra.run.dir=run"]  # fmt: skip
+    run = subprocess.run(
+        [str(python.parent / "imitcli"), *args], cwd=empty, env=env, capture_output=True, text=True, timeout=600
+    )
+    assert run.returncode == 0, run.stderr[-2000:]
+    out = run.stdout + run.stderr
+    assert f"perception: shipped checkpoint {site / shipped[0]}" in out
+    assert "pretraining" not in out
+    assert sorted(p.name for p in (empty / "run" / "policies").iterdir())[-1] == "pi_1.pt"
+    assert not (empty / "runs" / "perception_cache").exists()  # nothing was pretrained into a cache

@@ -10,8 +10,11 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from imitcli.perception.cache import find_checkpoint, load_or_pretrain
+from imitcli.errors import UserError
+from imitcli.perception.cache import load_or_pretrain, load_or_pretrain_sections, locate
+from imitcli.perception.checkpoint import checkpoint_path, load_perception
 from imitcli.perception.describe import describe_model
+from imitcli.perception.shipped import compare, ship, write_comparison
 from imitcli.storage import write_text
 from imitcli.threads import apply_threads
 
@@ -41,24 +44,63 @@ def format_r2(report: dict[str, Any]) -> str:
 
 
 def run_pretrain(cfg: Any, out: Path) -> None:
-    """`imitcli pretrain`: find or make the perception checkpoint, print and save its report."""
+    """`imitcli pretrain`: find or make the perception checkpoint, print and save its report;
+    with ``ship`` also copy it into the package, with ``compare_shipped`` pretrain afresh and
+    compare with the shipped file."""
     apply_threads(cfg.threads)
-    path, cached = find_checkpoint(cfg)
+    if cfg.compare_shipped:
+        _compare_shipped(cfg, out)
+        return
+    found = locate(cfg.backbone, cfg.pooling, cfg.perception, cfg.camera, cfg.expert)
     perception = load_or_pretrain(cfg)
     report = perception.report
     out.mkdir(parents=True, exist_ok=True)
     write_text(
         out / "pretrain_report.json",
-        json.dumps({"checkpoint": str(path), "cached": cached, **perception.manifest(), "report": report}, indent=2),
-    )
+        json.dumps(
+            {"checkpoint": str(found.path), "cached": found.exists, "source": found.source, **perception.manifest(),
+             "report": report},
+            indent=2,
+        ),
+    )  # fmt: skip
     if report:
         print(format_r2(report))
         seconds = report.get("seconds_total")
-        if seconds is not None and not cached:
+        if seconds is not None and not found.exists:
             print(
                 f"pretrain took {seconds:.1f} s; frozen parameters identical: {report['frozen_parameters_identical']}"
             )
-    print(f"perception checkpoint: {path}")
+    print(f"perception checkpoint ({'made now' if found.source == 'pretrain' else found.source}): {found.path}")
+    if cfg.ship:
+        if found.source == "shipped":
+            print("already shipped with the package under this key")
+        else:
+            ship(checkpoint_path(cfg.backbone, cfg.perception, str(found.key)))
+
+
+def _compare_shipped(cfg: Any, out: Path) -> None:
+    """Pretrain the config's perception afresh (in the run folder, not the cache) and print how far
+    its R^2 read-outs and weights are from the checkpoint shipped under the same key."""
+    import dataclasses
+
+    import torch
+
+    found = locate(cfg.backbone, cfg.pooling, cfg.perception, cfg.camera, cfg.expert)
+    if found.source != "shipped":
+        raise UserError(
+            f"no checkpoint is shipped for this config's perception (key {str(found.key)[:16]}); "
+            "`make checkpoint` ships one, or use the default config"
+        )
+    shipped = load_perception(found.path)
+    fresh_cfg = dataclasses.replace(cfg.perception, cache_dir=str(out / "fresh"))
+    fresh = load_or_pretrain_sections(cfg.backbone, cfg.pooling, fresh_cfg, cfg.camera, cfg.expert, force=True)
+    a, b = shipped.state_dict(), fresh.state_dict()
+    same = a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+    table, worst = compare(fresh.report, shipped.report, same)
+    write_comparison(out, fresh.report, shipped.report, same, worst)
+    made = shipped.report.get("provenance", {}).get("command", "?")
+    print(f"shipped {found.path.name} ({made}) against a fresh pretraining:")
+    print(table)
 
 
 @contextlib.contextmanager

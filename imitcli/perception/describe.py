@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
 from typing import Any
 
 from imitcli.learn.policy import Heads
 from imitcli.perception.backbones import build_trunk, parameter_counts
-from imitcli.perception.cache import find_checkpoint
+from imitcli.perception.cache import locate
 from imitcli.perception.transfer import trainable_layers
 
 
@@ -19,7 +21,7 @@ def describe_model(cfg: Any) -> dict[str, Any]:
     trunk = build_trunk(cfg.backbone.name)
     counts = parameter_counts(trunk)
     heads = Heads(trunk.out_channels, cfg.head)
-    path, exists = find_checkpoint(cfg)
+    found = locate(cfg.backbone, cfg.pooling, cfg.perception, cfg.camera, getattr(cfg, "expert", None))
     layers = trainable_layers(cfg.perception, cfg.backbone.name)
     start = trunk.split_index(min(layers, len(trunk.units)))
     return {
@@ -45,6 +47,18 @@ def describe_model(cfg: Any) -> dict[str, Any]:
             "outputs": {"steer": "tanh [-1, 1]", "throttle": "sigmoid [0, 1]"},
             "trainable_parameters": heads.trainable_parameters,
         },
-        "perception_checkpoint": str(path) if exists else None,
-        "perception_checkpoint_expected": str(path),
+        "perception_checkpoint": str(found.path) if found.exists else None,
+        "perception_checkpoint_expected": str(found.path),
+        "perception_source": found.source,
+        "perception_provenance": _provenance(found.path) if found.exists else None,
     }
+
+
+def _provenance(path: Path) -> dict[str, Any] | None:
+    """How a checkpoint was made (its command, commit, threads, ...), from the report beside it."""
+    try:
+        report = json.loads(path.with_suffix(".json").read_text()).get("report", {})
+    except (OSError, ValueError, AttributeError):
+        return None
+    made = report.get("provenance") if isinstance(report, dict) else None
+    return dict(made) if isinstance(made, dict) else None
