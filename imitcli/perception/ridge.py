@@ -4,28 +4,46 @@ from __future__ import annotations
 
 import numpy as np
 
+CHUNK = 4096  # rows standardised at a time: the read-out never holds a float64 copy of every hypervector
+
+
+def _chunks(n: int) -> list[slice]:
+    return [slice(i, min(i + CHUNK, n)) for i in range(0, n, CHUNK)]
+
 
 def fit_ridge(X: np.ndarray, Y: np.ndarray, penalty: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Fit ``Y ~ standardise(X) @ W + b`` with an L2 penalty; returns (W, mean, scale) of the fit.
 
     The bias is the mean of ``Y`` (folded in by :func:`predict_ridge`), the features are
-    standardised with the training rows' mean and std.
+    standardised with the training rows' mean and std. The normal equations are summed over
+    blocks of rows, so memory stays at a block however many rows there are.
     """
-    X = np.asarray(X, dtype=np.float64)
-    mean = X.mean(axis=0)
-    scale = X.std(axis=0) + 1e-8
-    Z = (X - mean) / scale
-    Yc = np.asarray(Y, dtype=np.float64) - np.asarray(Y, dtype=np.float64).mean(axis=0)
-    gram = Z.T @ Z + penalty * np.eye(Z.shape[1])
-    W = np.linalg.solve(gram, Z.T @ Yc)
-    bias = np.asarray(Y, dtype=np.float64).mean(axis=0)
+    n, d = X.shape
+    Yd = np.asarray(Y, dtype=np.float64)
+    bias = Yd.mean(axis=0)
+    total = np.zeros(d)
+    for b in _chunks(n):
+        total += np.asarray(X[b], dtype=np.float64).sum(axis=0)
+    mean = total / max(n, 1)
+    gram, cross, squares = np.zeros((d, d)), np.zeros((d, Yd.shape[1])), np.zeros(d)
+    for b in _chunks(n):
+        C = np.asarray(X[b], dtype=np.float64) - mean
+        gram += C.T @ C
+        cross += C.T @ (Yd[b] - bias)
+        squares += (C**2).sum(axis=0)
+    scale = np.sqrt(squares / max(n, 1)) + 1e-8
+    gram = gram / np.outer(scale, scale) + penalty * np.eye(d)
+    W = np.linalg.solve(gram, cross / scale[:, None])
     return np.vstack([W, bias[None]]), mean, scale
 
 
 def predict_ridge(fit: tuple[np.ndarray, np.ndarray, np.ndarray], X: np.ndarray) -> np.ndarray:
     """Predictions of a :func:`fit_ridge` result on rows ``X``."""
     W, mean, scale = fit
-    return ((np.asarray(X, dtype=np.float64) - mean) / scale) @ W[:-1] + W[-1]
+    out = np.empty((len(X), W.shape[1]))
+    for b in _chunks(len(X)):
+        out[b] = ((np.asarray(X[b], dtype=np.float64) - mean) / scale) @ W[:-1] + W[-1]
+    return out
 
 
 def r2_scores(y_true: np.ndarray, y_pred: np.ndarray) -> np.ndarray:
