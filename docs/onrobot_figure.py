@@ -26,8 +26,8 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 from omegaconf import OmegaConf  # noqa: E402
 
-from imitcli.commands.train import load_block  # noqa: E402
 from imitcli.config import SCHEMAS, validate  # noqa: E402
+from imitcli.learn.blocks import load_block  # noqa: E402
 from imitcli.learn.policy import Agent, Heads, train_heads  # noqa: E402
 from imitcli.runs import RunDir  # noqa: E402
 from imitcli.sim import Autopilot, Pose, load_scene  # noqa: E402

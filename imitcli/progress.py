@@ -17,7 +17,11 @@ import sys
 import threading
 from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
-from typing import Any, TypeVar
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, TypeVar
+
+if TYPE_CHECKING:
+    import numpy as np
 
 T = TypeVar("T")
 _OWNER = "IMITCLI_PROGRESS_OWNER"
@@ -160,3 +164,59 @@ def polled(update: Callable[[], None], every_s: float) -> Iterator[None]:
         stop.set()
         watcher.join()
         update()
+
+
+@dataclass
+class Progress:
+    """A rich line per iteration: beta, frames, AEF so far."""
+
+    total: int
+
+    def show(self, row: dict[str, Any]) -> None:
+        echo(
+            f"[bold]iteration {row['iteration']}/{self.total}[/]  beta={float(row['beta']):.3f}  "
+            f"|D|={row['frames_total']}  AEF={float(row['aef']):.4f} (expert {float(row['expert_aef']):.4f})  "
+            f"Eq.2={float(row['aef_steer']):.3f}  retrain {float(row['train_seconds']):.2f} s  "
+            f"rollout {float(row['rollout_fps']):.0f} fps"
+        )
+
+
+class CountedLearner:
+    """A learner whose every frame advances a progress bar (the frames within an iteration, on a terminal).
+
+    Every frame an agent drives passes through ``hypervector`` or ``hypervectors`` once.
+    """
+
+    def __init__(self, learner: Any, bar: Bar) -> None:
+        self.learner, self.bar = learner, bar
+
+    @property
+    def memory(self) -> int:
+        """The learner's heads' memory."""
+        return int(self.learner.memory)
+
+    def hypervector(self, frame: np.ndarray) -> np.ndarray:
+        """The learner's hypervector of ``frame``; one frame done."""
+        self.bar.advance()
+        return self.learner.hypervector(frame)
+
+    def act_hypervector(self, h: np.ndarray) -> tuple[float, float]:
+        """The learner's action."""
+        return self.learner.act_hypervector(h)
+
+    def hypervectors(self, frames: np.ndarray) -> np.ndarray:
+        """The learner's hypervectors of a batch (one CNN call); its real frames done.
+
+        A lock-step tick's batch has a row per world process, and the rows of finished or
+        expert-driven episodes are zeros, which no render is; they are not counted.
+        """
+        self.bar.advance(int(frames.reshape(len(frames), -1).any(axis=1).sum()))
+        return self.learner.hypervectors(frames)
+
+    def act_hypervectors(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The learner's actions of a batch."""
+        return self.learner.act_hypervectors(X)
+
+    def fit(self, X: np.ndarray, steer: np.ndarray, throttle: np.ndarray, seed: int) -> None:
+        """Retrain the learner's heads on D."""
+        self.learner.fit(X, steer, throttle, seed)

@@ -21,7 +21,6 @@ import onnx
 import pytest
 import torch
 
-from imitcli.commands.train import load_block
 from imitcli.config import BackboneConfig, HeadConfig, PoolingConfig, compose
 from imitcli.deploy import protocol as p
 from imitcli.deploy.emulator import BoardEmulator
@@ -29,6 +28,7 @@ from imitcli.deploy.export import export_policy
 from imitcli.deploy.numpy_heads import NumpyHeads
 from imitcli.deploy.onnx_policy import OnnxPerception, OnnxPolicy
 from imitcli.deploy.quantize import calibration_frames
+from imitcli.learn.blocks import load_block
 from imitcli.learn.policy import Agent, Heads
 from imitcli.learn.ridge_heads import RidgeHeads
 from imitcli.perception import build_perception

@@ -18,13 +18,13 @@ import cv2
 import numpy as np
 import pytest
 
-from imitcli.commands.train import load_block
 from imitcli.config import BackboneConfig, PoolingConfig, compose
 from imitcli.deploy import protocol as p
 from imitcli.deploy.emulator import BoardEmulator, pwm_of
 from imitcli.deploy.gamepad import LowPass
 from imitcli.deploy.onrobot import train_onrobot
 from imitcli.deploy.virtual_pad import VirtualGamepad
+from imitcli.learn.blocks import load_block
 from imitcli.perception import build_perception
 from imitcli.perception.checkpoint import save_perception
 from imitcli.sim import SimWorld

@@ -25,12 +25,11 @@ from typing import Any
 
 import numpy as np
 
-from imitcli.commands.train import CountedLearner
 from imitcli.errors import UserError
 from imitcli.learn.dagger import DaggerSettings, drive, evaluation_episodes, rng_for
 from imitcli.learn.parallel import WorldPool
 from imitcli.learn.rollout import Rollout
-from imitcli.progress import task
+from imitcli.progress import CountedLearner, task
 from imitcli.runs import atomic_path, write_text
 from imitcli.sim import Autopilot, Pose, SimWorld, load_scene
 from imitcli.sim.procedural import expand_scene_names, split_of, write_layout

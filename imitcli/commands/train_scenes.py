@@ -18,7 +18,8 @@ import numpy as np
 
 from imitcli.errors import ConfigError, RunDamaged
 from imitcli.learn.anchor import Anchor
-from imitcli.learn.dagger import Dataset, Evaluation, evaluation_poses
+from imitcli.learn.blocks import load_block_for_resume, save_block
+from imitcli.learn.dagger import Dataset, Evaluation, dagger_settings, evaluation_poses
 from imitcli.learn.multiscene import (
     MultiResult,
     SceneTask,
@@ -29,6 +30,7 @@ from imitcli.learn.multiscene import (
     stage_ends,
 )
 from imitcli.learn.parallel import WorldPool
+from imitcli.progress import Progress
 from imitcli.runs import METRIC_COLUMNS, RUNNING, RunDir
 
 PER_SCENE = ("aef", "expert_aef", "progress", "aef_collision")
@@ -126,7 +128,6 @@ def first_scene_config(cfg: Any) -> Any:
 
 def build_tasks(cfg: Any, parts: Any, names: list[str]) -> list[SceneTask]:
     """A world, start poses, looks and evaluation starts per scene (the first scene's world is ``parts``')."""
-    from imitcli.commands.train import dagger_settings
     from imitcli.learn.parts import StartPoseSampler, expert_distance, run_conditions
     from imitcli.sim import SimWorld, load_scene
 
@@ -163,7 +164,6 @@ def _anchor(cfg: Any, run: RunDir, parts: Any, tasks: list[SceneTask], D: Datase
 
 def train_scenes(cfg: Any, run: RunDir, parts: Any, first: int) -> None:
     """Run (or resume) the multi-scene DAgger run of ``cfg`` in ``run``."""
-    from imitcli.commands.train import Progress, _load_block, dagger_settings, save_block
     from imitcli.report.run_plots import plot_scene_aef
 
     names = scene_names(cfg)
@@ -176,7 +176,7 @@ def train_scenes(cfg: Any, run: RunDir, parts: Any, first: int) -> None:
             f"{run.metrics_path} is damaged ({len(rows)} rows, but status.json says iteration {first - 1} "
             "was completed); this run cannot be continued; start a new one in another folder"
         )
-    D = Dataset([_load_block(run.dataset_path(i)) for i in range(1, first)])
+    D = Dataset([load_block_for_resume(run.dataset_path(i)) for i in range(1, first)])
     agent = parts.agent
     if first > 1:
         agent.load_heads(run.policy_path(first - 1))

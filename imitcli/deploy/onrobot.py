@@ -31,14 +31,14 @@ from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
-from imitcli.commands.train import dagger_settings, load_block, save_block
 from imitcli.config import DeployTrainApp
 from imitcli.deploy.gamepad import Gamepad, GamepadExpert
 from imitcli.deploy.onnx_learner import NumpyLearner, is_onnx_perception
 from imitcli.deploy.policy_file import load_policy
 from imitcli.deploy.robot_world import CameraSource, LoopWorld, Operator, StandStill
 from imitcli.errors import UserError
-from imitcli.learn.dagger import Dataset, IterationResult, StartPoseSampler, Trainable, dagger
+from imitcli.learn.blocks import load_block, save_block
+from imitcli.learn.dagger import Dataset, IterationResult, StartPoseSampler, Trainable, dagger, dagger_settings
 from imitcli.learn.mixed_policy import Action
 from imitcli.learn.rollout import Rollout, World
 from imitcli.memory import stacked

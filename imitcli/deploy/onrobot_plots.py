@@ -81,7 +81,7 @@ def plot_run(run: RunDir, rows: Sequence[dict[str, Any]], sim: Any | None) -> No
         plots / "head_weights.png",
     )
     if sim is not None:
-        from imitcli.commands.train import load_block
+        from imitcli.learn.blocks import load_block
         from imitcli.sim.topdown import plot_trajectories
 
         chosen = sorted({1, max(1, last // 2), last})

@@ -20,11 +20,12 @@ generator seeded by (seed, i), so a resumed run repeats an uninterrupted one exa
 
 from __future__ import annotations
 
+import math
 import sys
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
@@ -314,3 +315,35 @@ def dagger(
             fps = frames / driving if driving > 0 else 0.0
             on_iteration(IterationResult(i, beta, D_i, len(D), train_seconds, evaluation, fps))
     return D
+
+
+def dagger_settings(cfg: Any, conditions: bool = True) -> DaggerSettings:
+    """The algorithm's numbers from the validated ``dagger`` config section.
+
+    ``conditions=False``: no rollout or evaluation conditions (a robot has the one look it sees).
+    """
+    d = cfg.dagger
+    return DaggerSettings(
+        iterations=d.iterations,
+        frames=d.frames,
+        rollouts=d.rollouts,
+        beta0=d.beta0,
+        schedule=d.schedule,
+        mixing=d.mixing,
+        envelope=Envelope(d.gate_lateral_m, math.radians(d.gate_heading_deg)),
+        eval_episodes=d.eval_episodes,
+        eval_frames=d.eval_frames,
+        constant_throttle=d.constant_throttle if d.throttle == "constant" else None,
+        keep_frames=d.keep_frames,
+        **(_conditions(cfg) if conditions else {}),
+    )
+
+
+def _conditions(cfg: Any) -> dict[str, Any]:
+    """``conditions`` and ``eval_conditions`` of a simulated run (none for the robot, which has one look)."""
+    if getattr(cfg, "scene", None) is None or getattr(cfg, "perception", None) is None:
+        return {}
+    from imitcli.learn.parts import run_conditions
+
+    conditions, eval_conditions = run_conditions(cfg)
+    return {"conditions": conditions, "eval_conditions": eval_conditions}
