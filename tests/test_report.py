@@ -143,3 +143,24 @@ def test_cli_report(sweep_dir: Path) -> None:
     missing = CliRunner().invoke(app, ["report", str(sweep_dir / "nope")])
     assert missing.exit_code == 2
     assert "no such directory" in missing.output
+
+
+def test_report_of_only_damaged_runs_is_one_error_line_and_exit_2(tmp_path: Path) -> None:
+    run = make_run(tmp_path / "sweep_y", 0, 0.5, 0, [0.9, 0.3])
+    (run / "metrics.csv").write_bytes(b"\x00\xffgarbage,,\n\x01")
+    result = CliRunner().invoke(app, ["report", str(run)])
+    assert result.exit_code == 2, result.output
+    lines = result.output.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: no run could be reported: "), lines
+    assert "metrics.csv is damaged" in lines[0]
+    assert not (run.parent / "report").exists()  # nothing written: no empty summary
+
+
+def test_report_with_one_good_run_lists_the_damaged_one_and_exits_0(sweep_dir: Path) -> None:
+    damaged = next(p for p in sweep_dir.iterdir() if p.name.startswith("1_"))
+    (damaged / "metrics.csv").write_text("not,a\nmetrics file\n")
+    result = CliRunner().invoke(app, ["report", str(sweep_dir)])
+    assert result.exit_code == 0, result.output
+    assert f"{damaged} [damaged]" in result.output
+    table = pd.read_csv(sweep_dir / "report" / "summary.csv")
+    assert table["runs"].sum() == 2  # the two good finished runs; the failed and the damaged are listed

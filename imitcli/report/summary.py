@@ -287,6 +287,22 @@ def not_finished(runs: Sequence[Run]) -> list[Run]:
     return [r for r in runs if not r.complete]
 
 
+def check_reportable(runs: Sequence[Run]) -> None:
+    """Refuse (UserError) a report with nothing in it: every run damaged (its metrics or status
+    unreadable) or without a single metrics row. With at least one good run the damaged ones are
+    listed in the report instead."""
+    if any(r.state != DAMAGED and not r.metrics.empty for r in runs):
+        return
+    damaged = [r for r in runs if r.state == DAMAGED]
+    first = damaged[0] if damaged else runs[0]
+    why = first.status.get("error") or "no metrics.csv rows"
+    more = f" (and {len(runs) - 1} other runs)" if len(runs) > 1 else ""
+    raise UserError(
+        f"no run could be reported: {first.path}: {why}{more}; restore the files or resume the run "
+        "(imitcli train resume=RUN_DIR), then report again"
+    )
+
+
 def mixed_perception(runs: Sequence[Run]) -> dict[str, int]:
     """Variants whose finished runs used more than one perception checkpoint (e.g. a run resumed
     after the perception code changed), with the number of distinct checkpoints."""
@@ -417,7 +433,8 @@ def write_report(
     ``equivalent``.
 
     Raises:
-        UserError: a path is not a run or sweep directory, or no run has finished.
+        UserError: a path is not a run or sweep directory, or no run could be read (all damaged
+            or without a metrics row).
         DiskError: ``out`` cannot be written (read-only, forbidden, full).
     """
     from imitcli.report import pairwise as paired
@@ -432,6 +449,7 @@ def write_report(
     out = out or default_out(paths)
     check_writable(out, "--out DIR")  # a read-only or full place is one line, before any reading
     runs = load_runs(paths)
+    check_reportable(runs)
     out.mkdir(parents=True, exist_ok=True)
     variants = name_variants(runs)
     summary = summarise(runs)
