@@ -9,7 +9,7 @@ from typing import Any
 
 import typer
 
-from imitcli import progress
+from imitcli import progress, stopping
 from imitcli.errors import UserError
 
 app = typer.Typer(
@@ -27,6 +27,7 @@ OVERRIDES = typer.Argument(None, help="Hydra overrides, e.g. scene=lane_keep cam
 @app.callback()
 def _root() -> None:
     """imitcli: train, sweep, report, evaluate, drive, pretrain, describe, adapt, deploy, export, weights, bench."""
+    stopping.sigterm_as_interrupt()  # SIGTERM stops every command as Ctrl-C does
 
 
 def _guard(call: Callable[[], Any]) -> Any:
@@ -36,6 +37,9 @@ def _guard(call: Callable[[], Any]) -> Any:
     except UserError as exc:
         print(f"error: {exc}", file=sys.stderr)
         raise typer.Exit(exc.exit_code) from None
+    except stopping.Terminated:  # a run has written its status and said so already
+        print("terminated (SIGTERM)", file=sys.stderr)
+        raise typer.Exit(stopping.EXIT_TERMINATED) from None
 
 
 @app.command(context_settings=HYDRA)

@@ -40,6 +40,7 @@ import numpy as np
 from imitcli.errors import DiskError, RunDamaged, RunMismatch, UserError
 from imitcli.log_files import empty_logs_under
 from imitcli.runlock import LOCK_FILE, check_unlocked, holds_lock, locked, writer_alive
+from imitcli.stopping import exit_status, stop_note, stop_reason
 from imitcli.storage import atomic_path, disk_error, write_json, write_npz, write_text
 
 # Re-exported: the run directory's writes go through storage, its lock is runlock's.
@@ -361,8 +362,8 @@ def supervise(run: RunDir, body: Callable[[int], None], resume_hint: str, cfg: A
     ``cfg`` (the validated config), a run started with another identity is refused (RunMismatch)
     and a new run stores its identity. A damaged status.json is refused (RunDamaged). In each of
     these cases nothing has been written. A finished run is skipped (returns False). While ``body``
-    runs the state is ``running``; Ctrl-C marks it ``interrupted`` and exits 130 with
-    ``resume_hint``; an error marks it ``failed`` with the message and propagates; otherwise it
+    runs the state is ``running``; Ctrl-C (or SIGTERM) marks it ``interrupted`` and exits 130 (143)
+    with ``resume_hint``; an error marks it ``failed`` with the message and propagates; otherwise it
     ends ``done``. Each iteration's own saves update ``last_completed``, so whatever stops the run,
     it resumes after the last completed iteration, and the temporary files a killed writer left
     behind are removed.
@@ -390,10 +391,10 @@ def _supervise(run: RunDir, body: Callable[[int], None], resume_hint: str, cfg: 
         body(first)
         wall = round(time.time() - started + run.status().get("wall_seconds", 0), 2)
         run.set_status(DONE, error=None, wall_seconds=wall)
-    except KeyboardInterrupt:
-        _record(run, INTERRUPTED, f"interrupted by the user (Ctrl-C); resume with {resume_hint}")
-        print(f"\ninterrupted; resume with: {resume_hint}", file=sys.stderr)
-        raise SystemExit(130) from None
+    except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM (imitcli.stopping)
+        _record(run, INTERRUPTED, f"interrupted by {stop_reason(exc)}; resume with {resume_hint}")
+        print(f"\ninterrupted{stop_note(exc)}; resume with: {resume_hint}", file=sys.stderr)
+        raise SystemExit(exit_status(exc)) from None
     except DiskError as exc:
         error = DiskError(f"{exc}; {_kept(run, resume_hint)}")
         _record(run, FAILED, str(error))

@@ -47,6 +47,7 @@ from imitcli.runs import (
     skipped_line,
     stored_identity,
 )
+from imitcli.stopping import sigterm_as_interrupt
 from imitcli.storage import check_writable
 from imitcli.tracking import check_available
 
@@ -60,6 +61,7 @@ def output_dir() -> Path:
 
 
 def _guarded(command: str, body: Callable[..., Any], cfg: DictConfig) -> None:
+    sigterm_as_interrupt()  # a sweep job in a launcher's worker process too: SIGTERM marks it interrupted
     guard_log_files()  # Hydra's log on a full disk: one warning line, not a traceback per record
     try:
         body(validate(cfg, SCHEMAS[command]), output_dir())

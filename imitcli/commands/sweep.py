@@ -29,6 +29,7 @@ from imitcli.errors import ConfigError, RunDamaged, SceneError, UserError
 from imitcli.paths import conf_dir
 from imitcli.progress import enabled, polled, task
 from imitcli.runs import DONE, FAILED, INTERRUPTED, RUNNING, RunDir, check_identity, check_unlocked
+from imitcli.stopping import EXIT_TERMINATED
 from imitcli.tracking import SweepTracker, check_available
 
 COMMAND = "train"
@@ -235,6 +236,8 @@ def launch(sweep: SweepPlan) -> list[Outcome]:
     try:
         hydra_app.run_app(COMMAND, list(sweep.args), multirun=True)
     except SystemExit as exc:
+        if exc.code in (130, EXIT_TERMINATED):  # Ctrl-C or SIGTERM: the job said where it stopped
+            raise
         # Hydra reports a job that raised (a bug, not a user mistake) and exits; the others have run.
         if exc.code not in (0, None):
             print(f"sweep: Hydra exited with status {exc.code}; reading the outcome of every job")

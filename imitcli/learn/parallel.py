@@ -16,12 +16,9 @@ equal the sequential rollouts bit for bit (``tests/test_speed_equivalence.py``).
 from __future__ import annotations
 
 import contextlib
-import ctypes
 import multiprocessing as mp
-import signal
 import sys
-import threading
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from multiprocessing.connection import Connection
 from types import TracebackType
@@ -33,12 +30,12 @@ from imitcli.learn.mixed_policy import Mixer
 from imitcli.learn.rollout import Episode, ExpertLike, Learner, Rollout, batch_act, merge_hypervectors
 from imitcli.memory import with_memory
 from imitcli.sim import Pose
+from imitcli.stopping import in_child_process, signals_deferred
 
 if TYPE_CHECKING:
     from imitcli.sim import SimWorld
 
 START_TIMEOUT_S = 60.0
-_PR_SET_PDEATHSIG = 1  # prctl(2)
 
 
 @dataclass
@@ -53,43 +50,13 @@ class EpisodeSpec:
     condition: str | None = None  # the named condition to drive in; None: the world's current one
 
 
-@contextlib.contextmanager
-def _ctrl_c_deferred() -> Iterator[None]:
-    """Hold a Ctrl-C back while world processes are forked, and raise it once they are.
-
-    A KeyboardInterrupt raised inside the interpreter's at-fork handlers (logging's lock release)
-    is printed as "Exception ignored ..." and lost: the run went on to the end, exit 0. Here the
-    signal is only noted while forking (a forked child inherits the note-taking handler until it
-    ignores SIGINT itself) and acted on afterwards, as the previous handler would have.
-    """
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    caught: list[int] = []
-    previous = signal.signal(signal.SIGINT, lambda signum, _frame: caught.append(signum))
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGINT, previous)
-        if caught and callable(previous):
-            previous(signal.SIGINT, None)  # the default handler raises KeyboardInterrupt
-
-
 class WorldProcessError(RuntimeError):
     """A world process failed or died; the message says what it reported."""
 
 
-def _die_with_parent() -> None:
-    """Linux: have the kernel kill this process when its parent dies, even by kill -9."""
-    with contextlib.suppress(OSError, AttributeError):
-        ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGKILL)
-
-
 def _serve(conn: Connection, inherited: list[Connection], world_args: tuple[Any, ...], expert: ExpertLike) -> None:
     """The world process: build the world, then run episodes on the actions that arrive."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
-    if sys.platform.startswith("linux"):
-        _die_with_parent()
+    in_child_process()  # Ctrl-C and SIGTERM are the parent's to handle; killed when it dies
     for other in inherited:  # a forked child holds the parent's pipe ends too; they would hide EOF
         other.close()
     try:
@@ -185,7 +152,7 @@ class WorldPool:
         self._conns: list[Connection] = []
         self._procs: list[Any] = []
         try:
-            with _ctrl_c_deferred():
+            with signals_deferred():
                 for _ in range(n):
                     parent, child = ctx.Pipe()
                     inherited = [*self._conns, parent] if fork else []

@@ -13,7 +13,6 @@ import contextlib
 import multiprocessing as mp
 import multiprocessing.util
 import os
-import signal
 import sys
 from collections.abc import Iterator
 from concurrent.futures import ProcessPoolExecutor
@@ -27,6 +26,7 @@ from imitcli.config import CameraConfig, ExpertConfig, PerceptionConfig
 from imitcli.errors import ConfigError
 from imitcli.perception.augment import sensor_jitter
 from imitcli.progress import enabled, polled, task
+from imitcli.stopping import in_child_process, killed_on_error, map_interruptible
 
 
 @dataclass
@@ -255,8 +255,8 @@ def _render_all(
             rendered: Iterator[Any] = (_render_condition(job, i) for i in range(n))
         else:
             pool = ProcessPoolExecutor(processes, mp_context=mp.get_context("fork"), initializer=_in_render_process)
-            stack.enter_context(pool)
-            rendered = pool.map(_render_condition, [job] * n, range(n))
+            stack.enter_context(killed_on_error(pool))  # Ctrl-C, SIGTERM: no waiting for the renders
+            rendered = map_interruptible(pool, _render_condition, [job] * n, range(n))
         for i, (condition_frames, targets, drives, looks, mirrored) in enumerate(rendered):
             if frames is None:
                 frames = np.empty((per_condition * n, *condition_frames.shape[1:]), np.uint8)
@@ -286,7 +286,7 @@ def _watch_rendering(label: str, total: int) -> Iterator[None]:
 def _in_render_process() -> None:
     """A render process: Ctrl-C is the parent's to handle; the worlds close with the process; it writes
     to the real streams, not to the parent's progress display (whose lock a fork may have copied held)."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    in_child_process()  # Ctrl-C and SIGTERM are the parent's to handle; killed when it dies
     sys.stdout, sys.stderr = sys.__stdout__, sys.__stderr__
     # A forked process ends in os._exit, which skips atexit: multiprocessing's own exit hooks run
     # (with atexit, every render process left its worlds' temporary folders behind).

@@ -1,0 +1,174 @@
+"""SIGTERM (scancel, timeout, systemd, docker stop) stops a command as Ctrl-C does.
+
+Real processes: `imitcli train +experiment=smoke` is started, caught while its render workers
+(pretraining, an empty perception cache) or its world processes (DAgger) are alive, and sent
+SIGTERM. Within 5 s no process of it is left in the process table, status.json says
+``interrupted`` with the resume line, and the resumed run ends with the uninterrupted metrics.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import pytest
+
+from .conftest import REPO, run_cli
+from .test_train_run import deterministic_rows, smoke_args
+
+pytestmark = pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads the process table in /proc")
+
+
+def children(pid: int) -> set[int]:
+    """Every live descendant of ``pid``, from /proc (zombies left out)."""
+    parents: dict[int, list[int]] = {}
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            stat = (entry / "stat").read_text()
+        except OSError:
+            continue
+        state, ppid = stat.rsplit(")", 1)[1].split()[:2]
+        if state != "Z":
+            parents.setdefault(int(ppid), []).append(int(entry.name))
+    found: set[int] = set()
+    todo = [pid]
+    while todo:
+        for child in parents.get(todo.pop(), []):
+            found.add(child)
+            todo.append(child)
+    return found
+
+
+def alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+def start(*args: str) -> subprocess.Popen[str]:
+    # SIGTERM at its default, as a service manager starts a process.
+    return subprocess.Popen(
+        [sys.executable, "-m", "imitcli", *args],
+        cwd=REPO,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=dict(os.environ, PYTHONUNBUFFERED="1"),
+    )
+
+
+def freeze_when(proc: subprocess.Popen[str], ready: Callable[[set[int]], bool]) -> set[int]:
+    """Poll until ``ready(descendants)``, then SIGSTOP the command; its descendants at that moment."""
+    deadline = time.time() + 300
+    while time.time() < deadline and proc.poll() is None:
+        kids = children(proc.pid)
+        if ready(kids):
+            os.kill(proc.pid, signal.SIGSTOP)
+            return children(proc.pid) | kids
+        time.sleep(0.01)
+    raise AssertionError(f"the command ended (rc {proc.poll()}) before the moment to signal it came")
+
+
+def terminate(proc: subprocess.Popen[str], kids: set[int]) -> str:
+    """SIGTERM (the command is stopped: it takes it on waking), then: it and ``kids`` gone within 5 s."""
+    proc.send_signal(signal.SIGTERM)
+    os.kill(proc.pid, signal.SIGCONT)
+    started = time.time()
+    _, stderr = proc.communicate(timeout=60)
+    deadline = started + 5.0
+    while time.time() < deadline and any(alive(k) for k in kids):
+        time.sleep(0.05)
+    left = sorted(k for k in kids if alive(k))
+    assert not left, f"still alive {time.time() - started:.1f} s after SIGTERM: {left}"
+    assert time.time() - started <= 5.0, f"took {time.time() - started:.1f} s to end"
+    assert proc.returncode == 143, stderr[-2000:]
+    assert "Traceback" not in stderr, stderr[-2000:]
+    return stderr
+
+
+@pytest.fixture(scope="module")
+def cache(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return tmp_path_factory.mktemp("perception_cache")
+
+
+@pytest.fixture(scope="module")
+def reference(cache: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("runs") / "reference"
+    result = run_cli("train", *smoke_args(cache, out))
+    assert result.returncode == 0, result.stderr[-2000:]
+    return out
+
+
+def assert_interrupted(out: Path, stderr: str) -> None:
+    status = json.loads((out / "status.json").read_text())
+    hint = f"imitcli train resume={out}"
+    assert status["state"] == "interrupted", status
+    assert status["error"] == f"interrupted by SIGTERM; resume with {hint}"
+    assert f"interrupted by SIGTERM; resume with: {hint}" in stderr
+
+
+def test_sigterm_while_the_perception_renders_ends_the_render_workers(tmp_path: Path) -> None:
+    out, empty_cache = tmp_path / "run", tmp_path / "cache"
+    # Enough images that the render outlasts the 5 s (a worker that finishes its tasks first proves nothing).
+    proc = start("train", *smoke_args(empty_cache, out), "perception.images_per_condition=2000")
+    # Two conditions or more, two cores: the render workers are the children before any policy exists.
+    kids = freeze_when(proc, lambda kids: len(kids) >= 2 and not (out / "policies").exists())
+    assert not list(empty_cache.rglob("*.pt")), "the perception was already made"
+    stderr = terminate(proc, kids)
+    assert_interrupted(out, stderr)
+    assert json.loads((out / "status.json").read_text())["last_completed"] == 0
+
+
+def test_sigterm_during_dagger_ends_the_world_processes_and_the_run_resumes_identically(
+    reference: Path, cache: Path, tmp_path: Path
+) -> None:
+    out = tmp_path / "run"
+    proc = start("train", *smoke_args(cache, out))
+    status = out / "status.json"
+
+    def in_dagger(kids: set[int]) -> bool:
+        done = json.loads(status.read_text() or "{}").get("last_completed", 0) if status.exists() else 0
+        return len(kids) >= 2 and done >= 1
+
+    kids = freeze_when(proc, in_dagger)
+    stderr = terminate(proc, kids)
+    assert_interrupted(out, stderr)
+    assert run_cli("train", f"resume={out}").returncode == 0
+    assert deterministic_rows(out) == deterministic_rows(reference)
+
+
+def test_sigterm_during_evaluate_ends_its_world_processes(reference: Path, tmp_path: Path) -> None:
+    out = f"evaluate.out={tmp_path / 'eval'}"
+    proc = start("evaluate", str(reference), "camera=small", "evaluate.world_processes=true", out)
+    kids = freeze_when(proc, lambda kids: len(kids) >= 2)
+    stderr = terminate(proc, kids)
+    assert stderr.strip().splitlines()[-1] == "terminated (SIGTERM)"
+
+
+def test_sigterm_during_a_sweep_ends_its_job_and_marks_it_interrupted(cache: Path, tmp_path: Path) -> None:
+    root = tmp_path / "sweep"
+    args = ["+experiment=smoke", "seed=0,1", f"perception.cache_dir={cache}", f"hydra.sweep.dir={root}", "threads=1"]
+    proc = start("sweep", *args)
+
+    def in_first_job(kids: set[int]) -> bool:
+        status = next(root.glob("0_*/status.json"), None)
+        done = json.loads(status.read_text() or "{}").get("last_completed", 0) if status else 0
+        return len(kids) >= 2 and done >= 1
+
+    kids = freeze_when(proc, in_first_job)
+    stderr = terminate(proc, kids)
+    first = next(root.glob("0_*"))
+    status = json.loads((first / "status.json").read_text())
+    assert status["state"] == "interrupted" and "by SIGTERM" in status["error"], status
+    assert not list(root.glob("1_*/status.json")), "the second job started after the SIGTERM"
+    assert "interrupted by SIGTERM; resume with:" in stderr
