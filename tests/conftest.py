@@ -41,6 +41,18 @@ def run_cli(*args: str, cwd: Path | None = None, timeout: float = 600) -> subpro
     )
 
 
+def egl_unavailable() -> str | None:
+    """Why pybullet's EGL plugin cannot render here, or None when it can."""
+    import ctypes.util
+    import pkgutil
+
+    if pkgutil.get_loader("eglRenderer") is None:
+        return "pybullet has no eglRenderer plugin"
+    if ctypes.util.find_library("EGL") is None:
+        return "no libEGL on this machine (Debian: libegl1 and libgl1-mesa-dri for Mesa's llvmpipe)"
+    return None
+
+
 @pytest.fixture
 def cli():
     """The `run_cli` helper as a fixture."""

@@ -20,6 +20,8 @@ from imitcli.perception import build_perception
 from imitcli.sim import Autopilot, SimWorld, load_scene
 from imitcli.sim.track import track_progress
 
+from .conftest import egl_unavailable
+
 torch.set_num_threads(1)
 SIZE = ["camera.width=40", "camera.height=40"]
 
@@ -173,3 +175,13 @@ def test_a_camera_that_does_not_fit_the_policy_is_refused(policy, tmp_path) -> N
 
 def test_expert_floor_keeps_the_ratio_finite() -> None:
     assert math.isfinite(0.05 / max(0.0, EXPERT_FLOOR))
+
+
+@pytest.mark.skipif(egl_unavailable() is not None, reason=str(egl_unavailable()))
+def test_evaluate_with_egl_world_processes_renders_with_egl(policy, tmp_path) -> None:
+    cfg = _cfg(tmp_path, "camera.renderer=egl", "evaluate.scenes=[overtake]", "evaluate.conditions=dusk")
+    lines: list[str] = []
+    cells = evaluate_matrix(cfg, [("p", policy)], log=lines.append)  # with world processes, the default
+    assert cfg.evaluate.world_processes and len(cells) == 1 and cells[0].episodes == 2
+    assert lines[0] == "evaluate: overtake rendered by egl, egl"  # both world processes, not TinyRenderer
+    assert cells[0].expert_progress > 0.1

@@ -8,6 +8,7 @@ import subprocess
 import sys
 import time
 
+import numpy as np
 import pytest
 
 from imitcli.learn.dagger import rng_for
@@ -15,7 +16,7 @@ from imitcli.learn.mixed_policy import Mixer
 from imitcli.learn.parallel import EpisodeSpec, WorldPool, WorldProcessError
 from imitcli.sim import Autopilot, SimWorld
 
-from .conftest import REPO
+from .conftest import REPO, egl_unavailable
 
 
 @pytest.fixture(scope="module")
@@ -75,3 +76,32 @@ def test_world_processes_die_with_a_killed_parent() -> None:
     while _alive(pids) and time.time() < deadline:
         time.sleep(0.05)
     assert _alive(pids) == []
+
+
+@pytest.mark.skipif(egl_unavailable() is not None, reason=str(egl_unavailable()))
+def test_two_world_processes_render_with_egl_from_a_parent_that_renders_with_egl() -> None:
+    from imitcli.config import CameraConfig
+    from imitcli.learn.rollout import rollout
+
+    def spec() -> EpisodeSpec:
+        return EpisodeSpec(Mixer("blend", 1.0, rng_for(0, 0)), 6, None, keep_frames=True)
+
+    egl = SimWorld("lane_keep", CameraConfig(width=32, height=32, renderer="egl"))
+    tiny = SimWorld("lane_keep", CameraConfig(width=32, height=32))
+    try:
+        assert (egl.camera.renderer_name, tiny.camera.renderer_name) == ("egl", "tiny")
+        here = rollout(egl, Autopilot(), None, spec().mixer, 6, None, keep_frames=True).frames
+        software = rollout(tiny, Autopilot(), None, spec().mixer, 6, None, keep_frames=True).frames
+        assert here is not None and software is not None
+        assert (here != software).any()  # the two rasterisers differ, so the frames tell which one drew
+        started = time.monotonic()
+        with WorldPool(egl, Autopilot(), 2) as pool:  # forked, both hung in EGL's start-up for 60 s
+            assert pool.renderers == ["egl", "egl"]
+            runs = pool.run(None, [spec(), spec()])
+        assert time.monotonic() - started < 30
+        for run in runs:
+            assert run.frames is not None and run.frames.shape == (6, 32, 32, 3)
+            assert np.array_equal(run.frames, here)  # drawn by EGL, as in this process
+    finally:
+        egl.close()
+        tiny.close()

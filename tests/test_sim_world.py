@@ -12,6 +12,8 @@ from imitcli.sim import Autopilot, Pose, SimWorld
 from imitcli.sim.drive import drive_episode
 from imitcli.sim.robot import TOP_SPEED
 
+from .conftest import egl_unavailable
+
 SMALL = CameraConfig(width=48, height=48)
 
 
@@ -139,12 +141,36 @@ def test_random_pose_is_seeded_and_collision_free() -> None:
     world.close()
 
 
-def test_egl_renderer_renders_or_falls_back() -> None:
+@pytest.mark.skipif(egl_unavailable() is not None, reason=str(egl_unavailable()))
+def test_egl_renderer_renders_with_egl() -> None:
     world = SimWorld("lane_keep", CameraConfig(width=32, height=32, renderer="egl"))
-    frame = world.render()
-    assert frame.shape == (32, 32, 3)
-    assert len(np.unique(frame.reshape(-1, 3), axis=0)) > 5  # a scene, not a blank sky
-    world.close()
+    tiny = SimWorld("lane_keep", CameraConfig(width=32, height=32))
+    try:
+        assert (world.camera.renderer_name, tiny.camera.renderer_name) == ("egl", "tiny")
+        frame = world.render()
+        assert frame.shape == (32, 32, 3)
+        assert len(np.unique(frame.reshape(-1, 3), axis=0)) > 5  # a scene, not a blank sky
+        # The same pose through the other rasteriser: close (the same scene), not the same bytes.
+        other = tiny.render()
+        assert (frame != other).any()
+        assert np.abs(frame.astype(int) - other.astype(int)).mean() < 40
+    finally:
+        world.close()
+        tiny.close()
+
+
+def test_a_renderer_that_cannot_load_falls_back_to_tinyrenderer_with_a_warning(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import pkgutil
+
+    monkeypatch.setattr(pkgutil, "get_loader", lambda name: None)  # as where pybullet has no EGL plugin
+    world = SimWorld("lane_keep", CameraConfig(width=32, height=32, renderer="egl"))
+    try:
+        assert world.camera.renderer_name == "tiny"
+        assert "camera.renderer=egl: the EGL plugin is not available; using TinyRenderer" in capsys.readouterr().err
+    finally:
+        world.close()
 
 
 @pytest.mark.parametrize("scene", ["brake_wall", "overtake"])

@@ -237,6 +237,9 @@ def evaluate_matrix(cfg: Any, policies: list[tuple[str, Path]], log: Any = print
             with contextlib.ExitStack() as stack:
                 stack.callback(world.close)
                 pool = stack.enter_context(WorldPool(world, expert, e.episodes)) if e.world_processes else None
+                if cfg.camera.renderer != "tiny":  # asked for another renderer: say which one drew the frames
+                    drawn = pool.renderers if pool is not None else [world.camera.renderer_name]
+                    log(f"evaluate: {scene.name} rendered by {', '.join(drawn)}")
                 starts = start_poses(world, cfg, index)
                 bar.update(description=f"evaluate: the expert on {scene.name}")
                 expert_runs = drive(world, expert, None, evaluation_episodes(None, starts, settings), pool)

@@ -84,7 +84,7 @@ def _reply(conn: Connection, message: tuple[str, Any]) -> bool:
 
 def _episodes(conn: Connection, world: SimWorld, expert: ExpertLike) -> None:
     """Run episodes on the commands that arrive until the parent stops or goes."""
-    if not _reply(conn, ("ok", None)):
+    if not _reply(conn, ("ok", world.camera.renderer_name)):
         return
     episode: Episode | None = None
     with_agent = False
@@ -142,12 +142,15 @@ class WorldPool:
 
     Use as a context manager, or call :meth:`close`. On Linux the processes are forked: they
     never touch torch (whose threads make a fork unsafe only for a child that uses them), start
-    in milliseconds and import nothing. Elsewhere they are spawned, in about a second.
+    in milliseconds and import nothing. Elsewhere, and when ``world`` renders with EGL (whose
+    context a forked child cannot use nor make anew), they are spawned, in about a second.
     """
 
     def __init__(self, world: SimWorld, expert: ExpertLike, n: int) -> None:
-        fork = sys.platform.startswith("linux")
+        # A child forked from a process with an EGL context hangs loading EGL: spawn then.
+        fork = sys.platform.startswith("linux") and world.camera.renderer_name != "egl"
         ctx: Any = mp.get_context("fork" if fork else "spawn")
+        self.renderers: list[str] = []  # each world process's renderer (``egl`` or ``tiny``), as it reported
         args = (world.scene, world.cfg, world.condition_name, world.seed)
         self._conns: list[Connection] = []
         self._procs: list[Any] = []
@@ -166,7 +169,7 @@ class WorldPool:
             for conn in self._conns:
                 if not conn.poll(START_TIMEOUT_S):
                     raise WorldProcessError(f"a world process did not start within {START_TIMEOUT_S:.0f} s")
-                self._reply(conn)
+                self.renderers.append(self._reply(conn))
         except BaseException:
             self.close()
             raise

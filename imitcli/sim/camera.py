@@ -1,8 +1,10 @@
 """The robot's forward camera: pybullet rendering with a condition's lighting, sky and exposure.
 
 TinyRenderer (CPU) is the default and is deterministic. ``renderer='egl'`` loads pybullet's EGL
-plugin for GPU rendering; where that is not possible a warning line is printed and TinyRenderer
-is used.
+plugin for GPU rendering (Mesa's llvmpipe where there is no GPU); where that is not possible a
+warning line is printed and TinyRenderer is used. A process that holds an EGL context cannot fork
+a child that renders with EGL (the child hangs in the plugin's start-up, in Mesa's state copied
+mid-use), so world processes are spawned then (:class:`imitcli.learn.parallel.WorldPool`).
 """
 
 from __future__ import annotations
@@ -50,6 +52,11 @@ class Camera:
         self.projection = p.computeProjectionMatrixFOV(
             cfg.fov_deg, cfg.width / cfg.height, cfg.near_m, cfg.far_m, physicsClientId=cid
         )
+
+    @property
+    def renderer_name(self) -> str:
+        """Which renderer draws the frames: ``egl`` (the plugin loaded) or ``tiny`` (TinyRenderer)."""
+        return "egl" if self.renderer == p.ER_BULLET_HARDWARE_OPENGL else "tiny"
 
     def view(self, pose: Pose) -> list[float]:
         """View matrix of the camera on a robot at ``pose`` (pitched by ``pitch_deg``)."""
