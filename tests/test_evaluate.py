@@ -9,13 +9,13 @@ import numpy as np
 import pytest
 import torch
 
-from imitcli.commands.evaluate import EXPERT_FLOOR, evaluate_matrix, policies_of, run_evaluate, start_poses
+from imitcli.commands.evaluate import EXPERT_FLOOR, cell, evaluate_matrix, policies_of, run_evaluate, start_poses
 from imitcli.config import BackboneConfig, PoolingConfig, compose
 from imitcli.errors import UserError
 from imitcli.learn.dagger import DaggerSettings, evaluation_episodes
 from imitcli.learn.parts import OnlineAgent
 from imitcli.learn.policy import Agent, Heads
-from imitcli.learn.rollout import rollout
+from imitcli.learn.rollout import Rollout, rollout
 from imitcli.perception import build_perception
 from imitcli.sim import Autopilot, SimWorld, load_scene
 from imitcli.sim.track import track_progress
@@ -173,8 +173,25 @@ def test_a_camera_that_does_not_fit_the_policy_is_refused(policy, tmp_path) -> N
         evaluate_matrix(cfg, [("p", policy)], log=lambda s: None)
 
 
+def _episode(errors: list[tuple[int, int, int]]) -> Rollout:
+    """An episode of len(errors) frames with these x1, x2, x3 per frame (the rest zeros)."""
+    n = len(errors)
+    zeros = np.zeros((n, 2))
+    return Rollout(
+        np.zeros((n, 0), np.float32), zeros, zeros, zeros, np.asarray(errors, float), np.zeros((n, 3)),
+        np.zeros(n, bool), 1.0, progress=1.5,
+    )  # fmt: skip
+
+
 def test_expert_floor_keeps_the_ratio_finite() -> None:
-    assert math.isfinite(0.05 / max(0.0, EXPERT_FLOOR))
+    agent = [_episode([(0, 1, 0), (0, 0, 0)]), _episode([(0, 0, 0), (0, 0, 0)])]  # AEF 0.5 and 0: mean 0.25
+    flawless = [_episode([(0, 0, 0), (0, 0, 0)])] * 2  # an expert at AEF 0
+    c = cell("p", "overtake", "noon", agent, flawless)
+    assert (c.aef, c.expert_aef) == (0.25, 0.0)
+    assert c.ratio == pytest.approx(0.25 / 0.01) and EXPERT_FLOOR == 0.01  # the floor, not a division by 0
+    above = cell("p", "overtake", "noon", agent, [_episode([(0, 1, 0), (0, 1, 1)])])  # expert AEF 1.5
+    assert above.ratio == pytest.approx(0.25 / 1.5)  # above the floor it is the plain ratio
+    assert math.isfinite(c.ratio) and c.progress_ratio == 1.0
 
 
 @pytest.mark.skipif(egl_unavailable() is not None, reason=str(egl_unavailable()))
