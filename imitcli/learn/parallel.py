@@ -147,8 +147,8 @@ class WorldPool:
     """
 
     def __init__(self, world: SimWorld, expert: ExpertLike, n: int) -> None:
-        # A child forked from a process with an EGL context hangs loading EGL: spawn then.
-        fork = sys.platform.startswith("linux") and world.camera.renderer_name != "egl"
+        # A child forked from a process with an EGL context hangs loading EGL: spawn with camera.renderer=egl.
+        fork = sys.platform.startswith("linux") and world.cfg.renderer != "egl"
         ctx: Any = mp.get_context("fork" if fork else "spawn")
         self.renderers: list[str] = []  # each world process's renderer (``egl`` or ``tiny``), as it reported
         args = (world.scene, world.cfg, world.condition_name, world.seed)
