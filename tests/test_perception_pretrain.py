@@ -70,8 +70,26 @@ def test_pretrain_changes_only_the_last_layers(tmp_path) -> None:
         "wall_distance",
     }
     assert set(report["r2_within"]) == set(report["r2_heldout"])
-    assert all(np.isfinite(v) and v <= 1.0 for v in report["r2_within"].values())
     assert not any(p.requires_grad for p in result.perception.parameters())
+    # The reported R^2 recomputed from outside: the same images (seeded), the returned perception's
+    # own hypervectors, the ridge read-out on the reported rows and penalty, scored on the held-out
+    # condition (r2_heldout) and the probe drives (r2_within). Measured: the figures agree to 2e-4.
+    from imitcli.perception.scenedata import generate_scene_images
+
+    looks = ["noon", "dusk", "overcast"]
+    images = generate_scene_images(cfg.perception, cfg.camera, cfg.expert, looks, 6, cfg.perception.seed)
+    H, Y = result.perception.features(images.frames), images.targets
+    train = images.condition < 2
+    valid = transfer_module.validation_drives(images.drive, train, cfg.perception.seed)
+    readout, probe = transfer_module.readout_rows(images.drive, train & ~valid, valid, cfg.perception.seed)
+    penalty = report["ridge_penalty"]
+    heldout = heldout_r2(H[readout], Y[readout], H[~train], Y[~train], penalty)
+    assert list(report["r2_heldout"].values()) == pytest.approx(heldout, abs=1e-3)
+    within = heldout_r2(H[readout], Y[readout], H[probe], Y[probe], penalty)
+    assert list(report["r2_within"].values()) == pytest.approx(within, abs=1e-3)
+    # lane_keep has no obstacle and no wall: those targets are constant, and their R^2 is 0 exactly.
+    for name in ("obstacle_distance", "obstacle_gap", "obstacle_side", "wall_distance"):
+        assert report["r2_heldout"][name] == 0.0 and report["r2_within"][name] == 0.0
 
 
 def test_trainable_layers_is_a_config_value(tmp_path) -> None:
@@ -224,7 +242,7 @@ def _within_pose_share(perception, images) -> float:
 def test_consistency_pulls_the_looks_of_one_pose_together(tmp_path) -> None:
     from imitcli.perception.scenedata import generate_scene_images
 
-    shares = []
+    trained, fresh = [], []
     for weight in (0.0, 5.0):
         cfg = _tiny(
             tmp_path,
@@ -237,13 +255,19 @@ def test_consistency_pulls_the_looks_of_one_pose_together(tmp_path) -> None:
             f"perception.consistency={weight}",
         )
         result = transfer_module.pretrain(cfg.backbone, cfg.pooling, cfg.perception, cfg.camera, cfg.expert, log=str)
+        # The very images it trained on (same conditions, count and seed), less the held-out condition.
+        looks = ["noon", "dusk", "overcast"]
+        seen = generate_scene_images(cfg.perception, cfg.camera, cfg.expert, looks, 16, cfg.perception.seed)
+        trained.append(_within_pose_share(result.perception, seen.subset(seen.condition < 2)))
         images = generate_scene_images(cfg.perception, cfg.camera, cfg.expert, ["noon", "dusk"], 16, 7)
-        shares.append(_within_pose_share(result.perception, images))
-    print("within-pose share of variance, consistency 0 vs 5:", shares)
-    # measured: 0.68 -> 0.51 on fresh images of other poses (old scene geometry); on the tiled
-    # geometry 0.57 -> 0.53 alone and 0.60 -> 0.60 in the full suite (2 torch threads): no reliable
-    # pull any more (the option is off by default), so only the measurement itself is checked.
-    assert all(0.0 < share < 1.0 for share in shares), shares
+        fresh.append(_within_pose_share(result.perception, images))
+    print("within-pose share, consistency 0 vs 5: trained poses", trained, "fresh poses", fresh)
+    # On the poses it trains on, the term does what it says: measured 0.96 -> 0.40 (1 torch thread).
+    # A loss without the term (or with its sign flipped) leaves the share near 0.96.
+    assert trained[0] > 0.8 and trained[1] < 0.6 * trained[0], trained
+    # It does not carry over to poses it never saw (measured 0.66 -> 0.65): the option is off by
+    # default for that reason; the test pins the measurement, so a change that makes it carry over shows.
+    assert abs(fresh[1] - fresh[0]) < 0.1, fresh
 
 
 def test_mirrored_rows_are_the_flipped_frames_with_their_mirrored_targets(tmp_path) -> None:
