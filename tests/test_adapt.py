@@ -106,8 +106,22 @@ def test_adabn_changes_only_batchnorm_statistics(models: dict[str, Path]) -> Non
     now_buffers = dict([*perception.named_buffers(), *agent.heads.named_buffers()])
     assert all(torch.equal(v, now_buffers[n]) for n, v in others.items())
     means = [n for n in buffers if n.endswith("running_mean")]
-    assert len(means) == 27
-    assert sum(not torch.equal(buffers[n], now_buffers[n]) for n in means) >= 1
+    variances = [n for n in buffers if n.endswith("running_var")]
+    assert len(means) == len(variances) == 27
+    # Every layer's statistics are new: the night look moves each of the 27 (none kept from noon).
+    assert [n for n in [*means, *variances] if torch.equal(buffers[n], now_buffers[n])] == []
+    # And they are the statistics of the new frames: the first BatchNorm's input (the first
+    # convolution of the frames, which no BatchNorm precedes) averaged per batch, as AdaBN's
+    # cumulative average weighs the two batches of 6 alike.
+    first_name, first = named_batchnorm_layers(perception)[0]
+    seen: list[torch.Tensor] = []
+    hook = first.register_forward_pre_hook(lambda _m, args: seen.append(args[0].mean(dim=(0, 2, 3))))
+    with torch.no_grad():
+        for batch in torch.tensor_split(data.inputs, 2):
+            perception(batch)
+    hook.remove()
+    torch.testing.assert_close(first.running_mean, torch.stack(seen).mean(dim=0), rtol=1e-4, atol=1e-5)
+    assert first_name == "layers.0.bn"
     # The report's figure for a layer is ||new - old|| / ||old||.
     r = adaptation.report
     name = "trunk.body.layers.3.bn.running_var"
