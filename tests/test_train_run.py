@@ -11,6 +11,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from imitcli.runs import METRIC_COLUMNS, TIMING_COLUMNS
@@ -120,20 +121,35 @@ def test_forbidden_beta0_is_refused_before_any_output(tmp_path: Path, beta0: str
 def test_world_processes_change_nothing_but_the_speed(full_run: Path, cache: Path, tmp_path: Path) -> None:
     # full_run drove the evaluation and the next training rollout in lock-step in world processes,
     # one batched CNN call per tick. The heads' last bits differ from batch-1 calls, the heads
-    # retrain on those hypervectors, and a closed loop carries any difference on: the first
-    # iteration's steering gap agrees to about 1%, later ones drift apart (measured: up to 3x at
-    # iteration 4 of this 4-iteration smoke run), while the Eq. 1 AEF stays within 2e-3.
+    # retrain on those hypervectors, and a closed loop carries any difference on: measured, the
+    # blocks of iterations 2 and 3 agree to 1e-7 m, iteration 4's poses lie 2 cm apart, and its
+    # steering gap 22% (up to 3x once), while progress stays within 0.004 m of 0.47.
     out = tmp_path / "sequential"
     result = run_cli("train", *smoke_args(cache, out), "dagger.world_processes=false")
     assert result.returncode == 0, result.stderr[-2000:]
     sequential, parallel = deterministic_rows(out), deterministic_rows(full_run)
-    assert len(sequential) == len(parallel)
+    assert [r["iteration"] for r in sequential] == [r["iteration"] for r in parallel] == ["1", "2", "3", "4"]
+    # Iteration 1's rollout is the expert's alone (beta = 1): its block is the same, to the bit.
+    first = [np.load(run / "dataset" / "iter_001.npz") for run in (out, full_run)]
+    assert first[0].files == first[1].files
+    for key in first[0].files:
+        assert np.array_equal(first[0][key], first[1][key]), key
+    for i in (2, 3):  # pi_1 and pi_2 drive them: the same path to 1e-5 m
+        a, b = (np.load(run / "dataset" / f"iter_{i:03d}.npz")["poses"] for run in (out, full_run))
+        np.testing.assert_allclose(a, b, atol=1e-5, err_msg=f"iteration {i}")
     for a, b in zip(sequential, parallel, strict=True):
-        for key in ("aef", "aef_collision", "aef_other_lane", "aef_offroad", "expert_aef", "train_aef"):
+        for key in ("aef", "aef_collision", "aef_other_lane", "aef_offroad", "expert_aef"):
             assert abs(float(a[key]) - float(b[key])) <= 2e-3, (a["iteration"], key, a[key], b[key])
-        if a["iteration"] == "1":  # later, the retrained heads' steering gap drifts apart (measured up to 3x)
-            assert float(a["aef_steer"]) == pytest.approx(float(b["aef_steer"]), rel=0.03)
-        assert float(a["progress"]) == pytest.approx(float(b["progress"]), abs=0.05)  # of about 0.46 m
+        assert abs(float(a["progress"]) - float(b["progress"])) <= 0.01, a["iteration"]  # measured <= 0.004
+        if a["iteration"] in ("1", "2"):  # measured 0.3% and 0.01%; later the retrained heads drift apart
+            assert float(a["aef_steer"]) == pytest.approx(float(b["aef_steer"]), rel=0.01)
+        if a["iteration"] in ("1", "2", "3"):  # the training rollouts whose paths agree (above)
+            assert abs(float(a["train_aef"]) - float(b["train_aef"])) <= 1e-4, a["iteration"]
+    # What is compared is not all zeros: a training rollout with errors (measured 0.093 at
+    # iteration 3), steering gaps of a few hundredths and the robot moving.
+    assert max(float(r["train_aef"]) for r in parallel) > 0.05
+    assert min(float(r["aef_steer"]) for r in parallel) > 0.01
+    assert min(float(r["progress"]) for r in parallel) > 0.3
     assert json.loads((full_run / "status.json").read_text())["torch_threads"] == 1
 
 
