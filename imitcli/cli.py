@@ -26,7 +26,8 @@ OVERRIDES = typer.Argument(None, help="Hydra overrides, e.g. scene=lane_keep cam
 
 @app.callback()
 def _root() -> None:
-    """imitcli: train, sweep, report, evaluate, drive, pretrain, describe, adapt, deploy, export, weights, bench."""
+    """imitcli: train, sweep, report, verify, evaluate, drive, pretrain, describe, adapt, deploy, export, weights,
+    bench."""
     stopping.sigterm_as_interrupt()  # SIGTERM stops every command as Ctrl-C does
 
 
@@ -127,6 +128,14 @@ def report(
     from imitcli.report import summary as reports
 
     print(_guard(lambda: reports.describe(reports.write_report(paths, out, power, margin))))
+
+
+@app.command()
+def verify(run: Path = typer.Argument(..., help="a run directory")) -> None:
+    """Read back every file of a run (config, status, metrics, policies, dataset, plots); one line per damaged file."""
+    from imitcli.commands.verify import run_verify
+
+    print(_guard(lambda: run_verify(run)))
 
 
 @app.command()

@@ -218,16 +218,20 @@ def remove_hydra_only(folder: Path) -> None:
 def preflight_run(run: RunDir, cfg: Any, hint: str) -> bool:
     """Check an existing run directory before anything is written to it (the caller holds its lock).
 
-    Returns False for a finished run (skipped, with the line saying so).
+    Returns False for a finished run (skipped, with the line saying so) whose files all read back.
 
     Raises:
-        RunDamaged: its status.json or metrics.csv cannot be read.
+        RunDamaged: its status.json or metrics.csv cannot be read, or a finished run's file is
+            damaged (:func:`imitcli.commands.verify.check_finished`).
         RunMismatch: it holds a run of another identity (``hint`` says what to do).
     """
     state = run.status().get("state")
     run.read_metrics()
     check_identity(run, cfg, hint)
     if state == DONE:
+        from imitcli.commands.verify import check_finished
+
+        check_finished(run)  # done means every file reads back, not only status.json
         print(skipped_line(run))
         return False
     return True
