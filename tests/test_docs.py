@@ -55,7 +55,7 @@ def _walk(prefix: str, group: object) -> Iterator[tuple[str, object]]:
 def test_cli_reference_lists_every_command_and_option() -> None:
     text = reference().cli_markdown()
     commands = dict(_walk("imitcli", typer.main.get_command(app)))
-    assert len(commands) == 12  # the 11 top-level commands and `weights convert`
+    assert len(commands) == 13  # the 12 top-level commands and `weights convert`
     headings = re.findall(r"^## `(imitcli [^`]+)`$", text, re.MULTILINE)
     assert sorted(headings) == sorted(commands)
     for path, cmd in commands.items():
