@@ -106,7 +106,7 @@ def sustained(seconds: float, size: int, input_size: int) -> dict[str, Any]:
 
 
 def run(sizes: Sizes) -> Section:
-    """Measurement 4 of issue 8 (and the deploy process's peak RSS for measurement 5)."""
+    """The deploy latency measurement (and the deploy process's peak RSS for the memory one)."""
     section = Section("deploy")
     frames = expert_frames(sizes.camera, 16)
     agent = make_agent(sizes.input_size, (sizes.camera, sizes.camera))

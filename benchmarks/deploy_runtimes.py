@@ -6,7 +6,7 @@ exported twice (``imitcli export``, and ``--quantize int8``). Each runtime runs 
 ``BoardLink`` to the board emulator on a pty) in its own child process, so that its peak RSS
 (VmHWM) is that runtime's alone; one thread each (``torch.set_num_threads(1)``, onnxruntime's
 ``intra_op_num_threads=1``). The runtimes take turns, round after round, so they see the same load;
-a figure is the median over the rounds. Targets (issue 12): the onnxruntime loop's peak RSS
+a figure is the median over the rounds. Targets: the onnxruntime loop's peak RSS
 <= 300 MiB and its p50 no slower than torch's.
 
 Usage: python -m benchmarks.deploy_runtimes [--quick]

@@ -37,7 +37,7 @@ def measure(backbone: str, input_size: int, frames: np.ndarray, batch: int, reps
 
 
 def run(sizes: Sizes) -> Section:
-    """Measurement 1 of issue 8."""
+    """The extraction measurement."""
     section = Section("extraction")
     frames = expert_frames(sizes.camera, 8)
     for name in sizes.backbones:

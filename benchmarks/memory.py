@@ -35,7 +35,7 @@ def training_run(sizes: Sizes, folder: Path) -> dict[str, float]:
 
 
 def run(sizes: Sizes, deploy_rss: int | None = None) -> Section:
-    """Measurement 5 of issue 8 (``deploy_rss`` comes from the deploy benchmark's child process)."""
+    """The memory measurement (``deploy_rss`` comes from the deploy benchmark's child process)."""
     section = Section("memory")
     with tempfile.TemporaryDirectory(prefix="imitcli_bench_") as tmp:
         train = training_run(sizes, Path(tmp))

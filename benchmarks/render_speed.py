@@ -3,8 +3,8 @@
 Usage: python -m benchmarks.render_speed [--size 128] [--frames 300] [--scene overtake]
        [--renderer tiny] [--looks 6] [--image side_by_side.png]
 
-Both geometries (imitcli.sim.ground.GEOMETRIES: "tiles", the default, and "quad", the scene
-before issue 13) render the same autopilot drive, in alternating rounds so that a busy machine
+Both geometries (imitcli.sim.ground.GEOMETRIES: "tiles", the default, and "quad", the single-quad scene
+of before) render the same autopilot drive, in alternating rounds so that a busy machine
 slows both alike; the best round of each is reported, in ms per frame (wall and CPU time), with
 the ratio. Then the two are compared pixel by pixel on the same poses under every condition of
 the scene and ``--looks`` random looks: the max and mean absolute difference (0-255) and the

@@ -121,7 +121,7 @@ def finetune_seconds_per_row(perception: Any, frames: np.ndarray, y: np.ndarray)
 
 
 def run(sizes: Sizes) -> Section:
-    """Measurement 3 of issue 8."""
+    """The retraining measurement."""
     from imitcli.config import BackboneConfig, PoolingConfig
     from imitcli.perception import build_perception
 

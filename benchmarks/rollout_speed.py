@@ -1,5 +1,8 @@
 """DAgger rollout frames/s against CNN-only batch-1 frames/s on the same frames (target ratio >= 0.8).
 
+Both run the default pipeline's perception and heads (``imitcli train``'s composed config: the
+backbone, its input size, the pooling and the head layout), not a dataclass default.
+
 A rollout frame covers physics, rendering, CNN, heads, expert label, mixing and AEF. The two are
 measured alternately, several times, and the ratio is the median of the per-repeat ratios, so
 the load of a shared machine hits both alike.
@@ -25,19 +28,40 @@ from benchmarks.common import Section, Sizes, median, script_main
 TARGET = 1.0
 
 
+def pipeline(sizes: Sizes) -> Any:
+    """The config `imitcli train` runs by default (backbone, pooling, heads, camera), at the benchmark's sizes.
+
+    The full sizes are the defaults themselves; the quick ones shrink the camera and the network
+    input to the backbone's smallest.
+    """
+    from imitcli.config import compose
+    from imitcli.perception.backbones import MIN_INPUT
+
+    cfg = compose("train", [])
+    if not sizes.quick:
+        return cfg
+    side = max(sizes.input_size, MIN_INPUT[cfg.backbone.name])
+    return compose(
+        "train", [f"camera.width={sizes.camera}", f"camera.height={sizes.camera}", f"backbone.input_size={side}"]
+    )
+
+
 def _parts(sizes: Sizes, worlds: int) -> tuple[list[Any], Any, Any, list[Any]]:
-    """Worlds, expert, online agent and evaluation start poses at the benchmark's sizes."""
-    from imitcli.config import BackboneConfig, CameraConfig, HeadConfig, PoolingConfig
+    """Worlds, expert, online agent and evaluation start poses of the default pipeline.
+
+    The perception is the default backbone and pooling with seeded random weights: the default
+    pipeline's pretrained checkpoint computes the same operations, so it takes the same time.
+    """
     from imitcli.learn.dagger import evaluation_poses
     from imitcli.learn.parts import OnlineAgent, StartPoseSampler
     from imitcli.learn.policy import Agent, Heads
     from imitcli.perception import build_perception
     from imitcli.sim import Autopilot, SimWorld
 
-    camera = CameraConfig(width=sizes.camera, height=sizes.camera)
-    all_worlds = [SimWorld("overtake", camera, seed=0) for _ in range(worlds)]
-    perception = build_perception(BackboneConfig(input_size=sizes.input_size), PoolingConfig("avg"), seed=0)
-    agent = OnlineAgent(Agent(perception, Heads(perception.hypervector_size, HeadConfig(), seed=0)))
+    cfg = pipeline(sizes)
+    all_worlds = [SimWorld("overtake", cfg.camera, seed=0) for _ in range(worlds)]
+    perception = build_perception(cfg.backbone, cfg.pooling, seed=0)
+    agent = OnlineAgent(Agent(perception, Heads(perception.hypervector_size, cfg.head, seed=0)))
     starts = evaluation_poses(StartPoseSampler(all_worlds[0], 0.08, 0.17), 0, sizes.eval_episodes)
     return all_worlds, Autopilot(), agent, starts
 
@@ -51,12 +75,16 @@ def cnn_only_fps(agent: Any, frames: np.ndarray) -> float:
 
 
 def run(sizes: Sizes) -> Section:
-    """Measurement 2 of issue 8: one sequential episode, and one iteration's driving in world processes."""
+    """The rollout measurement: one sequential episode, and one iteration's driving in world processes."""
     from imitcli.learn.dagger import rng_for
     from imitcli.learn.mixed_policy import Mixer
     from imitcli.learn.rollout import rollout
 
     section = Section("rollout")
+    cfg = pipeline(sizes)
+    section.details["pipeline"] = {"backbone": cfg.backbone.name, "input_size": cfg.backbone.input_size,
+                                   "pooling": cfg.pooling.kind, "head": cfg.head.layout,
+                                   "camera": [cfg.camera.width, cfg.camera.height]}  # fmt: skip
     worlds, expert, agent, starts = _parts(sizes, 1)
     world = worlds[0]
     f = sizes.rollout_frames
@@ -71,7 +99,8 @@ def run(sizes: Sizes) -> Section:
         seq.append({"rollout_fps": ep.fps(), "cnn_fps": cnn, "ratio": ep.fps() / cnn})
     ratio = median([s["ratio"] for s in seq])
     section.details["sequential"] = seq
-    section.add("CNN only, batch 1", median([s["cnn_fps"] for s in seq]), "frames/s")
+    net = f"{cfg.backbone.name} {cfg.backbone.input_size}px"  # the default pipeline's, as `make train` runs
+    section.add(f"CNN only ({net}), batch 1", median([s["cnn_fps"] for s in seq]), "frames/s")
     section.add("rollout, one episode", median([s["rollout_fps"] for s in seq]), "frames/s")
     section.add("ratio one episode / CNN", ratio, "x", note="closed loop: render and CNN take turns")
     _iteration(section, world, expert, agent, starts, sizes)
@@ -108,6 +137,9 @@ def _iteration(section: Section, world: Any, expert: Any, agent: Any, starts: li
                 t0 = time.perf_counter()
                 fast = pool.run(agent, episodes(keep=False))
                 par = sum(e.n for e in fast) / (time.perf_counter() - t0)
+                t0 = time.perf_counter()  # the same episodes without the CNN: the render's own limit
+                alone = pool.run(None, episodes(keep=False))
+                render = sum(e.n for e in alone) / (time.perf_counter() - t0)
                 # batched CNN calls change the heads' last bits: the same AEF within a tolerance
                 same = all(abs(a.aef() - b.aef()) < 1e-3 for a, b in zip(plain, fast, strict=True))
                 frames = np.concatenate([e.frames for e in plain if e.frames is not None])
@@ -119,6 +151,7 @@ def _iteration(section: Section, world: Any, expert: Any, agent: Any, starts: li
                     {
                         "sequential_fps": seq,
                         "world_processes_fps": par,
+                        "render_only_fps": render,
                         "cnn_fps": cnn,
                         "cnn_default_fps": cnn_default,
                         "identical": float(same),
@@ -145,6 +178,12 @@ def _iteration(section: Section, world: Any, expert: Any, agent: Any, starts: li
         median([r["world_processes_fps"] for r in runs]),
         "frames/s",
         note="AEF as sequential (1e-3)" if all(r["identical"] for r in runs) else "AEF DIFFERS from sequential",
+    )
+    section.add(
+        f"{label}, render only (no CNN)",
+        median([r["render_only_fps"] for r in runs]),
+        "frames/s",
+        note=f"the limit: {n + 1} world processes, expert driving",
     )
     section.add(f"CNN only, batch 1, {threads} thread(s)", median([r["cnn_fps"] for r in runs]), "frames/s")
     ratio = median([r["world_processes_fps"] / r["cnn_fps"] for r in runs])

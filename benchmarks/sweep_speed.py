@@ -30,7 +30,7 @@ def sweep_seconds(folder: Path, sizes: Sizes, ckpt: Path, launcher: str | None) 
 
 
 def run(sizes: Sizes) -> Section:
-    """Measurement 6 of issue 8."""
+    """The sweep measurement."""
     section = Section("sweep")
     with tempfile.TemporaryDirectory(prefix="imitcli_bench_") as tmp:
         folder = Path(tmp)

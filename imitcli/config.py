@@ -170,7 +170,7 @@ class DaggerConfig:
     )
 
 
-# ---------------------------------------------------- perception and learning module (issue 3)
+# ------------------------------------------------------------ perception and learning module
 MOBILENET_MEAN_STD = [0.5, 0.5, 0.5]
 # How a frame is standardised before the CNN (imitcli.perception.preprocess_frames).
 NORMALISATIONS = ("fixed", "per_frame")
@@ -461,7 +461,7 @@ class EvaluateApp:
     evaluate: EvaluateConfig = spec(factory=EvaluateConfig)
 
 
-# ------------------------------------------------------ on-robot training (issue 7): gamepad expert
+# ------------------------------------------------------------- on-robot training: gamepad expert
 @dataclass
 class GamepadConfig:
     """Which joystick is the expert and how its axes and buttons map (conf/gamepad/)."""

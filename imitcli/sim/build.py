@@ -42,7 +42,7 @@ def build_scene(cid: int, scene: Scene, folder: Path, geometry: str = "tiles") -
     the bodies come nearest-first (what stands on the road, the markings, the road, then the
     ground: imitcli.sim.ground), and flat meshes are cut into pieces with small boxes: the road
     in its two lanes, in STRAIGHT_STEP pieces along straights (5 cm along bends, as before).
-    ``'quad'`` is the geometry before issue 13: one ground quad made first, then the road as one
+    ``'quad'`` is the older geometry: one ground quad made first, then the road as one
     strip of 5 cm pieces; benchmarks.render_speed measures it beside the tiles.
     """
     if geometry not in GEOMETRIES:
@@ -156,7 +156,7 @@ def _mesh_samples(
 
     MESH_STEP apart along arcs; along straights, where a longer piece is exactly as straight,
     ``straight_step`` apart, with a sample at every joint between segments. With no
-    ``straight_step``, MESH_STEP apart throughout (the geometry before issue 13).
+    ``straight_step``, MESH_STEP apart throughout (the older geometry).
     """
     s1 = track.length if s1 is None else s1
     i0 = int(np.searchsorted(track.s, s0))

@@ -32,7 +32,7 @@ BAND = 0.4  # metres of band beside each road edge: more than a FINE tile's diag
 FINE, COARSE = 0.25, 1.0  # tile sides (m) near the road and away from it
 INNER_CLEARANCE = 0.05  # metres the band keeps from the centre of a bend, so it never folds over
 
-GEOMETRIES = ("tiles", "quad")  # "quad": the scene geometry before issue 13, kept for benchmarks.render_speed
+GEOMETRIES = ("tiles", "quad")  # "quad": the older single-quad geometry, kept for benchmarks.render_speed
 
 
 def ground_rectangle(scene: Scene) -> tuple[float, float, float, float]:
