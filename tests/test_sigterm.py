@@ -172,3 +172,23 @@ def test_sigterm_during_a_sweep_ends_its_job_and_marks_it_interrupted(cache: Pat
     assert status["state"] == "interrupted" and "by SIGTERM" in status["error"], status
     assert not list(root.glob("1_*/status.json")), "the second job started after the SIGTERM"
     assert "interrupted by SIGTERM; resume with:" in stderr
+
+
+@pytest.mark.slow
+def test_sigterm_to_a_parallel_sweep_ends_the_joblib_workers_and_marks_each_job(cache: Path, tmp_path: Path) -> None:
+    # The jobs run in joblib's worker processes, which the launcher kills: the sweep marks them.
+    root = tmp_path / "sweep"
+    args = ["+experiment=smoke", "seed=0,1", f"perception.cache_dir={cache}", f"hydra.sweep.dir={root}", "threads=1"]
+    proc = start("sweep", *args, "hydra/launcher=parallel")
+
+    def both_jobs_in_dagger(kids: set[int]) -> bool:
+        done = [json.loads(p.read_text() or "{}").get("last_completed", 0) for p in root.glob("*/status.json")]
+        return len(done) == 2 and min(done) >= 1
+
+    kids = freeze_when(proc, both_jobs_in_dagger)
+    stderr = terminate(proc, kids)
+    assert stderr.strip().splitlines()[-1] == "terminated (SIGTERM)"
+    for status in sorted(root.glob("*/status.json")):
+        data = json.loads(status.read_text())
+        assert data["state"] == "interrupted", data
+        assert data["error"] == f"interrupted by SIGTERM; resume with imitcli sweep --resume {root}"

@@ -12,7 +12,9 @@ One job failing at run time does not stop the others: the training app marks its
 
 from __future__ import annotations
 
+import contextlib
 import copy
+import json
 import os
 import time
 from collections.abc import Iterator
@@ -29,7 +31,7 @@ from imitcli.errors import ConfigError, RunDamaged, SceneError, UserError
 from imitcli.paths import conf_dir
 from imitcli.progress import enabled, polled, task
 from imitcli.runs import DONE, FAILED, INTERRUPTED, RUNNING, RunDir, check_identity, check_unlocked
-from imitcli.stopping import EXIT_TERMINATED
+from imitcli.stopping import EXIT_TERMINATED, stop_reason
 from imitcli.tracking import SweepTracker, check_available
 
 COMMAND = "train"
@@ -235,6 +237,9 @@ def launch(sweep: SweepPlan) -> list[Outcome]:
 
     try:
         hydra_app.run_app(COMMAND, list(sweep.args), multirun=True)
+    except KeyboardInterrupt as exc:  # here, not in a job: the launcher's workers (joblib) were killed
+        mark_interrupted(sweep, stop_reason(exc))
+        raise
     except SystemExit as exc:
         if exc.code in (130, EXIT_TERMINATED):  # Ctrl-C or SIGTERM: the job said where it stopped
             raise
@@ -242,6 +247,20 @@ def launch(sweep: SweepPlan) -> list[Outcome]:
         if exc.code not in (0, None):
             print(f"sweep: Hydra exited with status {exc.code}; reading the outcome of every job")
     return [outcome(job) for job in sweep.jobs]
+
+
+def mark_interrupted(sweep: SweepPlan, reason: str) -> None:
+    """Mark the jobs whose writer is gone, but whose status.json still says running, interrupted
+    with the sweep's resume line (a job in a killed launcher worker could not write it itself)."""
+    hint = f"imitcli sweep --resume {sweep.sweep_dir}"
+    for job in sweep.jobs:
+        run = RunDir(job.run_dir)
+        if not run.status_path.is_file():
+            continue
+        with contextlib.suppress(UserError, OSError):
+            stored = json.loads(run.status_path.read_text(encoding="utf-8"))
+            if stored.get("state") == RUNNING and run.status().get("state") == INTERRUPTED:
+                run.set_status(INTERRUPTED, error=f"interrupted by {reason}; resume with {hint}")
 
 
 def job_counts(jobs: tuple[Job, ...], since: float) -> dict[str, int]:
