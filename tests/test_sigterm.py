@@ -129,6 +129,16 @@ def test_sigterm_while_the_perception_renders_ends_the_render_workers(tmp_path: 
     assert json.loads((out / "status.json").read_text())["last_completed"] == 0
 
 
+def test_sigterm_to_pretrain_ends_the_render_workers_and_leaves_no_checkpoint(tmp_path: Path) -> None:
+    empty_cache, out = tmp_path / "cache", tmp_path / "pretrain"
+    args = ["+experiment=smoke", f"perception.cache_dir={empty_cache}", f"hydra.run.dir={out}", "threads=1"]
+    proc = start("pretrain", *args, "perception.images_per_condition=2000")
+    kids = freeze_when(proc, lambda kids: len(kids) >= 2)
+    stderr = terminate(proc, kids)
+    assert stderr.strip().splitlines()[-1] == "terminated (SIGTERM)"
+    assert not [p for p in empty_cache.rglob("*") if p.is_file()]  # nothing half-made is cached
+
+
 def test_sigterm_during_dagger_ends_the_world_processes_and_the_run_resumes_identically(
     reference: Path, cache: Path, tmp_path: Path
 ) -> None:
