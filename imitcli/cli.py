@@ -25,10 +25,10 @@ OVERRIDES = typer.Argument(None, help="Hydra overrides, e.g. scene=lane_keep cam
 
 
 @app.callback()
-def _root() -> None:
+def _root(ctx: typer.Context) -> None:
     """imitcli: train, sweep, report, verify, evaluate, drive, pretrain, describe, adapt, deploy, export, weights,
     bench."""
-    stopping.sigterm_as_interrupt()  # SIGTERM stops every command as Ctrl-C does
+    ctx.call_on_close(stopping.sigterm_as_interrupt())  # SIGTERM stops every command as Ctrl-C does
 
 
 def _guard(call: Callable[[], Any]) -> Any:

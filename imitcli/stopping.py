@@ -39,10 +39,32 @@ def _raise_terminated(_signum: int, _frame: FrameType | None) -> None:
     raise Terminated
 
 
-def sigterm_as_interrupt() -> None:
-    """From now on SIGTERM raises :class:`Terminated` in the main thread (a no-op in another thread)."""
-    if threading.current_thread() is threading.main_thread():
-        signal.signal(signal.SIGTERM, _raise_terminated)
+def sigterm_as_interrupt() -> Callable[[], None]:
+    """From now on SIGTERM raises :class:`Terminated` in the main thread (a no-op in another thread).
+
+    Returns what puts the previous handler back (for a command run inside another program, as
+    the tests' CliRunner does: that program's own SIGTERM handling comes back afterwards).
+    """
+    if threading.current_thread() is not threading.main_thread():
+        return lambda: None
+    previous = signal.signal(signal.SIGTERM, _raise_terminated)
+
+    def restore() -> None:
+        # Once fired, SIGTERM stays ignored: the clean-up it started goes on to the exit.
+        if signal.getsignal(signal.SIGTERM) is _raise_terminated:
+            signal.signal(signal.SIGTERM, previous)
+
+    return restore
+
+
+@contextlib.contextmanager
+def sigterm_interrupts() -> Iterator[None]:
+    """:func:`sigterm_as_interrupt` for the block, the previous handler put back after it."""
+    restore = sigterm_as_interrupt()
+    try:
+        yield
+    finally:
+        restore()
 
 
 def stop_reason(exc: BaseException) -> str:

@@ -47,7 +47,7 @@ from imitcli.runs import (
     skipped_line,
     stored_identity,
 )
-from imitcli.stopping import sigterm_as_interrupt
+from imitcli.stopping import sigterm_interrupts
 from imitcli.storage import check_writable
 from imitcli.tracking import check_available
 
@@ -61,10 +61,10 @@ def output_dir() -> Path:
 
 
 def _guarded(command: str, body: Callable[..., Any], cfg: DictConfig) -> None:
-    sigterm_as_interrupt()  # a sweep job in a launcher's worker process too: SIGTERM marks it interrupted
     guard_log_files()  # Hydra's log on a full disk: one warning line, not a traceback per record
     try:
-        body(validate(cfg, SCHEMAS[command]), output_dir())
+        with sigterm_interrupts():  # a sweep job in a launcher's worker too: SIGTERM marks it interrupted
+            body(validate(cfg, SCHEMAS[command]), output_dir())
     except UserError as exc:
         # Hydra would print a stack trace for an exception; a user mistake gets one line.
         print(f"error: {exc}", file=sys.stderr)
