@@ -9,7 +9,7 @@ from typing import Any
 
 import typer
 
-from imitcli import progress
+from imitcli import progress, stopping
 from imitcli.errors import UserError
 
 app = typer.Typer(
@@ -25,8 +25,10 @@ OVERRIDES = typer.Argument(None, help="Hydra overrides, e.g. scene=lane_keep cam
 
 
 @app.callback()
-def _root() -> None:
-    """imitcli: train, sweep, report, evaluate, drive, pretrain, describe, adapt, deploy, export, weights, bench."""
+def _root(ctx: typer.Context) -> None:
+    """imitcli: train, sweep, report, verify, evaluate, drive, pretrain, describe, adapt, deploy, export, weights,
+    bench."""
+    ctx.call_on_close(stopping.sigterm_as_interrupt())  # SIGTERM stops every command as Ctrl-C does
 
 
 def _guard(call: Callable[[], Any]) -> Any:
@@ -36,6 +38,9 @@ def _guard(call: Callable[[], Any]) -> Any:
     except UserError as exc:
         print(f"error: {exc}", file=sys.stderr)
         raise typer.Exit(exc.exit_code) from None
+    except stopping.Terminated:  # a run has written its status and said so already
+        print("terminated (SIGTERM)", file=sys.stderr)
+        raise typer.Exit(stopping.EXIT_TERMINATED) from None
 
 
 @app.command(context_settings=HYDRA)
@@ -123,6 +128,14 @@ def report(
     from imitcli.report import summary as reports
 
     print(_guard(lambda: reports.describe(reports.write_report(paths, out, power, margin))))
+
+
+@app.command()
+def verify(run: Path = typer.Argument(..., help="a run directory")) -> None:
+    """Read back every file of a run (config, status, metrics, policies, dataset, plots); one line per damaged file."""
+    from imitcli.commands.verify import run_verify
+
+    print(_guard(lambda: run_verify(run)))
 
 
 @app.command()

@@ -47,6 +47,7 @@ from imitcli.runs import (
     skipped_line,
     stored_identity,
 )
+from imitcli.stopping import sigterm_interrupts
 from imitcli.storage import check_writable
 from imitcli.tracking import check_available
 
@@ -62,7 +63,8 @@ def output_dir() -> Path:
 def _guarded(command: str, body: Callable[..., Any], cfg: DictConfig) -> None:
     guard_log_files()  # Hydra's log on a full disk: one warning line, not a traceback per record
     try:
-        body(validate(cfg, SCHEMAS[command]), output_dir())
+        with sigterm_interrupts():  # a sweep job in a launcher's worker too: SIGTERM marks it interrupted
+            body(validate(cfg, SCHEMAS[command]), output_dir())
     except UserError as exc:
         # Hydra would print a stack trace for an exception; a user mistake gets one line.
         print(f"error: {exc}", file=sys.stderr)
@@ -216,16 +218,20 @@ def remove_hydra_only(folder: Path) -> None:
 def preflight_run(run: RunDir, cfg: Any, hint: str) -> bool:
     """Check an existing run directory before anything is written to it (the caller holds its lock).
 
-    Returns False for a finished run (skipped, with the line saying so).
+    Returns False for a finished run (skipped, with the line saying so) whose files all read back.
 
     Raises:
-        RunDamaged: its status.json or metrics.csv cannot be read.
+        RunDamaged: its status.json or metrics.csv cannot be read, or a finished run's file is
+            damaged (:func:`imitcli.commands.verify.check_finished`).
         RunMismatch: it holds a run of another identity (``hint`` says what to do).
     """
     state = run.status().get("state")
     run.read_metrics()
     check_identity(run, cfg, hint)
     if state == DONE:
+        from imitcli.commands.verify import check_finished
+
+        check_finished(run)  # done means every file reads back, not only status.json
         print(skipped_line(run))
         return False
     return True
