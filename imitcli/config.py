@@ -675,6 +675,8 @@ def validate(cfg: DictConfig | dict[str, Any], schema: type) -> Any:
         msg = str(exc).splitlines()[0]
         if "Key '" in msg and "not in" in msg:
             msg = f"unknown key (check its spelling; `imitcli {_name(schema)} --cfg job` lists the keys)"
+        elif "is not a ListConfig" in msg:
+            msg = f"takes a list: write {key}=[...] (quoted in a shell: \"{key}=[a,b]\")"
         raise ConfigError(f"config error: {key}: {msg}") from None
     check_ranges(obj)
     return obj

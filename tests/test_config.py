@@ -58,6 +58,7 @@ def test_bad_values_are_one_line_errors(override: str, needle: str) -> None:
         ("train", "dagger.iterations=0", "dagger.iterations"),
         ("train", "dagger.beta0=nan", "dagger.beta0=nan is not a finite number"),
         ("train", "backbone.mean=[0.5,inf,0.5]", "backbone.mean[1]=inf is not a finite number"),
+        ("train", "dagger.scenes=procedural:train:4", "dagger.scenes: takes a list: write dagger.scenes=[...]"),
     ],
 )
 def test_bad_value_on_command_line_is_one_line(cli, command: str, override: str, needle: str) -> None:
