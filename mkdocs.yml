@@ -104,3 +104,4 @@ nav:
       - "2026-12-21 figs7 9 paired 48k": records/2026-12-21-figs7-9-paired-48k.md
       - "2026-12-21 fresh clone default": records/2026-12-21-fresh-clone-default.md
       - "2026-12-21 make test fresh clone": records/2026-12-21-make-test-fresh-clone.md
+      - "2026-12-24 obstacle-reading perception": records/2026-12-24-obstacle-perception.md
