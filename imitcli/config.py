@@ -314,6 +314,11 @@ class PerceptionConfig:
         doc="last share of the training steps whose weights are averaged (stochastic weight averaging); 0: off",
     )
     ridge: float | None = spec(None, low=0.0, doc="ridge penalty of the R^2 report; null: leave-one-condition-out")
+    runtime: str = spec(
+        "torch",
+        choices=("torch", "onnx"),
+        doc="what runs the frozen perception in train's rollouts: torch, or its exported ONNX graph in onnxruntime",
+    )
     seed: int = spec(0, low=0, doc="seed of weight init, image sampling and training")
     cache_dir: str = spec("runs/perception_cache", doc="where perception checkpoints are stored by content key")
 
@@ -676,7 +681,7 @@ def validate(cfg: DictConfig | dict[str, Any], schema: type) -> Any:
         if "Key '" in msg and "not in" in msg:
             msg = f"unknown key (check its spelling; `imitcli {_name(schema)} --cfg job` lists the keys)"
         elif "is not a ListConfig" in msg:
-            msg = f"takes a list: write {key}=[...] (quoted in a shell: \"{key}=[a,b]\")"
+            msg = f'takes a list: write {key}=[...] (quoted in a shell: "{key}=[a,b]")'
         raise ConfigError(f"config error: {key}: {msg}") from None
     check_ranges(obj)
     return obj

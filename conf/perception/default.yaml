@@ -29,5 +29,6 @@ mirror: 0.0             # share of training images flipped left-right with their
 render_processes: 0     # 0: one per core (the images are the same for any number)
 swa: 0.0               # share of the last steps whose weights are averaged; 0.5 reads the held-out scene better but its [noon] policies collided (docs/guide/perception.md)
 ridge: null
+runtime: torch          # torch | onnx: the perception's exported graph in onnxruntime runs train's rollouts
 seed: 0
 cache_dir: runs/perception_cache

@@ -26,7 +26,7 @@ HINT = "export one with `imitcli export runs/<run>/policies/pi_N.pt --format onn
 PERCEPTION_HINT = "export one with `imitcli export runs/perception_cache/<backbone>-<key>.pt --format onnx`"
 
 
-def _session(model_bytes: bytes, threads: int) -> Any:
+def session(model_bytes: bytes, threads: int) -> Any:
     import onnxruntime as ort
 
     options = ort.SessionOptions()
@@ -82,10 +82,10 @@ def sessions(model: Any, path: Path, hint: str, threads: int, *cuts: tuple[list[
     import onnx
 
     try:
-        out = [_session(model.SerializeToString(), threads)]
+        out = [session(model.SerializeToString(), threads)]
         for inputs, outputs in cuts:
             part = onnx.utils.Extractor(model).extract_model(inputs, outputs)
-            out.append(_session(part.SerializeToString(), threads))
+            out.append(session(part.SerializeToString(), threads))
     except Exception as exc:
         reason = f"{type(exc).__name__}: {exc}".splitlines()[0][:200]
         raise UserError(f"onnxruntime cannot run ONNX file {path} ({reason}); {hint}") from None

@@ -229,6 +229,8 @@ def build_parts(cfg: Any, out: Path) -> Parts:
         heads.load_state_dict(Agent.load(Path(cfg.init).expanduser()).heads.state_dict())
     frame = world.reset(start=cfg.scene.start)
     agent = Agent(perception, heads, {"frame_shape": list(frame.shape[:2]), "scene": scene.name})
+    if cfg.perception.runtime == "onnx":
+        agent.run_perception_in_onnx(torch.get_num_threads())
     counts = parameter_counts(perception.trunk)
     describe = {
         "trainable_parameters": heads.trainable_parameters,
@@ -236,6 +238,7 @@ def build_parts(cfg: Any, out: Path) -> Parts:
         "hypervector_size": perception.hypervector_size,
         "hypervector_fps": round(_hypervector_fps(agent, frame), 1),
         "torch_threads": torch.get_num_threads(),
+        "perception_runtime": cfg.perception.runtime,
         "perception_key": perception.key,
     }
     poses = StartPoseSampler(

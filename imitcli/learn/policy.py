@@ -364,6 +364,7 @@ class Agent:
         self.heads = heads.eval()
         self.manifest = {**perception.manifest(), "head": asdict(heads.config), **(manifest or {})}
         self.recall = Recall(heads.memory)  # act()'s stream of frames; reset() starts a new one
+        self.onnx: Any = None  # an onnxruntime session of the perception's exported graph, when it runs it
 
     @property
     def memory(self) -> int:
@@ -378,7 +379,28 @@ class Agent:
     def features(self, frames: np.ndarray) -> np.ndarray:
         """uint8 frames ``(N, H, W, 3)`` -> hypervectors ``(N, D)`` float32."""
         self._check_frames(frames)
+        if self.onnx is not None:
+            x = np.ascontiguousarray(frames, dtype=np.uint8)
+            return np.asarray(self.onnx.run(None, {"frames": x[None] if x.ndim == 3 else x})[0], dtype=np.float32)
         return self.perception.features(frames)
+
+    def run_perception_in_onnx(self, threads: int) -> None:
+        """From now on the frozen perception runs as its exported ONNX graph in onnxruntime (the
+        graph ``deploy`` runs: uint8 frames in, hypervectors out), on ``threads`` threads; the heads
+        stay in torch, where they train. Needs the ``export`` extra (onnx, onnxruntime)."""
+        try:
+            from imitcli.deploy.export import perception_onnx
+            from imitcli.deploy.onnx_policy import session
+        except ImportError as exc:
+            raise UserError(
+                f"perception.runtime=onnx needs {exc.name or 'onnx'}: pip install 'imitcli[export]', "
+                "or perception.runtime=torch"
+            ) from None
+        shape = self.manifest.get("frame_shape")
+        if not shape:
+            raise UserError("perception.runtime=onnx needs the policy's frame shape; this policy has none")
+        model = perception_onnx(self.perception, (int(shape[0]), int(shape[1])))
+        self.onnx = session(model.SerializeToString(), threads)
 
     @torch.no_grad()
     def act_hypervectors(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -103,7 +103,7 @@ def content_key(
         path = Path(weights).expanduser()
         weights = f"file:{_file_digest(path)}" if path.is_file() else f"missing:{weights}"
     perception = dataclasses.asdict(cfg)
-    for local in ("checkpoint", "cache_dir", "render_processes"):  # where and how, not what
+    for local in ("checkpoint", "cache_dir", "render_processes", "runtime"):  # where and how, not what
         perception.pop(local)
     for option in ("mirror", "right_loops", "swa"):  # keys from before the options, for the same images and training
         if not perception[option]:
