@@ -358,7 +358,7 @@ def test_network_inputs_on_disk_train_the_weights_that_per_batch_preprocessing_t
             result = transfer_module.pretrain(c.backbone, c.pooling, c.perception, c.camera, c.expert, log=lines.append)
             states.append(result.perception.state_dict())
             logs.append(" ".join(lines))
-            assert list((cache_dir / transfer_module.WORK_DIR).iterdir()) == []  # its files are gone
+            assert not (cache_dir / transfer_module.WORK_DIR).exists()  # its files are gone
         with pytest.raises(NoRoom, match=r"no room for pretraining's images: .* set perception.cache_dir"):
             RowFile(small / "big.u8", (10**6, 64, 64, 3), np.uint8)
         assert not (small / "big.u8").exists()

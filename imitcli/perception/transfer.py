@@ -11,6 +11,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import shutil
 import tempfile
@@ -566,6 +567,8 @@ def pretrain(
         return _pretrain(perception, backbone, pooling, cfg, camera, expert, log, folder, t0)
     finally:
         shutil.rmtree(folder, ignore_errors=True)
+        with contextlib.suppress(OSError):  # the shared parent too, unless another pretraining uses it
+            folder.parent.rmdir()
 
 
 WORK_DIR = ".work"  # under perception.cache_dir: one folder per running pretraining, for its images on disk
