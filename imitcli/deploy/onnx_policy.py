@@ -26,13 +26,18 @@ HINT = "export one with `imitcli export runs/<run>/policies/pi_N.pt --format onn
 PERCEPTION_HINT = "export one with `imitcli export runs/perception_cache/<backbone>-<key>.pt --format onnx`"
 
 
-def session(model_bytes: bytes, threads: int) -> Any:
+def session(model_bytes: bytes, threads: int, spin: bool = True) -> Any:
+    """An onnxruntime CPU session on ``threads`` threads (0: its default). ``spin=False``: its idle
+    threads sleep instead of spinning, for a session that shares the cores with other processes
+    (the world processes that render beside train's CNN)."""
     import onnxruntime as ort
 
     options = ort.SessionOptions()
     if threads > 0:
         options.intra_op_num_threads = threads
         options.inter_op_num_threads = 1
+    if not spin:
+        options.add_session_config_entry("session.intra_op.allow_spinning", "0")
     return ort.InferenceSession(model_bytes, options, providers=["CPUExecutionProvider"])
 
 

@@ -400,7 +400,7 @@ class Agent:
         if not shape:
             raise UserError("perception.runtime=onnx needs the policy's frame shape; this policy has none")
         model = perception_onnx(self.perception, (int(shape[0]), int(shape[1])))
-        self.onnx = session(model.SerializeToString(), threads)
+        self.onnx = session(model.SerializeToString(), threads, spin=False)
 
     @torch.no_grad()
     def act_hypervectors(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
