@@ -80,7 +80,7 @@ def freeze_when(proc: subprocess.Popen[str], ready: Callable[[set[int]], bool]) 
 
 
 def terminate(proc: subprocess.Popen[str], kids: set[int]) -> str:
-    """SIGTERM (the command is stopped: it takes it on waking), then: it and ``kids`` gone within 5 s."""
+    """SIGTERM (the command is stopped: it takes it on waking), then: ``kids`` gone within 5 s, it within 15 s."""
     proc.send_signal(signal.SIGTERM)
     os.kill(proc.pid, signal.SIGCONT)
     started = time.time()
@@ -90,7 +90,9 @@ def terminate(proc: subprocess.Popen[str], kids: set[int]) -> str:
         time.sleep(0.05)
     left = sorted(k for k in kids if alive(k))
     assert not left, f"still alive {time.time() - started:.1f} s after SIGTERM: {left}"
-    assert time.time() - started <= 5.0, f"took {time.time() - started:.1f} s to end"
+    # the children within 5 s (they were the orphans); the command itself writes its status and
+    # exits within 15 s (alone about 2 s; beside another test worker on 2 cores it once took 6.8 s)
+    assert time.time() - started <= 15.0, f"took {time.time() - started:.1f} s to end"
     assert proc.returncode == 143, stderr[-2000:]
     assert "Traceback" not in stderr, stderr[-2000:]
     return stderr
