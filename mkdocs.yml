@@ -105,3 +105,4 @@ nav:
       - "2026-12-21 fresh clone default": records/2026-12-21-fresh-clone-default.md
       - "2026-12-21 make test fresh clone": records/2026-12-21-make-test-fresh-clone.md
       - "2026-12-24 obstacle-reading perception": records/2026-12-24-obstacle-perception.md
+      - "2026-12-24 make test fresh clone": records/2026-12-24-make-test-fresh-clone.md
