@@ -20,7 +20,7 @@ from benchmarks.common import ROOT, Section, Sizes, machine, write_json
 from imitcli.progress import task
 from imitcli.storage import check_writable
 
-NAMES = ("extraction", "rollout", "retraining", "deploy", "runtimes", "memory", "sweep")
+NAMES = ("extraction", "rollout", "retraining", "deploy", "runtimes", "memory", "sweep", "threads")
 RESULTS = ROOT / "benchmarks" / "results"
 
 
@@ -33,6 +33,7 @@ def _runners() -> dict[str, Callable[[Sizes, dict[str, Section]], Section]]:
         retrain_speed,
         rollout_speed,
         sweep_speed,
+        threads_speed,
     )
 
     def mem(sizes: Sizes, done: dict[str, Section]) -> Section:
@@ -47,6 +48,7 @@ def _runners() -> dict[str, Callable[[Sizes, dict[str, Section]], Section]]:
         "runtimes": lambda s, _: deploy_runtimes.run(s),
         "memory": mem,
         "sweep": lambda s, _: sweep_speed.run(s),
+        "threads": lambda s, _: threads_speed.run(s),
     }
 
 
