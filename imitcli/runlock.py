@@ -41,6 +41,11 @@ def _alive(holder: dict[str, Any]) -> bool:
     pid = holder.get("pid")
     if holder.get("host") != socket.gethostname() or not isinstance(pid, int):
         return True
+    return pid_alive(pid)
+
+
+def pid_alive(pid: int) -> bool:
+    """Whether process ``pid`` of this host may still be running (one of another user's counts)."""
     try:
         os.kill(pid, 0)
     except ProcessLookupError:

@@ -2,34 +2,21 @@
 
 from __future__ import annotations
 
-import contextlib
 import json
 import os
 import subprocess
 import sys
-from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
 
+from benchmarks.threads_speed import busy_loops as cpu_hog
 from imitcli.config import BackboneConfig, PoolingConfig
 from imitcli.learn.policy import Agent, Heads
 from imitcli.perception import build_perception
 from imitcli.threads import busy_cores, choose_threads, free_cores, usable_cores
 
 REPO = Path(__file__).resolve().parent.parent
-
-
-@contextlib.contextmanager
-def cpu_hog(processes: int) -> Iterator[None]:
-    """``processes`` busy loops, ended (by PID) when the block ends."""
-    hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(processes)]
-    try:
-        yield
-    finally:
-        for hog in hogs:
-            hog.kill()
-            hog.wait()
 
 
 def test_an_explicit_count_wins_then_omp_num_threads(monkeypatch: pytest.MonkeyPatch) -> None:

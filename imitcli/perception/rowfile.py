@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from imitcli.errors import DiskError
+from imitcli.runlock import pid_alive
 
 WORK_PREFIX = "pretrain-"
 
@@ -120,16 +121,6 @@ def work_folder(parent: Path) -> Path:
     parent.mkdir(parents=True, exist_ok=True)
     for old in parent.glob(f"{WORK_PREFIX}*"):
         pid = old.name[len(WORK_PREFIX) :].split("-")[0]
-        if pid.isdigit() and not _alive(int(pid)):
+        if pid.isdigit() and not pid_alive(int(pid)):
             shutil.rmtree(old, ignore_errors=True)
     return Path(tempfile.mkdtemp(prefix=f"{WORK_PREFIX}{os.getpid()}-", dir=parent))
-
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True

@@ -13,7 +13,9 @@ import contextlib
 import multiprocessing as mp
 import multiprocessing.util
 import os
+import shutil
 import sys
+import tempfile
 from collections.abc import Iterator
 from concurrent.futures import ProcessPoolExecutor
 from contextlib import contextmanager
@@ -244,8 +246,6 @@ def generate_scene_images(
     Raises:
         NoRoom: the disk has not the room for the frames (checked before anything is rendered).
     """
-    import tempfile
-
     from imitcli.sim import SimWorld
 
     if cfg.looks_per_pose > 1 and (cfg.drive_steps or per_condition % cfg.looks_per_pose):
@@ -267,8 +267,6 @@ def generate_scene_images(
             parts = _render_all(job, processes, frames)
     except BaseException:
         if own:
-            import shutil
-
             shutil.rmtree(where, ignore_errors=True)
         raise
     images = SceneImages(
