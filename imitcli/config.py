@@ -151,6 +151,12 @@ class DaggerConfig:
     )
     start_lateral_m: float = spec(0.08, low=0.0, high=1.0, doc="sigma of the start poses' lateral offset")
     start_heading_deg: float = spec(10.0, low=0.0, high=90.0, doc="sigma of the start poses' heading")
+    start_near_obstacles: float = spec(
+        0.0,
+        low=0.0,
+        high=1.0,
+        doc="share of training start poses 0.25-1 m before an obstacle, where a perturbed robot must evade",
+    )
     conditions: Any = spec(
         "random", doc="training rollouts' looks: random (a draw per rollout, never a held-out one), a name or a list"
     )

@@ -266,3 +266,46 @@ def test_mirrored_targets_negate_curvature_and_obstacle_side() -> None:
     t, m = world.scene_targets(), world.scene_targets(mirrored=True)
     assert t[2] > 0.3 and m[2] == pytest.approx(-t[2]) and m[0] == pytest.approx(0.45 - t[0], abs=1e-5)
     world.close()
+
+
+def test_near_obstacle_poses_start_that_share_before_an_obstacle_and_zero_draws_nothing_extra() -> None:
+    from imitcli.sim.ahead import signed_delta
+    from imitcli.sim.world import NEAR_OBSTACLE_M
+
+    world = SimWorld("overtake", SMALL)
+    plain = [world.random_pose(np.random.default_rng(3)) for _ in range(3)]
+    zero = [world.random_pose(np.random.default_rng(3), near_obstacles=0.0) for _ in range(3)]
+    assert plain == zero  # the share 0 leaves every existing run's start poses as they were
+    rng = np.random.default_rng(1)
+    lo, hi = NEAR_OBSTACLE_M
+    before = []
+    for _ in range(40):
+        pose = world.random_pose(rng, near_obstacles=0.5)
+        s = world.track.project(pose.x, pose.y).s
+        gaps = [signed_delta(world.track, s, ob.s) for ob in world.scene.obstacles]
+        before.append(any(lo - 0.05 <= g <= hi + 0.05 for g in gaps))
+        world.reset(pose=pose)
+        assert world.errors().collision == 0.0
+    assert 0.3 <= np.mean(before) <= 0.9  # about half, plus the plain draws that land there by chance
+    from imitcli.learn.dagger import StartPoseSampler, evaluation_poses
+
+    near, anywhere = StartPoseSampler(world, 0.08, 0.2, near_obstacles=1.0), StartPoseSampler(world, 0.08, 0.2)
+    assert evaluation_poses(near, 0, 3) == evaluation_poses(anywhere, 0, 3)  # it shapes only training starts
+    world.close()
+
+
+def test_the_train_config_share_of_near_obstacle_starts_reaches_the_training_start_poses(tmp_path: Path) -> None:
+    from imitcli.commands.hydra_app import compose_run
+    from imitcli.learn.parts import build_parts
+    from imitcli.sim.ahead import signed_delta
+    from imitcli.sim.world import NEAR_OBSTACLE_M
+
+    cfg, _ = compose_run("train", ["dagger.start_near_obstacles=1.0", "threads=1"])  # the shipped perception
+    parts = build_parts(cfg, tmp_path)
+    rng = np.random.default_rng(0)
+    track, lo, hi = parts.world.track, *NEAR_OBSTACLE_M
+    for _ in range(8):
+        pose = parts.poses.random_pose(rng)
+        s = track.project(pose.x, pose.y).s
+        assert any(lo - 0.05 <= signed_delta(track, s, ob.s) <= hi + 0.05 for ob in parts.world.scene.obstacles)
+    parts.world.close()

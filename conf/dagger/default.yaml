@@ -15,6 +15,7 @@ keep_frames: false
 world_processes: true   # E + 1 world processes render while the CNN runs: same results, faster
 start_lateral_m: 0.08
 start_heading_deg: 10.0
+start_near_obstacles: 0.0  # share of training starts 0.25-1 m before an obstacle (evading is learnt there)
 # Looks of the training rollouts: random (a fresh draw per rollout from the scene's conditions less
 # the perception's held-out ones), a condition name, or a list ([noon] is the paper's setting).
 conditions: random

@@ -142,6 +142,7 @@ def build_tasks(cfg: Any, parts: Any, names: list[str]) -> list[SceneTask]:
             cfg.dagger.start_lateral_m,
             math.radians(cfg.dagger.start_heading_deg),
             expert_distance(cfg, cfg.dagger.eval_frames),
+            cfg.dagger.start_near_obstacles,
         )
         tasks.append(SceneTask(name, world, poses, settings, evaluation_poses(poses, cfg.seed, base.eval_episodes)))
     return tasks

@@ -20,6 +20,7 @@ generator seeded by (seed, i), so a resumed run repeats an uninterrupted one exa
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import sys
 import time
@@ -67,10 +68,13 @@ class StartPoseSampler:
     lateral_sigma: float
     heading_sigma: float
     ahead_m: float = 0.0  # road left ahead on an open track (see SimWorld.random_pose)
+    near_obstacles: float = 0.0  # share of poses just before an obstacle (see SimWorld.random_pose)
 
     def random_pose(self, rng: np.random.Generator) -> Pose:
         """A collision-free perturbed pose near the right-lane centre."""
-        return self.world.random_pose(rng, self.lateral_sigma, self.heading_sigma, ahead_m=self.ahead_m)
+        return self.world.random_pose(
+            rng, self.lateral_sigma, self.heading_sigma, ahead_m=self.ahead_m, near_obstacles=self.near_obstacles
+        )
 
 
 @dataclass
@@ -175,7 +179,10 @@ def in_simulator(world: World) -> bool:
 
 
 def evaluation_poses(poses: StartPoses, seed: int, episodes: int) -> list[Pose | None]:
-    """The fixed evaluation start poses: their own stream, never used by training."""
+    """The fixed evaluation start poses: their own stream, never used by training, and drawn along the
+    whole track (``dagger.start_near_obstacles`` shapes only the training starts)."""
+    if isinstance(poses, StartPoseSampler):
+        poses = dataclasses.replace(poses, near_obstacles=0.0)
     rng = rng_for(seed, _EVAL)
     return [poses.random_pose(rng) for _ in range(episodes)]
 

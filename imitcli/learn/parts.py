@@ -246,5 +246,6 @@ def build_parts(cfg: Any, out: Path) -> Parts:
         cfg.dagger.start_lateral_m,
         math.radians(cfg.dagger.start_heading_deg),
         expert_distance(cfg, cfg.dagger.eval_frames),
+        cfg.dagger.start_near_obstacles,
     )
     return Parts(world, Autopilot(cfg.expert), OnlineAgent(agent), poses, describe)

@@ -28,6 +28,8 @@ from imitcli.sim.scene_file import load_scene
 from imitcli.sim.targets import TARGET_NAMES, scene_targets
 from imitcli.sim.track import Track, wrap_angle
 
+NEAR_OBSTACLE_M = (0.25, 1.0)  # a start "near an obstacle" is this far before its centre (the foresight's reach)
+
 
 class SimWorld:
     """One scene in its own pybullet client, with the robot, camera, AEF and ground-truth targets."""
@@ -168,11 +170,15 @@ class SimWorld:
         tries: int = 100,
         ahead_m: float = 0.0,
         left_lane: float = 0.0,
+        near_obstacles: float = 0.0,
     ) -> Pose:
         """A collision-free pose along the track near the right-lane centre, perturbed by Gaussians.
 
         With probability ``left_lane`` the pose is near the left-lane centre instead (the lane an
         overtaking robot drives in); with 0 no extra number is drawn, so the poses stay as they were.
+        With probability ``near_obstacles`` (and a scene with obstacles) the pose is NEAR_OBSTACLE_M
+        before one of them, drawn evenly: the approach where a perturbed robot must evade; with 0,
+        as with ``left_lane``, nothing extra is drawn.
 
         The lateral offset is kept on the road; on an open track the pose stays clear of the
         ends and, with ``ahead_m``, leaves that much road before the first wall or the end (at
@@ -189,6 +195,8 @@ class SimWorld:
         try:
             for _ in range(tries):
                 s = float(rng.uniform(lo, hi))
+                if near_obstacles > 0.0 and self.scene.obstacles and rng.random() < near_obstacles:
+                    s = self._before_obstacle(rng, lo, hi)
                 centre = 0.5 * w if left_lane > 0.0 and rng.random() < left_lane else -0.5 * w
                 lateral = float(np.clip(centre + rng.normal(0.0, lateral_sigma), -w, w))
                 x, y, h = self.track.point_at(s, lateral)
@@ -199,6 +207,14 @@ class SimWorld:
         finally:
             self._place(old)
         raise SceneError(f"{self.scene.path}: no collision-free pose found in {tries} tries; is the road blocked?")
+
+    def _before_obstacle(self, rng: np.random.Generator, lo: float, hi: float) -> float:
+        """An arc length NEAR_OBSTACLE_M before one of the scene's obstacles (kept in [lo, hi] on an open track)."""
+        ob = self.scene.obstacles[int(rng.integers(len(self.scene.obstacles)))]
+        s = ob.s - float(rng.uniform(*NEAR_OBSTACLE_M))
+        if self.track.closed:
+            return s % self.track.length
+        return float(np.clip(s, lo, hi))
 
     def close(self) -> None:
         """Disconnect the pybullet client and delete the temporary URDF and textures."""
