@@ -106,3 +106,5 @@ nav:
       - "2026-12-21 make test fresh clone": records/2026-12-21-make-test-fresh-clone.md
       - "2026-12-24 obstacle-reading perception": records/2026-12-24-obstacle-perception.md
       - "2026-12-24 make test fresh clone": records/2026-12-24-make-test-fresh-clone.md
+      - "2026-12-24 pretrain memory and compare": records/2026-12-24-pretrain-memory-and-compare.md
+      - "2026-12-24 near-obstacle starts": records/2026-12-24-near-obstacle-starts.md
