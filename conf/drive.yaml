@@ -13,6 +13,7 @@ drive:
   policy: null
   video: true
   video_format: avi
+  runtime: torch        # a .pt policy's perception: torch | onnx (its exported graph in onnxruntime)
 
 hydra:
   run:

@@ -14,4 +14,5 @@ evaluate:
   start_lateral_m: 0.08
   start_heading_deg: 10.0
   world_processes: true
+  runtime: torch        # a .pt policy's perception: torch | onnx (its exported graph in onnxruntime)
   out: null

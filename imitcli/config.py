@@ -45,6 +45,9 @@ def spec(
     return field(default=default, metadata=meta)
 
 
+RUNTIMES = ("torch", "onnx")  # what runs a frozen perception: torch, or its exported graph in onnxruntime
+
+
 # --------------------------------------------------------------------------------------- simulator
 @dataclass
 class SceneConfig:
@@ -111,6 +114,9 @@ class DriveConfig:
     policy: str | None = spec(None, doc="path to a saved policy (pi_N.pt); null drives the autopilot")
     video: bool = spec(True, doc="write the camera frames as a video")
     video_format: str = spec("avi", choices=("avi", "mp4"), doc="MJPG .avi or mp4v .mp4")
+    runtime: str = spec(
+        "torch", choices=RUNTIMES, doc="a .pt policy's perception: torch, or its exported graph in onnxruntime"
+    )
 
 
 @dataclass
@@ -322,7 +328,7 @@ class PerceptionConfig:
     ridge: float | None = spec(None, low=0.0, doc="ridge penalty of the R^2 report; null: leave-one-condition-out")
     runtime: str = spec(
         "torch",
-        choices=("torch", "onnx"),
+        choices=RUNTIMES,
         doc="what runs the frozen perception in train's rollouts: torch, or its exported ONNX graph in onnxruntime",
     )
     seed: int = spec(0, low=0, doc="seed of weight init, image sampling and training")
@@ -465,6 +471,9 @@ class EvaluateConfig:
     start_lateral_m: float = spec(0.08, low=0.0, high=1.0, doc="sigma of the start poses' lateral offset")
     start_heading_deg: float = spec(10.0, low=0.0, high=90.0, doc="sigma of the start poses' heading")
     world_processes: bool = spec(True, doc="drive a cell's episodes in lock-step, one world process each")
+    runtime: str = spec(
+        "torch", choices=RUNTIMES, doc="a .pt policy's perception: torch, or its exported graph in onnxruntime"
+    )
     out: str | None = spec(None, doc="output folder; null: <run>/evaluation, <sweep>/evaluation or <policy>_evaluation")
 
 

@@ -105,6 +105,22 @@ def test_world_processes_give_the_same_cells(policy, tmp_path) -> None:
     assert [c.progress for c in one] == pytest.approx([c.progress for c in two], abs=1e-3)
 
 
+def test_the_onnx_runtime_drives_the_same_cells_and_says_so(policy, tmp_path) -> None:
+    """evaluate.runtime=onnx: the .pt policy's perception as the exported graph in onnxruntime."""
+    cfg = _cfg(tmp_path, "evaluate.scenes=[overtake]", "evaluate.conditions=dusk")
+    torch_cells = evaluate_matrix(cfg, [("p", policy)], log=lambda s: None)
+    said: list[str] = []
+    cfg = _cfg(tmp_path, "evaluate.scenes=[overtake]", "evaluate.conditions=dusk", "evaluate.runtime=onnx")
+    onnx_cells = evaluate_matrix(cfg, [("p", policy)], log=said.append)
+    assert any("onnxruntime" in line for line in said)
+    from imitcli.deploy.policy_file import load_policy
+
+    assert load_policy(policy, 1, "onnx").onnx is not None and load_policy(policy, 1).onnx is None
+    # the graph's hypervectors agree with torch's to 1e-4 of their scale: the same cells but for the last bits
+    assert [c.aef for c in onnx_cells] == pytest.approx([c.aef for c in torch_cells], abs=1e-3)
+    assert [c.progress for c in onnx_cells] == pytest.approx([c.progress for c in torch_cells], abs=1e-3)
+
+
 def test_start_poses_leave_road_ahead_on_an_open_track(tmp_path) -> None:
     cfg = _cfg(tmp_path, "evaluate.episodes=20", "evaluate.frames=300")
     scene = load_scene("brake_wall")

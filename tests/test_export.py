@@ -157,6 +157,22 @@ def test_drive_accepts_an_onnx_policy(smoke_onnx: Path, tmp_path: Path) -> None:
         assert len(list(csv.DictReader(fh))) == 10
 
 
+def test_drive_runs_a_pt_policys_perception_in_onnxruntime_with_drive_runtime_onnx(
+    smoke_policy: Path, tmp_path: Path
+) -> None:
+    steering = {}
+    for runtime in ("torch", "onnx"):
+        out = tmp_path / runtime
+        args = ["scene=lane_keep", "camera=small", "drive.frames=10", "drive.video=false", f"hydra.run.dir={out}"]
+        result = run_cli("drive", *args, f"drive.policy={smoke_policy}", f"drive.runtime={runtime}", "threads=1")
+        assert result.returncode == 0, result.stderr[-1500:]
+        assert json.loads((out / "summary.json").read_text())["perception_runtime"] == runtime
+        with open(out / "frames.csv", newline="") as fh:
+            steering[runtime] = [float(row["steer"]) for row in csv.DictReader(fh)]
+    assert len(steering["onnx"]) == 10
+    assert np.abs(np.subtract(steering["onnx"][:3], steering["torch"][:3])).max() < 1e-4  # the same frames at first
+
+
 def test_deploy_with_an_onnx_policy_imports_no_torch_pybullet_shapely_or_gymnasium(
     smoke_onnx: Path, tmp_path: Path
 ) -> None:

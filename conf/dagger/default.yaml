@@ -12,7 +12,7 @@ eval_frames: 200
 throttle: agent         # agent (the safety head) | constant (the paper's simulation)
 constant_throttle: 0.6
 keep_frames: false
-world_processes: true   # E + 1 world processes render while the CNN runs: same results, faster
+world_processes: true   # E + 1 world processes render while the CNN runs: faster; the last bits differ (docs: World processes)
 start_lateral_m: 0.08
 start_heading_deg: 10.0
 start_near_obstacles: 0.0  # share of training starts 0.25-1 m before an obstacle (evading is learnt there)

@@ -216,7 +216,7 @@ def evaluate_matrix(cfg: Any, policies: list[tuple[str, Path]], log: Any = print
     threads = choose_threads(int(cfg.threads), e.episodes if e.world_processes else 0)
     for name, path in policies:
         try:
-            agent = load_policy(path, threads)  # a .pt, or an exported .onnx run by onnxruntime
+            agent = load_policy(path, threads, e.runtime)  # a .pt, or an exported .onnx run by onnxruntime
         except UserError as exc:
             raise UserError(f"evaluate: {exc}") from None
         shape = agent.manifest.get("frame_shape")
@@ -226,6 +226,8 @@ def evaluate_matrix(cfg: Any, policies: list[tuple[str, Path]], log: Any = print
                 f"{cfg.camera.width}x{cfg.camera.height}; pass camera.width={shape[1]} camera.height={shape[0]}"
             )
         agents.append((name, PolicyLearner(agent)))
+    if e.runtime == "onnx":
+        log("the .pt policies' perception runs as its exported graph in onnxruntime (evaluate.runtime=onnx)")
     settings = DaggerSettings(iterations=1, frames=e.frames, beta0=0.5, eval_episodes=e.episodes, eval_frames=e.frames)
     expert = Autopilot(cfg.expert)
     cells: list[Cell] = []

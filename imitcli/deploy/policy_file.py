@@ -37,11 +37,12 @@ def is_onnx(path: str | Path) -> bool:
     return Path(path).suffix.lower() == ".onnx"
 
 
-def load_policy(path: str | Path, threads: int = 0) -> Policy:
+def load_policy(path: str | Path, threads: int = 0, runtime: str = "torch") -> Policy:
     """The policy in ``path``: an :class:`~imitcli.deploy.onnx_policy.OnnxPolicy` for ``.onnx``, else an Agent.
 
     Its CNN runs on ``threads`` threads (onnxruntime's or torch's), or, with 0, on the cores that are
-    free now (:func:`imitcli.threads.choose_threads`).
+    free now (:func:`imitcli.threads.choose_threads`). With ``runtime="onnx"`` an Agent's frozen
+    perception runs as its exported graph in onnxruntime (the graph ``deploy`` runs), its heads in torch.
 
     Raises:
         UserError: a missing, damaged or foreign file, in one line.
@@ -54,7 +55,10 @@ def load_policy(path: str | Path, threads: int = 0) -> Policy:
     from imitcli.threads import apply_threads
 
     apply_threads(threads)
-    return Agent.load(path)
+    agent = Agent.load(path)
+    if runtime == "onnx":
+        agent.run_perception_in_onnx(choose_threads(threads))
+    return agent
 
 
 class PolicyLearner:

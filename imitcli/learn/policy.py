@@ -393,12 +393,11 @@ class Agent:
             from imitcli.deploy.onnx_policy import session
         except ImportError as exc:
             raise UserError(
-                f"perception.runtime=onnx needs {exc.name or 'onnx'}: pip install 'imitcli[export]', "
-                "or perception.runtime=torch"
+                f"the onnx runtime needs {exc.name or 'onnx'}: pip install 'imitcli[export]', or keep the torch runtime"
             ) from None
         shape = self.manifest.get("frame_shape")
         if not shape:
-            raise UserError("perception.runtime=onnx needs the policy's frame shape; this policy has none")
+            raise UserError("the onnx runtime needs the policy's frame shape; this policy has none")
         model = perception_onnx(self.perception, (int(shape[0]), int(shape[1])))
         self.onnx = session(model.SerializeToString(), threads, spin=False)
 

@@ -21,6 +21,7 @@ import cv2
 import numpy as np
 
 from imitcli.config import DriveApp
+from imitcli.deploy.policy_file import is_onnx
 from imitcli.errors import UserError
 from imitcli.sim.aef import EpisodeAEF
 from imitcli.sim.autopilot import Autopilot
@@ -38,9 +39,10 @@ CSV_COLUMNS = (
 _FOURCC = {"avi": "MJPG", "mp4": "mp4v"}
 
 
-def policy_actor(path: str, threads: int = 0) -> Actor:
-    """An actor that drives a saved policy file (a torch ``Agent``, or an exported ``.onnx``) on ``threads``."""
-    from imitcli.deploy.policy_file import is_onnx, load_policy
+def policy_actor(path: str, threads: int = 0, runtime: str = "torch") -> Actor:
+    """An actor that drives a saved policy file (a torch ``Agent``, or an exported ``.onnx``) on ``threads``;
+    ``runtime="onnx"``: an Agent's perception in onnxruntime."""
+    from imitcli.deploy.policy_file import load_policy
 
     if not is_onnx(path) and importlib.util.find_spec("imitcli.learn.policy") is None:
         raise UserError(
@@ -48,7 +50,7 @@ def policy_actor(path: str, threads: int = 0) -> Actor:
             "drive the autopilot with drive.policy=null"
         )
     try:
-        agent = load_policy(path, threads)
+        agent = load_policy(path, threads, runtime)
     except UserError as exc:
         raise UserError(f"drive.policy: {exc}") from None
 
@@ -127,7 +129,7 @@ def run_drive(cfg: DriveApp, out: Path, actor: Actor | None = None) -> EpisodeAE
     threads = None
     if actor is None and cfg.drive.policy:
         threads = choose_threads(cfg.threads)
-        actor = policy_actor(cfg.drive.policy, threads)
+        actor = policy_actor(cfg.drive.policy, threads, cfg.drive.runtime)
     out.mkdir(parents=True, exist_ok=True)
     world = SimWorld(scene, cfg.camera, condition=cfg.scene.condition, seed=cfg.seed)
     try:
@@ -144,6 +146,7 @@ def run_drive(cfg: DriveApp, out: Path, actor: Actor | None = None) -> EpisodeAE
         extra["frames_per_s"] = round(acc.frames / seconds, 1) if seconds > 0 else 0.0
         if threads is not None:
             extra["threads"] = threads
+            extra["perception_runtime"] = "onnx" if is_onnx(str(cfg.drive.policy)) else cfg.drive.runtime
         if actor is not None:
             # The expert from the same start (no frames needed): the floor and the distance to compare with.
             world.reset(pose=start)
