@@ -18,6 +18,7 @@ seed: 0
 run_name: train
 resume: null
 init: null      # a policy file whose heads the run starts from (a driving prior, e.g. +experiment=prior's last)
+init_data: false  # with init: D also holds that policy's run's dataset up to its iteration
 threads: 0
 
 hydra:

@@ -445,6 +445,9 @@ class TrainApp:
     init: str | None = spec(
         None, doc="a policy file whose heads the run starts from (a driving prior); it must share the run's perception"
     )
+    init_data: bool = spec(
+        False, doc="with init: D starts with the dataset of the init policy's run up to its iteration"
+    )
     threads: int = spec(
         0, low=0, doc="torch threads of the run's CNN; 0 = the cores less one per world process (at least 1)"
     )

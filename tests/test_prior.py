@@ -12,6 +12,7 @@ from pathlib import Path
 import pytest
 import torch
 
+from imitcli.learn.blocks import load_block
 from imitcli.learn.policy import Agent
 from imitcli.sim import load_scene
 
@@ -36,11 +37,36 @@ def test_a_run_from_init_starts_from_the_priors_heads(prior: tuple[Path, Path], 
     policy, cache = prior
     out = tmp_path / "run"
     args = [*SMOKE, "dagger.iterations=1", f"init={policy}", f"hydra.run.dir={out}", f"perception.cache_dir={cache}"]
-    result = run_cli("train", *args)
+    result = run_cli("train", *args, "init_data=true")
     assert result.returncode == 0, result.stderr[-1500:]
     assert "pretraining" not in result.stdout + result.stderr  # the prior's perception, found by its key
     start, given = Agent.load(out / "policies" / "pi_0.pt").heads.state_dict(), Agent.load(policy).heads.state_dict()
     assert given.keys() == start.keys() and all(torch.equal(given[k], start[k]) for k in given)
+    # init_data: D starts with the prior's 2 x 30 frames; the run's own block holds its 30
+    with open(out / "metrics.csv", newline="") as fh:
+        assert [row["frames_total"] for row in csv.DictReader(fh)] == ["90"]
+    assert len(load_block(out / "dataset" / "iter_001.npz").expert) == 30
+
+
+@pytest.mark.parametrize(
+    ("extra", "needle"),
+    [
+        ([], "error: config error: init_data=true needs init=runs/<run>/policies/pi_N.pt"),
+        (["init=COPY"], "is not a run's policy (runs/<run>/policies/pi_N.pt)"),
+    ],
+)
+def test_init_data_without_a_runs_policy_is_one_line_and_writes_nothing(
+    prior: tuple[Path, Path], tmp_path: Path, extra: list[str], needle: str
+) -> None:
+    policy, cache = prior
+    copy = tmp_path / "pi_2.pt"
+    copy.write_bytes(policy.read_bytes())
+    out = tmp_path / "run"
+    args = [a.replace("COPY", str(copy)) for a in extra]
+    result = run_cli("train", *SMOKE, "init_data=true", *args, f"hydra.run.dir={out}", f"perception.cache_dir={cache}")
+    lines = [ln for ln in result.stderr.splitlines() if ln.strip() and "pybullet build time" not in ln]
+    assert result.returncode == 2 and len(lines) == 1 and needle in lines[0], lines
+    assert not out.exists()
 
 
 @pytest.mark.parametrize(

@@ -14,7 +14,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from imitcli.errors import SceneError
+from imitcli.errors import ConfigError, SceneError
 
 
 def check_scene_choices(cfg: Any) -> None:
@@ -44,6 +44,12 @@ def check_scene_choices(cfg: Any) -> None:
             )
     if getattr(cfg, "init", None):
         check_init_policy(cfg)
+        if getattr(cfg, "init_data", False):
+            from imitcli.learn.blocks import prior_blocks
+
+            prior_blocks(Path(cfg.init))  # the prior's frames, read before any folder is made
+    elif getattr(cfg, "init_data", False):
+        raise ConfigError("config error: init_data=true needs init=runs/<run>/policies/pi_N.pt, the prior it reads")
     perception = getattr(cfg, "perception", None)
     if perception is None or str(perception.checkpoint or "").lower().endswith(".onnx"):
         return  # an ONNX perception (the torch-free robot) is fixed by its file: no scenes to draw

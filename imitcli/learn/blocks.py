@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from imitcli.errors import RunDamaged
+from imitcli.errors import RunDamaged, UserError
 from imitcli.learn.rollout import Rollout
 from imitcli.runs import write_npz
 
@@ -35,6 +35,27 @@ def load_block_for_resume(path: Path) -> Rollout:
             f"{path} is damaged or missing ({type(exc).__name__}); this run cannot be continued; "
             "start a new one in another folder"
         ) from None
+
+
+def prior_blocks(policy: Path) -> list[Rollout]:
+    """The dataset blocks of the run a policy ``runs/<run>/policies/pi_N.pt`` comes from, iterations
+    1..N: a driving prior's frames for ``init_data``. Missing or unreadable: one line."""
+    policy = Path(policy).expanduser()
+    name = policy.stem
+    if policy.parent.name != "policies" or not name.startswith("pi_") or not name[3:].isdigit():
+        raise UserError(f"init_data=true: {policy} is not a run's policy (runs/<run>/policies/pi_N.pt); pass one")
+    root, last = policy.parent.parent, int(name[3:])
+    paths = [root / "dataset" / f"iter_{i:03d}.npz" for i in range(1, last + 1)]
+    blocks = []
+    for path in paths:
+        try:
+            blocks.append(load_block(path))
+        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
+            raise UserError(
+                f"init_data=true: {path} is damaged or missing ({type(exc).__name__}); "
+                "pass init_data=false to start from the heads only"
+            ) from None
+    return blocks
 
 
 def load_block(path: Path) -> Rollout:
