@@ -108,3 +108,4 @@ nav:
       - "2026-12-24 make test fresh clone": records/2026-12-24-make-test-fresh-clone.md
       - "2026-12-24 pretrain memory and compare": records/2026-12-24-pretrain-memory-and-compare.md
       - "2026-12-24 near-obstacle starts": records/2026-12-24-near-obstacle-starts.md
+      - "2026-12-24 prior with its data": records/2026-12-24-prior-with-its-data.md
