@@ -14,7 +14,7 @@ from typing import Any
 
 from imitcli.errors import RunDamaged
 from imitcli.eval_log import episode_rows, read_episode_rows, write_episode_rows
-from imitcli.learn.blocks import load_block_for_resume, prior_blocks, save_block
+from imitcli.learn.blocks import save_block, starting_blocks
 from imitcli.learn.dagger import (
     Dataset,
     Evaluation,
@@ -98,8 +98,7 @@ def _train(cfg: Any, run: RunDir, parts: Any, first: int, on_saved: Callable[[],
             "was completed); this run cannot be continued; start a new one in another folder"
         )
     episodes: list[dict[str, Any]] = list(read_episode_rows(run.root, first, settings.eval_episodes))
-    prior = prior_blocks(Path(cfg.init)) if getattr(cfg, "init_data", False) and cfg.init else []
-    D = Dataset(prior + [load_block_for_resume(run.dataset_path(i)) for i in range(1, first)])
+    D = Dataset(starting_blocks(cfg, run, first))
     if first > 1:
         agent.load_heads(run.policy_path(first - 1))
     else:

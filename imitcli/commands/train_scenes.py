@@ -12,14 +12,13 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import math
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from imitcli.errors import ConfigError, RunDamaged
 from imitcli.learn.anchor import Anchor
-from imitcli.learn.blocks import load_block_for_resume, prior_blocks, save_block
+from imitcli.learn.blocks import save_block, starting_blocks
 from imitcli.learn.dagger import Dataset, Evaluation, dagger_settings, evaluation_poses
 from imitcli.learn.multiscene import (
     MultiResult,
@@ -178,8 +177,7 @@ def train_scenes(cfg: Any, run: RunDir, parts: Any, first: int) -> None:
             f"{run.metrics_path} is damaged ({len(rows)} rows, but status.json says iteration {first - 1} "
             "was completed); this run cannot be continued; start a new one in another folder"
         )
-    prior = prior_blocks(Path(cfg.init)) if getattr(cfg, "init_data", False) and cfg.init else []
-    D = Dataset(prior + [load_block_for_resume(run.dataset_path(i)) for i in range(1, first)])
+    D = Dataset(starting_blocks(cfg, run, first))
     agent = parts.agent
     if first > 1:
         agent.load_heads(run.policy_path(first - 1))

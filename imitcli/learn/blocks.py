@@ -5,16 +5,17 @@ from __future__ import annotations
 
 import zipfile
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from imitcli.errors import RunDamaged, UserError
 from imitcli.learn.rollout import Rollout
-from imitcli.runs import write_npz
+from imitcli.runs import RunDir, write_npz
 
 _BLOCK_KEYS = ("hypervectors", "expert", "agent", "executed", "errors", "poses", "expert_in_control")
 _META = "meta_"  # prefix of the extra per-frame columns (the on-robot log) in a block
-_META = "meta_"  # prefix of the extra per-frame columns (the on-robot log) in a block
+_UNREADABLE = (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile)  # a block missing or damaged
 
 
 def save_block(path: Path, D_i: Rollout) -> None:
@@ -30,7 +31,7 @@ def load_block_for_resume(path: Path) -> Rollout:
     """:func:`load_block` for a resume: a missing or unreadable block is one line."""
     try:
         return load_block(path)
-    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
+    except _UNREADABLE as exc:
         raise RunDamaged(
             f"{path} is damaged or missing ({type(exc).__name__}); this run cannot be continued; "
             "start a new one in another folder"
@@ -44,18 +45,25 @@ def prior_blocks(policy: Path) -> list[Rollout]:
     name = policy.stem
     if policy.parent.name != "policies" or not name.startswith("pi_") or not name[3:].isdigit():
         raise UserError(f"init_data=true: {policy} is not a run's policy (runs/<run>/policies/pi_N.pt); pass one")
-    root, last = policy.parent.parent, int(name[3:])
-    paths = [root / "dataset" / f"iter_{i:03d}.npz" for i in range(1, last + 1)]
+    prior = RunDir(policy.parent.parent)
     blocks = []
-    for path in paths:
+    for i in range(1, int(name[3:]) + 1):
+        path = prior.dataset_path(i)
         try:
             blocks.append(load_block(path))
-        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
+        except _UNREADABLE as exc:
             raise UserError(
                 f"init_data=true: {path} is damaged or missing ({type(exc).__name__}); "
                 "pass init_data=false to start from the heads only"
             ) from None
     return blocks
+
+
+def starting_blocks(cfg: Any, run: RunDir, first: int) -> list[Rollout]:
+    """What D holds before iteration ``first`` of a train run: the prior's blocks (``init_data``), then
+    the run's own of iterations 1 .. first - 1 (a resume)."""
+    prior = prior_blocks(Path(cfg.init)) if getattr(cfg, "init_data", False) and cfg.init else []
+    return prior + [load_block_for_resume(run.dataset_path(i)) for i in range(1, first)]
 
 
 def load_block(path: Path) -> Rollout:
