@@ -7,6 +7,7 @@ defaults:
 
 seed: 0
 threads: 0
+device: auto    # auto | cpu | cuda: where the networks run (auto: a CUDA GPU where torch sees one)
 run_name: drive
 drive:
   frames: 2000

@@ -5,6 +5,7 @@ defaults:
   - _self_
 
 threads: 0
+device: auto    # auto | cpu | cuda: where the networks run (auto: a CUDA GPU where torch sees one)
 evaluate:
   scenes: [overtake]
   conditions: all

@@ -10,6 +10,7 @@ defaults:
 seed: 0
 run_name: pretrain
 threads: 0
+device: auto    # auto | cpu | cuda: where the networks run (auto: a CUDA GPU where torch sees one)
 ship: false             # also copy the checkpoint into the package (make checkpoint)
 compare_shipped: false  # pretrain afresh and compare with the shipped checkpoint (make compare-shipped)
 

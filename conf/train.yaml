@@ -20,6 +20,7 @@ resume: null
 init: null      # a policy file whose heads the run starts from (a driving prior, e.g. +experiment=prior's last)
 init_data: false  # with init: D also holds that policy's run's dataset up to its iteration
 threads: 0
+device: auto    # auto | cpu | cuda: where the networks run (auto: a CUDA GPU where torch sees one)
 
 hydra:
   run:

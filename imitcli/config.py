@@ -16,6 +16,7 @@ from typing import Any
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
+from imitcli.device import DEVICES
 from imitcli.errors import ConfigError
 from imitcli.paths import conf_dir
 
@@ -45,6 +46,7 @@ def spec(
     return field(default=default, metadata=meta)
 
 
+DEVICE_DOC = "where the networks run: auto (a CUDA GPU where torch sees one, else the CPU), cpu, cuda"
 RUNTIMES = ("torch", "onnx")  # what runs a frozen perception: torch, or its exported graph in onnxruntime
 
 
@@ -126,6 +128,7 @@ class DriveApp:
     seed: int = spec(0, low=0, doc="seed of every random choice")
     run_name: str = spec("drive", doc="name prefix of the run directory")
     threads: int = spec(0, low=0, doc="threads of the policy's CNN; 0 = the cores that are free now")
+    device: str = spec("auto", choices=DEVICES, doc=DEVICE_DOC)
     scene: SceneConfig = spec(factory=SceneConfig)
     camera: CameraConfig = spec(factory=CameraConfig)
     expert: ExpertConfig = spec(factory=ExpertConfig)
@@ -342,6 +345,7 @@ class PretrainApp:
     seed: int = spec(0, low=0, doc="seed of the run (the perception's own seed is perception.seed)")
     run_name: str = spec("pretrain", doc="name prefix of the run directory")
     threads: int = spec(0, low=0, doc="torch threads; 0 = the cores that are free now")
+    device: str = spec("auto", choices=DEVICES, doc=DEVICE_DOC)
     ship: bool = spec(
         False, doc="also copy the checkpoint into the package (imitcli/checkpoints), found before the cache"
     )
@@ -451,6 +455,7 @@ class TrainApp:
     threads: int = spec(
         0, low=0, doc="torch threads of the run's CNN; 0 = the cores less one per world process (at least 1)"
     )
+    device: str = spec("auto", choices=DEVICES, doc=DEVICE_DOC)
     scene: SceneConfig = spec(factory=SceneConfig)
     camera: CameraConfig = spec(factory=CameraConfig)
     expert: ExpertConfig = spec(factory=ExpertConfig)
@@ -485,6 +490,7 @@ class EvaluateApp:
     """Top-level config of `imitcli evaluate`."""
 
     threads: int = spec(0, low=0, doc="torch threads; 0 = the cores the world processes leave (at least 1)")
+    device: str = spec("auto", choices=DEVICES, doc=DEVICE_DOC)
     camera: CameraConfig = spec(factory=CameraConfig)
     expert: ExpertConfig = spec(factory=ExpertConfig)
     evaluate: EvaluateConfig = spec(factory=EvaluateConfig)

@@ -78,6 +78,7 @@ FREE_KEYS = (
     "run_name",
     "resume",
     "threads",
+    "device",
     "perception.cache_dir",
     "backbone.download",
     "onrobot.port",

@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from imitcli.device import describe_device, use_device
 from imitcli.errors import UserError
 from imitcli.learn.dagger import DaggerSettings, drive, evaluation_episodes, rng_for
 from imitcli.learn.parallel import WorldPool
@@ -213,10 +214,11 @@ def evaluate_matrix(cfg: Any, policies: list[tuple[str, Path]], log: Any = print
     scenes = [load_scene(name) for name in scene_names(e.scenes)]
     plan = [(scene, conditions_of(e.conditions, scene.condition_names, scene.name)) for scene in scenes]
     agents = []
+    device = use_device(cfg.device)
     threads = choose_threads(int(cfg.threads), e.episodes if e.world_processes else 0)
     for name, path in policies:
         try:
-            agent = load_policy(path, threads, e.runtime)  # a .pt, or an exported .onnx run by onnxruntime
+            agent = load_policy(path, threads, e.runtime, device)  # a .pt, or an exported .onnx run by onnxruntime
         except UserError as exc:
             raise UserError(f"evaluate: {exc}") from None
         shape = agent.manifest.get("frame_shape")
@@ -228,6 +230,8 @@ def evaluate_matrix(cfg: Any, policies: list[tuple[str, Path]], log: Any = print
         agents.append((name, PolicyLearner(agent)))
     if e.runtime == "onnx":
         log("the .pt policies' perception runs as its exported graph in onnxruntime (evaluate.runtime=onnx)")
+    if device != "cpu":
+        log(f"the policies' CNN runs on {describe_device(device)} (device={cfg.device})")
     settings = DaggerSettings(iterations=1, frames=e.frames, beta0=0.5, eval_episodes=e.episodes, eval_frames=e.frames)
     expert = Autopilot(cfg.expert)
     cells: list[Cell] = []

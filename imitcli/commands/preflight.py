@@ -26,9 +26,14 @@ def check_scene_choices(cfg: Any) -> None:
     ONNX perception nothing here runs and the robot needs no shapely.
 
     Raises:
+        UserError: ``device=cuda`` where torch sees no GPU.
         SceneError: a missing or malformed scene file, an unknown condition or start pose.
         ConfigError: perception or dagger conditions the scenes do not have.
     """
+    if getattr(cfg, "device", None):
+        from imitcli.device import resolve_device
+
+        resolve_device(cfg.device)  # device=cuda where torch sees no GPU: one line, nothing made
     scene_cfg = getattr(cfg, "scene", None)
     on_robot = getattr(getattr(cfg, "onrobot", None), "world", "sim") != "sim"
     if scene_cfg is not None and not on_robot:

@@ -26,11 +26,14 @@ HINT = "export one with `imitcli export runs/<run>/policies/pi_N.pt --format onn
 PERCEPTION_HINT = "export one with `imitcli export runs/perception_cache/<backbone>-<key>.pt --format onnx`"
 
 
-def session(model_bytes: bytes, threads: int, spin: bool = True) -> Any:
-    """An onnxruntime CPU session on ``threads`` threads (0: its default). ``spin=False``: its idle
+def session(model_bytes: bytes, threads: int, spin: bool = True, device: str = "cpu") -> Any:
+    """An onnxruntime session on ``threads`` CPU threads (0: its default). ``spin=False``: its idle
     threads sleep instead of spinning, for a session that shares the cores with other processes
-    (the world processes that render beside train's CNN)."""
+    (the world processes that render beside train's CNN). ``device="cuda"``: on onnxruntime's CUDA
+    provider where the installed onnxruntime has one (:func:`imitcli.device.onnx_providers`)."""
     import onnxruntime as ort
+
+    from imitcli.device import onnx_providers
 
     options = ort.SessionOptions()
     if threads > 0:
@@ -38,7 +41,7 @@ def session(model_bytes: bytes, threads: int, spin: bool = True) -> Any:
         options.inter_op_num_threads = 1
     if not spin:
         options.add_session_config_entry("session.intra_op.allow_spinning", "0")
-    return ort.InferenceSession(model_bytes, options, providers=["CPUExecutionProvider"])
+    return ort.InferenceSession(model_bytes, options, providers=onnx_providers(device))
 
 
 def read_model(path: Path, fmt: str, what: str, hint: str) -> tuple[Any, dict[str, Any]]:
@@ -78,8 +81,11 @@ def check_frames(manifest: dict[str, Any], frames: np.ndarray) -> None:
         raise ValueError(f"frames must be uint8 (N, H, W, 3), got {frames.dtype} {frames.shape}")
 
 
-def sessions(model: Any, path: Path, hint: str, threads: int, *cuts: tuple[list[str], list[str]]) -> list[Any]:
-    """An onnxruntime session of ``model``, and one of each sub-graph ``(inputs, outputs)`` in ``cuts``.
+def sessions(
+    model: Any, path: Path, hint: str, threads: int, *cuts: tuple[list[str], list[str]], device: str = "cpu"
+) -> list[Any]:
+    """An onnxruntime session of ``model`` (on ``device``), and one of each sub-graph ``(inputs,
+    outputs)`` in ``cuts`` (on the CPU: the heads act on a few rows).
 
     Raises:
         UserError: onnxruntime refuses the graph (e.g. a damaged initializer).
@@ -87,7 +93,7 @@ def sessions(model: Any, path: Path, hint: str, threads: int, *cuts: tuple[list[
     import onnx
 
     try:
-        out = [session(model.SerializeToString(), threads)]
+        out = [session(model.SerializeToString(), threads, device=device)]
         for inputs, outputs in cuts:
             part = onnx.utils.Extractor(model).extract_model(inputs, outputs)
             out.append(session(part.SerializeToString(), threads))
@@ -128,8 +134,9 @@ class OnnxPerception:
 class OnnxPolicy:
     """An ONNX policy file: uint8 frames -> hypervectors -> (steer, throttle)."""
 
-    def __init__(self, path: str | Path, threads: int = 0) -> None:
-        """Read and check ``path``; ``threads`` > 0 caps onnxruntime's threads (0: its default).
+    def __init__(self, path: str | Path, threads: int = 0, device: str = "cpu") -> None:
+        """Read and check ``path``; ``threads`` > 0 caps onnxruntime's threads (0: its default);
+        ``device="cuda"``: the graph on onnxruntime's CUDA provider where it has one.
 
         Raises:
             UserError: a missing file, a file that is not ONNX, or an ONNX model that is no imitcli policy.
@@ -142,7 +149,7 @@ class OnnxPolicy:
         if outputs != ["steer", "throttle", "hypervector"] or [i.name for i in self.model.graph.input] != inputs:
             raise UserError(f"ONNX policy {self.path} has inputs/outputs other than an imitcli policy's; {HINT}")
         self.session, self.heads_session = sessions(
-            self.model, self.path, HINT, threads, (["hypervector", *inputs[1:]], ["steer", "throttle"])
+            self.model, self.path, HINT, threads, (["hypervector", *inputs[1:]], ["steer", "throttle"]), device=device
         )
         self.hypervector_size = int(self.manifest["hypervector_size"])
         self.recall = Recall(self.memory)

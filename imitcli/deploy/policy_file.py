@@ -37,12 +37,13 @@ def is_onnx(path: str | Path) -> bool:
     return Path(path).suffix.lower() == ".onnx"
 
 
-def load_policy(path: str | Path, threads: int = 0, runtime: str = "torch") -> Policy:
+def load_policy(path: str | Path, threads: int = 0, runtime: str = "torch", device: str = "cpu") -> Policy:
     """The policy in ``path``: an :class:`~imitcli.deploy.onnx_policy.OnnxPolicy` for ``.onnx``, else an Agent.
 
     Its CNN runs on ``threads`` threads (onnxruntime's or torch's), or, with 0, on the cores that are
     free now (:func:`imitcli.threads.choose_threads`). With ``runtime="onnx"`` an Agent's frozen
     perception runs as its exported graph in onnxruntime (the graph ``deploy`` runs), its heads in torch.
+    ``device`` is a resolved device (:func:`imitcli.device.resolve_device`): where the CNN runs.
 
     Raises:
         UserError: a missing, damaged or foreign file, in one line.
@@ -50,14 +51,16 @@ def load_policy(path: str | Path, threads: int = 0, runtime: str = "torch") -> P
     if is_onnx(path):
         from imitcli.deploy.onnx_policy import OnnxPolicy
 
-        return OnnxPolicy(path, threads=choose_threads(threads))
+        return OnnxPolicy(path, threads=choose_threads(threads), device=device)
     from imitcli.learn.policy import Agent
     from imitcli.threads import apply_threads
 
     apply_threads(threads)
     agent = Agent.load(path)
     if runtime == "onnx":
-        agent.run_perception_in_onnx(choose_threads(threads))
+        agent.run_perception_in_onnx(choose_threads(threads), device)
+    else:
+        agent.to(device)
     return agent
 
 

@@ -32,9 +32,10 @@ from imitcli.threads import choose_threads
 class OnlineAgent:
     """The learner of Algorithm 1: a frozen perception and two heads retrained on D."""
 
-    def __init__(self, agent: Agent, max_iter: int | None = None) -> None:
+    def __init__(self, agent: Agent, max_iter: int | None = None, device: str = "cpu") -> None:
         self.agent = agent
         self.max_iter = max_iter
+        self.device = device  # where the heads are fitted (a resolved device, imitcli.device)
         self.ridge = RidgeHeads()
         self.prior: tuple[np.ndarray, np.ndarray] | None = None
 
@@ -70,7 +71,7 @@ class OnlineAgent:
         if heads.config.solver == "lbfgs" or not is_linear(heads):
             if self.prior is not None:
                 raise ValueError("an anchor needs the closed-form solver (head=linear head.solver=ridge)")
-            train_heads(heads, X, steer, throttle, seed=seed, max_iter=self.max_iter)
+            train_heads(heads, X, steer, throttle, seed=seed, max_iter=self.max_iter, device=self.device)
         else:
             self.ridge.fit(heads, X, steer, throttle, l2=heads.config.l2, prior=self.prior)
 
@@ -207,6 +208,19 @@ def run_threads(cfg: Any, out: Path | None = None) -> int:
     return choose_threads(0, cfg.dagger.eval_episodes + 1 if cfg.dagger.world_processes else 0)
 
 
+def run_device(cfg: Any, out: Path | None = None) -> str:
+    """The resolved device of a run (:mod:`imitcli.device`). A resumed run that ran on the CPU stays
+    there with ``device=auto``, as it keeps its thread count: another device moves the last bits."""
+    from imitcli.device import use_device
+
+    if cfg.device == "auto" and out is not None:
+        with contextlib.suppress(Exception):  # a damaged status.json is the run check's to report
+            status = RunDir(out).status()
+            if status.get("last_completed") and status.get("device") == "cpu":
+                return use_device("cpu")
+    return use_device(cfg.device)
+
+
 def _hypervector_fps(agent: Agent, frame: np.ndarray, n: int = 20) -> float:
     agent.features(frame[None])
     t0 = time.perf_counter()
@@ -217,8 +231,10 @@ def _hypervector_fps(agent: Agent, frame: np.ndarray, n: int = 20) -> float:
 
 def build_parts(cfg: Any, out: Path) -> Parts:
     """World, expert, agent (perception found or pretrained by content key) of a train config."""
+    from imitcli.device import describe_device
     from imitcli.perception import load_or_pretrain
 
+    device = run_device(cfg, out)
     torch.set_num_threads(choose_threads(cfg.threads))  # pretraining, if it runs, has the free cores
     scene = load_scene(cfg.scene.name)
     world = SimWorld(scene, cfg.camera, condition=cfg.scene.condition, seed=cfg.seed)
@@ -230,7 +246,9 @@ def build_parts(cfg: Any, out: Path) -> Parts:
     frame = world.reset(start=cfg.scene.start)
     agent = Agent(perception, heads, {"frame_shape": list(frame.shape[:2]), "scene": scene.name})
     if cfg.perception.runtime == "onnx":
-        agent.run_perception_in_onnx(torch.get_num_threads())
+        agent.run_perception_in_onnx(torch.get_num_threads(), device)
+    else:
+        agent.to(device)
     counts = parameter_counts(perception.trunk)
     describe = {
         "trainable_parameters": heads.trainable_parameters,
@@ -238,6 +256,7 @@ def build_parts(cfg: Any, out: Path) -> Parts:
         "hypervector_size": perception.hypervector_size,
         "hypervector_fps": round(_hypervector_fps(agent, frame), 1),
         "torch_threads": torch.get_num_threads(),
+        "device": describe_device(device),
         "perception_runtime": cfg.perception.runtime,
         "perception_key": perception.key,
     }
@@ -248,4 +267,4 @@ def build_parts(cfg: Any, out: Path) -> Parts:
         expert_distance(cfg, cfg.dagger.eval_frames),
         cfg.dagger.start_near_obstacles,
     )
-    return Parts(world, Autopilot(cfg.expert), OnlineAgent(agent), poses, describe)
+    return Parts(world, Autopilot(cfg.expert), OnlineAgent(agent, device=device), poses, describe)

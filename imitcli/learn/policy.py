@@ -129,7 +129,8 @@ def _linears(head: nn.Sequential) -> list[nn.Linear]:
 
 
 def _penalty(head: nn.Sequential) -> torch.Tensor:
-    return sum((m.weight.pow(2).sum() for m in _linears(head)), torch.zeros(()))
+    layers = _linears(head)
+    return sum((m.weight.pow(2).sum() for m in layers), torch.zeros((), device=layers[0].weight.device))
 
 
 def _pre_activations(heads: Heads, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -184,7 +185,7 @@ def _whitening(z: torch.Tensor, ridge: float) -> torch.Tensor:
     Then the factorisation is redone in float64, with the ridge raised tenfold until it succeeds.
     Where float32 succeeds, nothing else runs, so those fits are unchanged to the bit.
     """
-    eye = torch.eye(z.shape[1])
+    eye = torch.eye(z.shape[1], device=z.device)
     lower, info = torch.linalg.cholesky_ex(z.T @ z / len(z) + ridge * eye)
     if int(info) == 0:
         return lower.T.contiguous()
@@ -289,6 +290,7 @@ def train_heads(
     max_iter: int | None = None,
     l2: float | None = None,
     warm_start: bool = True,
+    device: str = "cpu",
 ) -> HeadTrainStats:
     """Fit both heads on the dataset D = (hypervectors, expert steer, expert throttle).
 
@@ -311,6 +313,7 @@ def train_heads(
         max_iter: L-BFGS iterations per head (default: the head config's).
         l2: L2 penalty on the weights (default: the head config's).
         warm_start: continue from the current weights (and input scaling) instead of re-initialising.
+        device: where the fitting runs (a resolved device); the heads are back on the CPU afterwards.
 
     Returns:
         Rows, wall time, loss evaluations and the final losses and mean absolute errors.
@@ -337,11 +340,16 @@ def train_heads(
         heads.x_scale.copy_(var.clamp_min(0.0).sqrt().clamp_min(1e-6))
         heads.fitted.fill_(True)
     s01 = (s + 1.0) / 2.0
-    with torch.enable_grad():
-        calls = _fit(heads, x, s01, u, penalty, iters)
-    with torch.no_grad():
-        loss_s, loss_t, a, b = _objective(heads, x, s01, u, penalty)
-        ps, pt = torch.tanh(a), torch.sigmoid(b)
+    x, s, s01, u = (v.to(device) for v in (x, s, s01, u))
+    heads.to(device)
+    try:
+        with torch.enable_grad():
+            calls = _fit(heads, x, s01, u, penalty, iters)
+        with torch.no_grad():
+            loss_s, loss_t, a, b = _objective(heads, x, s01, u, penalty)
+            ps, pt = torch.tanh(a), torch.sigmoid(b)
+    finally:
+        heads.to("cpu")
     return HeadTrainStats(
         rows=len(x),
         seconds=time.perf_counter() - t0,
@@ -384,10 +392,17 @@ class Agent:
             return np.asarray(self.onnx.run(None, {"frames": x[None] if x.ndim == 3 else x})[0], dtype=np.float32)
         return self.perception.features(frames)
 
-    def run_perception_in_onnx(self, threads: int) -> None:
+    def to(self, device: str) -> Agent:
+        """The frozen perception on ``device`` (a resolved one: ``cpu`` or ``cuda``); the heads stay on
+        the CPU, where they act on a few rows (:func:`train_heads` fits them on the device)."""
+        self.perception.to(device)
+        return self
+
+    def run_perception_in_onnx(self, threads: int, device: str = "cpu") -> None:
         """From now on the frozen perception runs as its exported ONNX graph in onnxruntime (the
-        graph ``deploy`` runs: uint8 frames in, hypervectors out), on ``threads`` threads; the heads
-        stay in torch, where they train. Needs the ``export`` extra (onnx, onnxruntime)."""
+        graph ``deploy`` runs: uint8 frames in, hypervectors out), on ``threads`` threads (and on
+        onnxruntime's CUDA provider for ``device="cuda"`` where it has one); the heads stay in torch,
+        where they train. Needs the ``export`` extra (onnx, onnxruntime)."""
         try:
             from imitcli.deploy.export import perception_onnx
             from imitcli.deploy.onnx_policy import session
@@ -398,8 +413,9 @@ class Agent:
         shape = self.manifest.get("frame_shape")
         if not shape:
             raise UserError("the onnx runtime needs the policy's frame shape; this policy has none")
+        self.perception.to("cpu")  # exported from the CPU copy; the session runs it where device says
         model = perception_onnx(self.perception, (int(shape[0]), int(shape[1])))
-        self.onnx = session(model.SerializeToString(), threads, spin=False)
+        self.onnx = session(model.SerializeToString(), threads, spin=False, device=device)
 
     @torch.no_grad()
     def act_hypervectors(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -436,8 +452,8 @@ class Agent:
         payload = {
             "format": POLICY_FORMAT,
             "manifest": json.dumps(self.manifest, sort_keys=True),
-            "perception": self.perception.state_dict(),
-            "heads": self.heads.state_dict(),
+            "perception": _on_cpu(self.perception.state_dict()),  # the same file from any device
+            "heads": _on_cpu(self.heads.state_dict()),
         }
         buffer = io.BytesIO()
         torch.save(payload, buffer)
@@ -461,6 +477,11 @@ class Agent:
             except RuntimeError as exc:
                 raise UserError(f"policy {path} does not fit its manifest: {str(exc).splitlines()[0]}") from None
             return cls(perception, heads, manifest)
+
+
+def _on_cpu(state: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    """A state dict's tensors on the CPU (those already there as they are, not copied)."""
+    return {k: v.cpu() for k, v in state.items()}
 
 
 def head_weight_image(heads: Heads, which: str = "steer") -> np.ndarray:

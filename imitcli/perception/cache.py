@@ -61,9 +61,13 @@ def find_checkpoint(cfg: Any) -> tuple[Path, bool]:
 
 
 def load_or_pretrain(cfg: Any, log: Log = print, force: bool = False) -> Perception:
-    """The frozen perception of an app config (sections backbone, pooling, perception, camera, expert)."""
+    """The frozen perception of an app config (sections backbone, pooling, perception, camera, expert;
+    its ``device``, where there is one, is where a pretraining runs)."""
+    from imitcli.device import resolve_device
+
+    device = resolve_device(getattr(cfg, "device", "cpu"))
     return load_or_pretrain_sections(
-        cfg.backbone, cfg.pooling, cfg.perception, cfg.camera, getattr(cfg, "expert", None), log, force
+        cfg.backbone, cfg.pooling, cfg.perception, cfg.camera, getattr(cfg, "expert", None), log, force, device
     )
 
 
@@ -75,6 +79,7 @@ def load_or_pretrain_sections(
     expert: ExpertConfig | None = None,
     log: Log = print,
     force: bool = False,
+    device: str = "cpu",
 ) -> Perception:
     """The frozen perception of these config sections.
 
@@ -82,7 +87,8 @@ def load_or_pretrain_sections(
     pooling config). Otherwise the shipped checkpoint of the content key, then the cache's; on a
     miss (or ``force``, which also passes the shipped file by)
     :func:`~imitcli.perception.transfer.pretrain` runs and its result is stored in the cache, with
-    how it was made (:func:`~imitcli.perception.shipped.provenance`).
+    how it was made (:func:`~imitcli.perception.shipped.provenance`). The loaded perception is on
+    the CPU; a pretraining runs on ``device``.
     """
     expected = config_manifest(backbone, pooling, OUT_CHANNELS[backbone.name])
     if cfg.checkpoint:
@@ -96,8 +102,8 @@ def load_or_pretrain_sections(
     log(f"perception: no checkpoint for key {key[:16]}; pretraining ({backbone.name}, {backbone.input_size}px)")
     import torch
 
-    made = provenance(torch.get_num_threads())
-    result = pretrain(backbone, pooling, cfg, camera, expert, log)
+    made = provenance(torch.get_num_threads(), device)
+    result = pretrain(backbone, pooling, cfg, camera, expert, log, device)
     result.perception.key = key
     result.perception.report["provenance"] = made
     save_perception(result.perception, path)

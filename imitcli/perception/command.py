@@ -10,6 +10,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+from imitcli.device import resolve_device
 from imitcli.errors import UserError
 from imitcli.perception.cache import load_or_pretrain, load_or_pretrain_sections, locate
 from imitcli.perception.checkpoint import checkpoint_path, load_perception
@@ -93,7 +94,10 @@ def _compare_shipped(cfg: Any, out: Path) -> None:
         )
     shipped = load_perception(found.path)
     fresh_cfg = dataclasses.replace(cfg.perception, cache_dir=str(out / "fresh"))
-    fresh = load_or_pretrain_sections(cfg.backbone, cfg.pooling, fresh_cfg, cfg.camera, cfg.expert, force=True)
+    device = resolve_device(cfg.device)
+    fresh = load_or_pretrain_sections(
+        cfg.backbone, cfg.pooling, fresh_cfg, cfg.camera, cfg.expert, force=True, device=device
+    )
     a, b = shipped.state_dict(), fresh.state_dict()
     same = a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
     table, worst = compare(fresh.report, shipped.report, same)

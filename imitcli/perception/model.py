@@ -83,15 +83,22 @@ class Perception(nn.Module):
         x = torch.as_tensor(frames if isinstance(frames, np.ndarray | torch.Tensor) else np.asarray(frames))
         if x.ndim == 3:
             x = x.unsqueeze(0)
-        out = [self(self.preprocess(x[i : i + batch_size])) for i in range(0, x.shape[0], batch_size)]
+        device = self.device
+        out = [self(self.preprocess(x[i : i + batch_size]).to(device)) for i in range(0, x.shape[0], batch_size)]
         if not out:
             return np.zeros((0, self.hypervector_size), dtype=np.float32)
-        return torch.cat(out).numpy().astype(np.float32, copy=False)
+        return torch.cat(out).cpu().numpy().astype(np.float32, copy=False)
+
+    @property
+    def device(self) -> torch.device:
+        """Where the weights are (``cpu`` unless a command's ``device`` put them on a GPU)."""
+        return next(self.parameters()).device
 
     def input_batches(self, frames: Any, batch_size: int) -> Iterator[torch.Tensor]:
-        """Preprocessed batches of ``frames`` (for BatchNorm re-estimation and caching)."""
+        """Preprocessed batches of ``frames`` on the perception's device (for BatchNorm re-estimation and caching)."""
+        device = self.device
         for i in range(0, len(frames), batch_size):
-            yield self.preprocess(frames[i : i + batch_size])
+            yield self.preprocess(frames[i : i + batch_size]).to(device)
 
     def freeze(self) -> Perception:
         """Eval mode and no gradients: the perception never changes during imitation."""

@@ -53,15 +53,18 @@ def commit() -> str | None:
     return head.stdout.strip() + ("+changes" if dirty.stdout.strip() else "")
 
 
-def provenance(threads: int) -> dict[str, Any]:
-    """How a checkpoint is being made here: command, commit, torch threads, versions, machine, date."""
+def provenance(threads: int, device: str = "cpu") -> dict[str, Any]:
+    """How a checkpoint is being made here: command, commit, torch threads, device, versions, machine, date."""
     import numpy
     import torch
+
+    from imitcli.device import describe_device
 
     return {
         "command": " ".join(["imitcli", *sys.argv[1:]]) if Path(sys.argv[0]).name == "imitcli" else " ".join(sys.argv),
         "commit": commit(),
         "threads": threads,
+        "device": describe_device(device),
         "torch": torch.__version__,
         "numpy": numpy.__version__,
         "python": platform.python_version(),

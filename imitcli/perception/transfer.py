@@ -184,7 +184,7 @@ def frozen_activations(
             cache.rows.remove_with(cache, where)
         return cache
     batches = _input_batches(perception, frames, batch_size, "caching frozen activations")
-    out = [perception.trunk.run_units(x, 0, start).half() for x in batches]
+    out = [perception.trunk.run_units(x, 0, start).half().cpu() for x in batches]
     return torch.cat(out)
 
 
@@ -196,7 +196,7 @@ def mirrored_activations(
     flipped: resizing and per-frame normalisation commute with the flip)."""
     perception.eval()
     batches = _input_batches(perception, frames, batch_size, "caching frozen activations, mirrored")
-    return torch.cat([perception.trunk.run_units(x.flip(-1), 0, start).half() for x in batches])
+    return torch.cat([perception.trunk.run_units(x.flip(-1), 0, start).half().cpu() for x in batches])
 
 
 @dataclass
@@ -231,9 +231,11 @@ class Mirror:
 
 @torch.no_grad()
 def hypervectors_from_cache(part: _TrainedPart, cache: Cache, batch_size: int) -> np.ndarray:
-    """Hypervectors of cached activations in eval mode."""
+    """Hypervectors of cached activations in eval mode (run where ``part`` is, returned from the CPU)."""
     part.eval()
-    return torch.cat([part.hypervector(cache[b].float()) for b in _batches(len(cache), batch_size)]).numpy()
+    device = part.readout.weight.device
+    batches = _batches(len(cache), batch_size)
+    return torch.cat([part.hypervector(cache[b].float().to(device)).cpu() for b in batches]).numpy()
 
 
 class WeightAverage:
@@ -291,7 +293,7 @@ def _train(
     params = [p for p in part.parameters() if p.requires_grad]
     opt = torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
     generator = torch.Generator().manual_seed(cfg.seed)
-    weights = target_weights(cfg, Y.shape[1])
+    weights = target_weights(cfg, Y.shape[1]).to(part.readout.weight.device)
     looks = cfg.looks_per_pose
     grouped = rows.view(-1, looks)
     losses: list[float] = []
@@ -334,6 +336,7 @@ def _epoch(
         x, y = cache[idx].float(), Y[idx]
         if mirror is not None:
             x, y = mirror.apply(x, y, idx, mirror.draw(len(groups), looks))
+        x, y = x.to(weights.device), y.to(weights.device)  # the device the part trains on (as is on the CPU)
         h = part.hypervector(x)
         out = part.readout(part.drop(h))
         loss = nn.functional.mse_loss(out, y) if cfg.target_weights is None else ((out - y) ** 2 * weights).mean()
@@ -363,6 +366,7 @@ def transfer_learn(
     log: Log,
     scene_images: SceneImages | None = None,
     folder: Path | None = None,
+    device: str = "cpu",
 ) -> dict[str, Any]:
     """Steps 2-5 on given images: train the last layers in place and report.
 
@@ -377,6 +381,8 @@ def transfer_learn(
         cfg: trainable layers, dropout, epochs, optimiser, ridge penalty, seed.
         log: progress printer.
         folder: where the network inputs' file goes (None: a temporary folder).
+        device: where the layers train (:mod:`imitcli.device`); the cache stays on the CPU and is
+            moved per batch, and the perception is back on the CPU at the end.
 
     Returns:
         The report: R^2 per target before and after, losses, timings, which parameters changed.
@@ -414,6 +420,7 @@ def transfer_learn(
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(cfg.seed)
         part = _TrainedPart(perception, start, cfg.dropout, Y.shape[1])
+    part.to(device)
     perception.requires_grad_(False)
     for unit in part.units:
         unit.requires_grad_(True)
@@ -434,7 +441,7 @@ def transfer_learn(
         chain = nn.Sequential(*part.units)
         slices = _batches(len(train_rows), cfg.batch_size)
         batches = track(
-            (cache[train_rows[b]].float() for b in slices), "re-estimating BatchNorm", len(slices), "batches"
+            (cache[train_rows[b]].float().to(device) for b in slices), "re-estimating BatchNorm", len(slices), "batches"
         )
         reestimate_batchnorm(chain, batches)
     seconds_train = time.perf_counter() - t1
@@ -453,6 +460,7 @@ def transfer_learn(
             r2_scene = [
                 round(float(v), 4) for v in heldout_r2(H[readout], Y_np[readout], Hs, scene_images.targets, penalty)
             ]
+    perception.to("cpu")
     after = _parameters(perception)
     changed = sorted(k for k in before if not torch.equal(before[k], after[k]))
     frozen_identical = all(torch.equal(before[k], after[k]) for k in before if k not in trained_names)
@@ -554,18 +562,23 @@ def pretrain(
     camera: CameraConfig,
     expert: ExpertConfig | None = None,
     log: Log = print,
+    device: str = "cpu",
 ) -> PretrainResult:
-    """The whole recipe: scene images, BatchNorm re-estimation, transfer learning, held-out report."""
+    """The whole recipe: scene images, BatchNorm re-estimation, transfer learning, held-out report.
+
+    The network runs on ``device`` (a resolved one, :mod:`imitcli.device`), the renders on the CPU;
+    the perception returned is on the CPU."""
     from imitcli.sim import SimWorld
 
     target_weights(cfg, len(SimWorld.TARGET_NAMES))  # a bad weight list is refused before any rendering
     t0 = time.perf_counter()
     resolve_conditions(cfg)  # a bad scene or condition is refused before anything is made
-    perception = build_perception(backbone, pooling, seed=cfg.seed)
+    perception = build_perception(backbone, pooling, seed=cfg.seed).to(device)
     folder = work_folder(Path(cfg.cache_dir).expanduser() / WORK_DIR)
     try:
-        return _pretrain(perception, backbone, pooling, cfg, camera, expert, log, folder, t0)
+        return _pretrain(perception, backbone, pooling, cfg, camera, expert, log, folder, t0, device)
     finally:
+        perception.to("cpu")
         shutil.rmtree(folder, ignore_errors=True)
         with contextlib.suppress(OSError):  # the shared parent too, unless another pretraining uses it
             folder.parent.rmdir()
@@ -584,6 +597,7 @@ def _pretrain(
     log: Log,
     folder: Path,
     t0: float,
+    device: str = "cpu",
 ) -> PretrainResult:
     """:func:`pretrain` with its images' files under ``folder``."""
     train_conditions, heldout = resolve_conditions(cfg)
@@ -600,7 +614,7 @@ def _pretrain(
         rng = np.random.default_rng(cfg.seed)
         rows = np.flatnonzero(train_mask)
         rows = np.sort(rng.choice(rows, size=min(cfg.bn_images, len(rows)), replace=False))
-        chosen = (perception.preprocess(images.frames[rows[b]]) for b in _batches(len(rows), cfg.batch_size))
+        chosen = (perception.preprocess(images.frames[rows[b]]).to(device) for b in _batches(len(rows), cfg.batch_size))
         batches = track(chosen, "re-estimating BatchNorm", len(_batches(len(rows), cfg.batch_size)), "batches")
         bn_frames = reestimate_batchnorm(perception, batches)  # no copy of the chosen frames
         log(
@@ -615,7 +629,7 @@ def _pretrain(
             f"rendered {len(scene_images.frames)} images of the held-out scenes ({', '.join(cfg.holdout_scenes)}) "
             f"in {time.perf_counter() - t1:.1f} s"
         )
-    report = transfer_learn(perception, images, train_mask, cfg, log, scene_images, folder)
+    report = transfer_learn(perception, images, train_mask, cfg, log, scene_images, folder, device)
     report["heldout_scenes"] = list(cfg.holdout_scenes)
     report.update(
         {

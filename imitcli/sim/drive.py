@@ -39,9 +39,9 @@ CSV_COLUMNS = (
 _FOURCC = {"avi": "MJPG", "mp4": "mp4v"}
 
 
-def policy_actor(path: str, threads: int = 0, runtime: str = "torch") -> Actor:
+def policy_actor(path: str, threads: int = 0, runtime: str = "torch", device: str = "cpu") -> Actor:
     """An actor that drives a saved policy file (a torch ``Agent``, or an exported ``.onnx``) on ``threads``;
-    ``runtime="onnx"``: an Agent's perception in onnxruntime."""
+    ``runtime="onnx"``: an Agent's perception in onnxruntime; its CNN on ``device`` (a resolved one)."""
     from imitcli.deploy.policy_file import load_policy
 
     if not is_onnx(path) and importlib.util.find_spec("imitcli.learn.policy") is None:
@@ -50,7 +50,7 @@ def policy_actor(path: str, threads: int = 0, runtime: str = "torch") -> Actor:
             "drive the autopilot with drive.policy=null"
         )
     try:
-        agent = load_policy(path, threads, runtime)
+        agent = load_policy(path, threads, runtime, device)
     except UserError as exc:
         raise UserError(f"drive.policy: {exc}") from None
 
@@ -127,9 +127,13 @@ def run_drive(cfg: DriveApp, out: Path, actor: Actor | None = None) -> EpisodeAE
     scene = load_scene(cfg.scene.name)
     scene.condition(cfg.scene.condition)  # an unknown condition fails before anything is built
     threads = None
+    device = "cpu"
     if actor is None and cfg.drive.policy:
+        from imitcli.device import use_device
+
+        device = use_device(cfg.device)
         threads = choose_threads(cfg.threads)
-        actor = policy_actor(cfg.drive.policy, threads, cfg.drive.runtime)
+        actor = policy_actor(cfg.drive.policy, threads, cfg.drive.runtime, device)
     out.mkdir(parents=True, exist_ok=True)
     world = SimWorld(scene, cfg.camera, condition=cfg.scene.condition, seed=cfg.seed)
     try:
@@ -147,6 +151,7 @@ def run_drive(cfg: DriveApp, out: Path, actor: Actor | None = None) -> EpisodeAE
         if threads is not None:
             extra["threads"] = threads
             extra["perception_runtime"] = "onnx" if is_onnx(str(cfg.drive.policy)) else cfg.drive.runtime
+            extra["device"] = device
         if actor is not None:
             # The expert from the same start (no frames needed): the floor and the distance to compare with.
             world.reset(pose=start)

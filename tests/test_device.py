@@ -1,0 +1,95 @@
+"""device=auto|cpu|cuda: auto is the CPU run where torch sees no GPU; cuda there is one line and exit 2."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+import onnxruntime as ort
+import pytest
+import torch
+
+from imitcli.device import CPU_PROVIDER, CUDA_PROVIDER, onnx_providers, resolve_device
+from imitcli.errors import ConfigError, UserError
+from imitcli.learn.blocks import load_block
+from imitcli.learn.policy import Heads, train_heads
+from imitcli.runs import TIMING_COLUMNS
+
+from .conftest import run_cli
+
+pytestmark = pytest.mark.skipif(torch.cuda.is_available(), reason="these check the machine without a GPU")
+
+
+def test_auto_is_the_cpu_and_cuda_is_refused_where_torch_sees_no_gpu() -> None:
+    assert resolve_device("auto") == resolve_device("cpu") == "cpu"
+    with pytest.raises(UserError, match=r"^device=cuda: .*sees no GPU.*; use device=auto or device=cpu$"):
+        resolve_device("cuda")
+    with pytest.raises(ConfigError, match="device='gpu'"):
+        resolve_device("gpu")
+
+
+def test_onnxruntime_gets_its_cuda_provider_only_where_it_has_one() -> None:
+    assert onnx_providers("cpu") == [CPU_PROVIDER]
+    has_cuda = CUDA_PROVIDER in ort.get_available_providers()
+    assert onnx_providers("cuda") == ([CUDA_PROVIDER, CPU_PROVIDER] if has_cuda else [CPU_PROVIDER])
+
+
+def test_heads_fitted_through_the_device_path_are_the_cpu_fit_to_the_bit() -> None:
+    """train_heads(device="cpu") moves nothing: the same weights as the default call, heads left on the CPU."""
+    rng = np.random.default_rng(0)
+    X = rng.normal(size=(300, 64)).astype(np.float32)
+    steer, throttle = np.tanh(X[:, 0]), 1.0 / (1.0 + np.exp(-X[:, 1]))
+    fitted = []
+    for kwargs in ({}, {"device": "cpu"}):
+        heads = Heads(64, seed=3)
+        train_heads(heads, X, steer, throttle, seed=3, **kwargs)
+        fitted.append(heads.state_dict())
+        assert all(t.device.type == "cpu" for t in heads.state_dict().values())
+    assert all(torch.equal(fitted[0][k], fitted[1][k]) for k in fitted[0])
+
+
+@pytest.mark.parametrize("command", ["train", "pretrain", "drive", "evaluate"])
+def test_device_cuda_without_a_gpu_is_one_line_exit_2_and_nothing_written(tmp_path: Path, command: str) -> None:
+    out, cache, policy = tmp_path / "out", tmp_path / "cache", tmp_path / "pi_1.pt"
+    args = {
+        "train": ["train", "dagger.iterations=1", f"perception.cache_dir={cache}", f"hydra.run.dir={out}"],
+        "pretrain": ["pretrain", f"perception.cache_dir={cache}", f"hydra.run.dir={out}"],
+        "drive": ["drive", f"drive.policy={policy}", f"hydra.run.dir={out}"],
+        "evaluate": ["evaluate", str(policy), f"evaluate.out={out}"],
+    }[command]
+    result = run_cli(*args, "device=cuda")
+    assert result.returncode == 2, result.stderr[-2000:]
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in result.stderr, result.stderr[-2000:]
+    assert lines[0].startswith("error: device=cuda: ") and lines[0].endswith("use device=auto or device=cpu")
+    assert not out.exists() and not cache.exists()
+
+
+def test_device_auto_is_the_device_cpu_run_bit_for_bit(tmp_path: Path) -> None:
+    """The default perception (shipped), two short iterations: the same dataset, metrics and policy files."""
+    common = [
+        "dagger.iterations=2",
+        "dagger.frames=40",
+        "dagger.eval_episodes=1",
+        "dagger.eval_frames=30",
+        "threads=1",
+    ]
+    runs = {}
+    for device in ("auto", "cpu"):
+        out = tmp_path / device
+        result = run_cli("train", *common, f"device={device}", f"hydra.run.dir={out}")
+        assert result.returncode == 0, result.stderr[-2000:]
+        runs[device] = out
+    status = {d: json.loads((runs[d] / "status.json").read_text()) for d in runs}
+    assert status["auto"]["device"] == status["cpu"]["device"] == "cpu"
+    for name in ("policies/pi_1.pt", "policies/pi_2.pt"):
+        assert (runs["auto"] / name).read_bytes() == (runs["cpu"] / name).read_bytes(), name
+    for i in (1, 2):
+        a, b = (load_block(runs[d] / "dataset" / f"iter_{i:03d}.npz") for d in ("auto", "cpu"))
+        assert np.array_equal(a.hypervectors, b.hypervectors)
+    rows = {d: list(csv.DictReader((runs[d] / "metrics.csv").open())) for d in runs}
+    assert len(rows["auto"]) == 2
+    untimed = [[{k: v for k, v in row.items() if k not in TIMING_COLUMNS} for row in rows[d]] for d in runs]
+    assert untimed[0] == untimed[1]
