@@ -1,4 +1,4 @@
-"""The per-episode evaluation record of a run: ``eval_episodes.csv``.
+"""The per-episode evaluation record of a run: ``eval_episodes.csv``, and the paths driven.
 
 ``metrics.csv`` keeps one mean per iteration; this file keeps what the mean is made of, one row per
 (iteration, evaluation episode): the start pose, the pure agent's AEF (Eq. 1 and Eq. 2), its
@@ -9,12 +9,17 @@ the same start for all of them: the report pairs variants on these (seed, episod
 The file is rewritten atomically (:mod:`imitcli.storage`) after each iteration, before the status
 commits it; a resumed run keeps the rows of its completed iterations, read back as written, so it
 ends byte-identical to an uninterrupted one.
+
+``eval_paths/iter_<i>.npz`` keeps where each evaluation episode of iteration i went (x, y per frame,
+one array per episode): ``trajectories.png`` is drawn from these at the end of a run, the
+episodes that ``metrics.csv`` scored, instead of driving the policies again.
 """
 
 from __future__ import annotations
 
 import csv
 import io
+import zipfile
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -22,9 +27,10 @@ from typing import Any
 import numpy as np
 
 from imitcli.errors import RunDamaged
-from imitcli.storage import write_text
+from imitcli.storage import write_npz, write_text
 
 EPISODES_FILE = "eval_episodes.csv"
+PATHS_DIR = "eval_paths"
 EPISODE_COLUMNS = (
     "iteration",
     "episode",
@@ -109,3 +115,29 @@ def _fmt(value: Any) -> str:
     if isinstance(value, float | np.floating):
         return f"{float(value):.6g}"
     return str(value)
+
+
+def paths_file(root: Path, i: int) -> Path:
+    """``<run>/eval_paths/iter_<i>.npz``: the paths of iteration ``i``'s evaluation episodes."""
+    return root / PATHS_DIR / f"iter_{i:03d}.npz"
+
+
+def write_paths(root: Path, i: int, episodes: Sequence[Any]) -> None:
+    """Write where each evaluation episode (a :class:`~imitcli.learn.rollout.Rollout`) of iteration ``i`` went."""
+    arrays: dict[str, Any] = {f"episode_{k}": np.asarray(ep.poses[:, :2]) for k, ep in enumerate(episodes)}
+    write_npz(paths_file(root, i), **arrays)
+
+
+def read_paths(root: Path, i: int, episodes: int) -> list[np.ndarray] | None:
+    """The ``episodes`` paths (x, y per frame) of iteration ``i``; None where the file is missing (a
+    run made before it existed), damaged or of another episode count."""
+    try:
+        with np.load(paths_file(root, i), allow_pickle=False) as data:
+            paths = [np.asarray(data[f"episode_{k}"]) for k in range(episodes)]
+            if len(data.files) != episodes:
+                return None
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):
+        return None
+    if any(p.ndim != 2 or p.shape[1] != 2 for p in paths):
+        return None
+    return paths

@@ -6,6 +6,8 @@ Layout (see DESIGN.md)::
       .hydra/config.yaml       the exact resolved config
       metrics.csv              one row per DAgger iteration
       dataset/iter_<i>.npz     hypervectors + expert labels + per-frame metadata of iteration i
+      eval_episodes.csv        one row per evaluation episode (imitcli.eval_log)
+      eval_paths/iter_<i>.npz  where iteration i's evaluation episodes drove (for trajectories.png)
       policies/pi_<i>.pt       the policy trained after iteration i (pi_0: the untrained start)
       plots/                   aef.png, trajectories.png, head_weights.png
       status.json              running / done / failed / interrupted, last completed iteration

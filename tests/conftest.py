@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import fcntl
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -57,3 +59,36 @@ def egl_unavailable() -> str | None:
 def cli():
     """The `run_cli` helper as a fixture."""
     return run_cli
+
+
+@pytest.fixture(scope="session")
+def smoke_perception(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A perception cache holding the smoke preset's perception (``imitcli pretrain +experiment=smoke
+    threads=1``), pretrained once per test session: the pytest-xdist workers share it through a lock
+    in their common temporary folder. Copy it (:func:`smoke_cache`) rather than write into it."""
+    base = tmp_path_factory.getbasetemp()
+    root = base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base
+    cache, done = root / "smoke_perception", root / "smoke_perception.done"
+    with open(root / "smoke_perception.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not done.exists():
+            shutil.rmtree(cache, ignore_errors=True)
+            out = root / "smoke_perception_run"
+            args = [
+                "pretrain",
+                "+experiment=smoke",
+                f"perception.cache_dir={cache}",
+                f"hydra.run.dir={out}",
+                "threads=1",
+            ]
+            result = run_cli(*args)
+            assert result.returncode == 0, result.stderr[-2000:]
+            assert len(list(cache.glob("*.pt"))) == 1, sorted(cache.iterdir())
+            done.touch()
+    return cache
+
+
+def smoke_cache(smoke_perception: Path, folder: Path) -> Path:
+    """A perception cache of one's own in ``folder`` (made), holding a copy of the smoke perception."""
+    shutil.copytree(smoke_perception, folder, dirs_exist_ok=True)
+    return folder

@@ -42,7 +42,7 @@ from imitcli.report.summary import write_report
 from imitcli.runs import DONE, FAILED, INTERRUPTED, RunDir
 from imitcli.storage import write_json, write_npz, write_text
 
-from .conftest import REPO, run_cli
+from .conftest import REPO, run_cli, smoke_cache
 from .test_integrity import assert_one_line, error_lines, float_keys, tree_hashes
 from .test_train_run import deterministic_rows, smoke_args
 
@@ -117,8 +117,9 @@ def fill(folder: Path) -> None:
 
 # ------------------------------------------------------------------- the reference, two writers
 @pytest.fixture(scope="module")
-def cache(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    return tmp_path_factory.mktemp("perception_cache")
+def cache(smoke_perception: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The module's perception cache, holding the session's smoke perception."""
+    return smoke_cache(smoke_perception, tmp_path_factory.mktemp("perception_cache"))
 
 
 @dataclasses.dataclass
@@ -347,10 +348,17 @@ NEEDED = {
     "policies/pi_3.pt": "policies/pi_3.pt (iteration 3) is damaged (unreadable: {err}); iterations 1..2 are intact",
     "dataset/iter_003.npz": "dataset/iter_003.npz (iteration 3) is damaged (unreadable: {err}); "
     "iterations 1..2 are intact: resume from there with imitcli train resume={run} resume_from=2",
+    "eval_paths/iter_001.npz": "eval_paths/iter_001.npz (iteration 1) is damaged (unreadable: {err}); "
+    "no iteration is intact",
+    "eval_paths/iter_002.npz": "eval_paths/iter_002.npz (iteration 2) is damaged (unreadable: {err}); "
+    "iterations 1..1 are intact",
+    "eval_paths/iter_003.npz": "eval_paths/iter_003.npz (iteration 3) is damaged (unreadable: {err}); "
+    "iterations 1..2 are intact",
 }
 NOT_NEEDED = (
     "policies/pi_4.pt",
     "dataset/iter_004.npz",
+    "eval_paths/iter_004.npz",
     "plots/aef.png",
     "plots/trajectories.png",
     "plots/head_weights.png",

@@ -26,7 +26,7 @@ import pytest
 from imitcli.errors import SceneError, UserError
 from imitcli.runs import FAILED, INTERRUPTED, RunDir
 
-from .conftest import REPO, run_cli
+from .conftest import REPO, run_cli, smoke_cache
 from .test_deploy import drive_video, random_policy
 from .test_faults import assert_one_error, remount, same_results, temporaries, tmpfs
 from .test_integrity import assert_one_line, error_lines, tree_hashes
@@ -34,8 +34,9 @@ from .test_train_run import smoke_args
 
 
 @pytest.fixture(scope="module")
-def cache(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    return tmp_path_factory.mktemp("perception_cache")
+def cache(smoke_perception: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The module's perception cache, holding the session's smoke perception."""
+    return smoke_cache(smoke_perception, tmp_path_factory.mktemp("perception_cache"))
 
 
 @pytest.fixture(scope="module")

@@ -32,7 +32,7 @@ from imitcli.report.summary import write_report
 from imitcli.runs import DONE, LOCK_FILE, RunDir, locked, run_identity, store_identity
 from imitcli.sim import load_scene
 
-from .conftest import REPO, run_cli
+from .conftest import REPO, run_cli, smoke_cache
 from .test_train_run import smoke_args, start_smoke_run, stop_after
 
 NON_FINITE = {"nan": math.nan, "inf": math.inf, "-inf": -math.inf}
@@ -351,8 +351,9 @@ def test_a_stale_lock_of_a_dead_process_is_taken_over(tmp_path: Path) -> None:
 
 # ------------------------------------------------------ two real processes, then run identity
 @pytest.fixture(scope="module")
-def cache(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    return tmp_path_factory.mktemp("perception_cache")
+def cache(smoke_perception: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The module's perception cache, holding the session's smoke perception."""
+    return smoke_cache(smoke_perception, tmp_path_factory.mktemp("perception_cache"))
 
 
 @dataclasses.dataclass

@@ -17,6 +17,8 @@ from imitcli.sim import SimWorld
 from imitcli.sim.looks import random_look
 from imitcli.sim.scene import SURFACES, TEXTURES
 
+from .conftest import smoke_cache
+
 
 def test_random_looks_are_seeded_varied_and_keep_paint_lighter_than_road() -> None:
     a = [random_look(np.random.default_rng([5, k])) for k in range(50)]
@@ -99,9 +101,9 @@ def test_bad_training_conditions_are_one_line_errors(override: str, message: str
         run_conditions(_train_cfg(override))
 
 
-def test_dagger_draws_training_rollouts_from_the_training_conditions(cli, tmp_path) -> None:
-    out = tmp_path / "run"
-    result = cli("train", "+experiment=smoke", f"hydra.run.dir={out}", f"perception.cache_dir={tmp_path / 'cache'}")
+def test_dagger_draws_training_rollouts_from_the_training_conditions(cli, tmp_path, smoke_perception) -> None:
+    out, cache = tmp_path / "run", smoke_cache(smoke_perception, tmp_path / "cache")
+    result = cli("train", "+experiment=smoke", f"hydra.run.dir={out}", f"perception.cache_dir={cache}")
     assert result.returncode == 0, result.stderr
     with open(out / "metrics.csv", newline="") as fh:
         rows = list(csv.DictReader(fh))

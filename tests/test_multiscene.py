@@ -23,7 +23,7 @@ from imitcli.learn.ridge_heads import RidgeHeads
 from imitcli.report.forgetting import backward_transfer
 from imitcli.runs import TIMING_COLUMNS
 
-from .conftest import REPO, run_cli
+from .conftest import REPO, run_cli, smoke_cache
 
 TWO = "dagger.scenes=[lane_keep,brake_wall]"
 
@@ -74,8 +74,9 @@ def test_anchor_keeps_a_finished_task_closer() -> None:
 
 # ------------------------------------------------------------------------------- end to end (slow)
 @pytest.fixture(scope="module")
-def cache(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    return tmp_path_factory.mktemp("perception_cache")
+def cache(smoke_perception: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The module's perception cache, holding the session's smoke perception."""
+    return smoke_cache(smoke_perception, tmp_path_factory.mktemp("perception_cache"))
 
 
 def _args(cache: Path, out: Path, *extra: str) -> list[str]:

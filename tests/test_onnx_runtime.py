@@ -16,7 +16,7 @@ from imitcli.learn.policy import Agent, Heads
 from imitcli.perception import load_or_pretrain
 from imitcli.sim import SimWorld, load_scene
 
-from .conftest import run_cli
+from .conftest import run_cli, smoke_cache
 
 
 def _frames(n: int) -> np.ndarray:
@@ -62,8 +62,8 @@ def test_the_onnx_graph_gives_the_default_perceptions_hypervectors_and_steering(
     assert seconds["onnx"] < seconds["torch"]
 
 
-def test_a_run_with_the_onnx_runtime_drives_the_same_frames_as_torch(tmp_path: Path) -> None:
-    cache = tmp_path / "cache"
+def test_a_run_with_the_onnx_runtime_drives_the_same_frames_as_torch(tmp_path: Path, smoke_perception: Path) -> None:
+    cache = smoke_cache(smoke_perception, tmp_path / "cache")
     common = ["+experiment=smoke", f"perception.cache_dir={cache}", "threads=1", "dagger.iterations=2"]
     runs = {}
     for runtime in ("torch", "onnx"):

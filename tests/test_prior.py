@@ -16,16 +16,16 @@ from imitcli.learn.blocks import load_block
 from imitcli.learn.policy import Agent
 from imitcli.sim import load_scene
 
-from .conftest import run_cli
+from .conftest import run_cli, smoke_cache
 
 SMOKE = ["+experiment=smoke", "threads=1"]
 
 
 @pytest.fixture(scope="module")
-def prior(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+def prior(smoke_perception: Path, tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     """(the last policy of a smoke run, its perception cache)."""
     root = tmp_path_factory.mktemp("prior")
-    cache = root / "cache"
+    cache = smoke_cache(smoke_perception, root / "cache")
     result = run_cli(
         "train", *SMOKE, "dagger.iterations=2", f"hydra.run.dir={root / 'run'}", f"perception.cache_dir={cache}"
     )

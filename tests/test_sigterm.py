@@ -19,7 +19,7 @@ from pathlib import Path
 
 import pytest
 
-from .conftest import REPO, run_cli
+from .conftest import REPO, run_cli, smoke_cache
 from .test_train_run import deterministic_rows, smoke_args
 
 pytestmark = pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads the process table in /proc")
@@ -99,8 +99,9 @@ def terminate(proc: subprocess.Popen[str], kids: set[int]) -> str:
 
 
 @pytest.fixture(scope="module")
-def cache(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    return tmp_path_factory.mktemp("perception_cache")
+def cache(smoke_perception: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The module's perception cache, holding the session's smoke perception."""
+    return smoke_cache(smoke_perception, tmp_path_factory.mktemp("perception_cache"))
 
 
 @pytest.fixture(scope="module")

@@ -21,7 +21,7 @@ import pytest
 
 from imitcli.runs import DONE, INTERRUPTED, TIMING_COLUMNS, RunDir
 
-from .conftest import REPO
+from .conftest import REPO, smoke_cache
 from .slurm_cluster import SlurmCluster, missing_reason, slurm_cluster
 
 pytestmark = [pytest.mark.slow, pytest.mark.skipif(bool(missing_reason()), reason=missing_reason() or "-")]
@@ -43,14 +43,9 @@ def cluster(tmp_path_factory: pytest.TempPathFactory) -> Iterator[SlurmCluster]:
 
 
 @pytest.fixture(scope="module")
-def cache(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """The smoke perception, pretrained once here so that the array tasks only read it."""
-    cache = tmp_path_factory.mktemp("perception_cache")
-    out = tmp_path_factory.mktemp("pretrain")
-    args = ["pretrain", "+experiment=smoke", f"perception.cache_dir={cache}", f"hydra.run.dir={out}"]
-    result = _imitcli(*args)
-    assert result.returncode == 0, result.stdout + result.stderr
-    return cache
+def cache(smoke_perception: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The smoke perception, there before the sweeps so that the array tasks only read it."""
+    return smoke_cache(smoke_perception, tmp_path_factory.mktemp("perception_cache"))
 
 
 def _imitcli(*args: str) -> subprocess.CompletedProcess[str]:

@@ -25,7 +25,7 @@ from imitcli.report.summary import write_report
 from imitcli.resolvers import MAX_DIRNAME, job_dirname
 from imitcli.runs import DONE, FAILED, TIMING_COLUMNS, RunDir
 
-from .conftest import REPO
+from .conftest import REPO, smoke_cache
 
 GRID = ["+experiment=smoke", "dagger.beta0=0.5,0.7", "seed=0,1"]
 
@@ -138,9 +138,9 @@ TRIM = ["dagger.iterations=2", "dagger.frames=10", "dagger.eval_episodes=1", "da
 
 
 @pytest.fixture(scope="module")
-def cache(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """One perception cache for every sweep of this file: the smoke perception is pretrained once."""
-    return tmp_path_factory.mktemp("perception_cache")
+def cache(smoke_perception: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The module's perception cache, holding the session's smoke perception."""
+    return smoke_cache(smoke_perception, tmp_path_factory.mktemp("perception_cache"))
 
 
 def smoke_args(root: Path, cache: Path, *extra: str) -> list[str]:

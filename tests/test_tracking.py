@@ -24,7 +24,7 @@ from imitcli.commands.sweep import run_sweep
 from imitcli.runs import DONE, INTERRUPTED, RunDir
 from imitcli.tracking import ID_FILE, PARENT_TAG, flat_params
 
-from .conftest import REPO
+from .conftest import REPO, smoke_cache
 
 mlflow = pytest.importorskip("mlflow", reason="the track extra (mlflow)")
 pytestmark = pytest.mark.slow
@@ -54,14 +54,8 @@ def train(*args: str) -> None:
 
 
 @pytest.fixture(scope="module")
-def cache(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    cache = tmp_path_factory.mktemp("perception_cache")
-    out = tmp_path_factory.mktemp("pretrain")
-    result = CliRunner().invoke(
-        app, ["pretrain", "+experiment=smoke", f"perception.cache_dir={cache}", f"hydra.run.dir={out}"]
-    )
-    assert result.exit_code == 0, result.output
-    return cache
+def cache(smoke_perception: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return smoke_cache(smoke_perception, tmp_path_factory.mktemp("perception_cache"))
 
 
 def numeric_columns(run: Path) -> dict[str, list[tuple[int, float]]]:

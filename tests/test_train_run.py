@@ -14,17 +14,18 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from imitcli.eval_log import read_paths
 from imitcli.runs import METRIC_COLUMNS, TIMING_COLUMNS
 
-from .conftest import REPO, run_cli
+from .conftest import REPO, run_cli, smoke_cache
 
 pytestmark = pytest.mark.slow
 
 
 @pytest.fixture(scope="module")
-def cache(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """One perception cache for the module: the smoke perception is pretrained once."""
-    return tmp_path_factory.mktemp("perception_cache")
+def cache(smoke_perception: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The module's perception cache, holding the session's smoke perception."""
+    return smoke_cache(smoke_perception, tmp_path_factory.mktemp("perception_cache"))
 
 
 def smoke_args(cache: Path, out: Path) -> list[str]:
@@ -98,6 +99,26 @@ def test_smoke_run_writes_the_whole_run_directory(full_run: Path) -> None:
     for name in ("aef.png", "trajectories.png", "head_weights.png"):
         assert (full_run / "plots" / name).read_bytes()[:4] == b"\x89PNG"
     assert (full_run / ".hydra" / "config.yaml").is_file()
+
+
+def test_the_evaluation_episodes_paths_are_kept_for_the_trajectory_plot(full_run: Path, tmp_path: Path) -> None:
+    """eval_paths/iter_<i>.npz: each evaluation episode's path, from the start pose eval_episodes.csv
+    records, one point per frame; trajectories.png is drawn from these (no policy is driven again)."""
+    with open(full_run / "eval_episodes.csv", newline="") as fh:
+        starts = {
+            (int(r["iteration"]), int(r["episode"])): (float(r["start_x"]), float(r["start_y"]))
+            for r in csv.DictReader(fh)
+        }
+    for i in range(1, 5):
+        paths = read_paths(full_run, i, 2)
+        assert paths is not None and [p.shape for p in paths] == [(20, 2), (20, 2)]
+        for k, xy in enumerate(paths):
+            assert np.allclose(xy[0], starts[i, k], atol=1e-5)
+            assert np.hypot(*(xy[-1] - xy[0])) > 0.05  # it drove
+    assert read_paths(full_run, 1, 3) is None  # another episode count
+    (tmp_path / "eval_paths").mkdir()
+    (tmp_path / "eval_paths" / "iter_001.npz").write_bytes(b"PK\x03\x04 damaged")
+    assert read_paths(tmp_path, 1, 2) is None and read_paths(tmp_path, 2, 2) is None  # damaged, missing: drive again
 
 
 def test_a_finished_run_is_skipped(full_run: Path, cache: Path) -> None:

@@ -37,8 +37,8 @@ def damaged_copy(finished: Path, tmp_path: Path, name: str, damage: str = "trunc
 def test_an_intact_run_is_one_line_and_exit_0(finished: Path) -> None:
     result = run_cli("verify", str(finished))
     assert result.returncode == 0, result.stderr[-2000:]
-    assert result.stdout.splitlines() == [f"{finished}: intact (19 files read; 4 iterations completed)"]
-    assert len(FILES) + 1 == len(tree_hashes(finished)) == 20  # every file but the log was read
+    assert result.stdout.splitlines() == [f"{finished}: intact (23 files read; 4 iterations completed)"]
+    assert len(FILES) + 1 == len(tree_hashes(finished)) == 24  # every file but the log was read
 
 
 @pytest.mark.parametrize("damage", sorted(DAMAGES))
@@ -48,7 +48,7 @@ def test_each_damaged_file_is_named_alone(finished: Path, tmp_path: Path, name: 
     before = tree_hashes(run)
     verdict = verify_run(run)
     assert [p.path for p in verdict.problems] == [run / name], [p.line() for p in verdict.problems]
-    assert verdict.read == 19
+    assert verdict.read == 23
     assert tree_hashes(run) == before  # read-only
 
 
@@ -65,7 +65,7 @@ def test_a_missing_block_and_a_damaged_policy_are_two_lines_and_the_resume_that_
     ]
     errors = [ln for ln in result.stderr.splitlines() if ln.startswith("error:")]
     assert errors == [
-        f"error: {run}: 2 of 18 files are damaged (listed above); iterations 1..1 are intact: "
+        f"error: {run}: 2 of 22 files are damaged (listed above); iterations 1..1 are intact: "
         f"resume from there with imitcli train resume={run} resume_from=1"
     ]
 
@@ -86,6 +86,6 @@ def test_resume_of_a_finished_run_with_a_truncated_block_is_refused_not_done(fin
     assert result.returncode == 2, result.stderr[-2000:]
     assert "already done" not in result.stdout and "Traceback" not in result.stderr
     assert f"{path} (iteration 2): damaged (unreadable: BadZipFile)" in result.stderr
-    assert result.stderr.strip().splitlines()[-1].startswith(f"error: {run}: 1 of 19 files are damaged")
+    assert result.stderr.strip().splitlines()[-1].startswith(f"error: {run}: 1 of 23 files are damaged")
     assert "resume_from=1" in result.stderr
     assert tree_hashes(run) == before

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from imitcli.errors import RunDamaged, UserError
-from imitcli.eval_log import EPISODES_FILE
+from imitcli.eval_log import EPISODES_FILE, PATHS_DIR, paths_file
 from imitcli.runs import INTERRUPTED, METRIC_COLUMNS, RunDir
 
 SET_ASIDE = "set_aside"
@@ -109,6 +109,10 @@ def first_damage(run: RunDir, last: int) -> Damage | None:
             n, n1 = episodes.get(i, 0), episodes.get(1, 0)
             problem = f"{n} evaluation episode rows of iteration {i}, {n1} of iteration 1"
             return Damage(run.root / EPISODES_FILE, i, problem)
+        paths = paths_file(run.root, i)
+        problem = _block_problem(paths) if paths.exists() else ""  # none kept (an older run): the plot drives again
+        if problem:
+            return Damage(paths, i, problem)
     return None
 
 
@@ -208,7 +212,7 @@ def rewind(run: RunDir, i: int) -> Path | None:
 
 def _iteration_files(run: RunDir) -> list[Path]:
     policies = [*run.root.glob("policies/pi_*.pt"), *run.root.glob("policies/pi_*.onnx")]
-    return [*policies, *run.root.glob("dataset/iter_*.npz")]
+    return [*policies, *run.root.glob("dataset/iter_*.npz"), *run.root.glob(f"{PATHS_DIR}/iter_*.npz")]
 
 
 def _iteration(path: Path) -> int:

@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from imitcli.errors import RunDamaged
-from imitcli.eval_log import episode_rows, read_episode_rows, write_episode_rows
+from imitcli.eval_log import episode_rows, read_episode_rows, write_episode_rows, write_paths
 from imitcli.learn.blocks import save_block, starting_blocks
 from imitcli.learn.dagger import (
     Dataset,
@@ -125,6 +125,7 @@ def _train(cfg: Any, run: RunDir, parts: Any, first: int, on_saved: Callable[[],
             if settings.eval_episodes:
                 episodes.extend(episode_rows(result.i, result.evaluation.episodes, expert_eval.episodes, starts))
                 write_episode_rows(run.root, episodes)
+                write_paths(run.root, result.i, result.evaluation.episodes)
             run.set_status(RUNNING, last_completed=result.i)
             progress.show(rows[-1])
             bar.update(description=f"iteration {min(result.i + 1, settings.iterations)}/{settings.iterations}")
@@ -134,7 +135,7 @@ def _train(cfg: Any, run: RunDir, parts: Any, first: int, on_saved: Callable[[],
         dagger(settings, cfg.seed, world, parts.poses, parts.expert, learner, D, first, on_iteration, pool=pool)
     # From metrics.csv as written: a resumed run (its first rows read back) plots what an
     # uninterrupted one does, to the byte.
-    with task("plots: evaluation trajectories of the first and last policy"):
+    with task("plots: AEF, evaluation trajectories and head weights"):
         parts.plot(run, run.read_metrics(), expert_eval, starts, settings)
 
 

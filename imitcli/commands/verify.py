@@ -5,9 +5,9 @@ anything: a truncated ``dataset/iter_002.npz`` went unnoticed until something re
 file is read the way its reader reads it: the saved config validated and held against
 ``identity.json``, ``status.json`` and ``metrics.csv`` parsed (one row per completed iteration),
 ``eval_episodes.csv`` counted per iteration, each policy's zip checked member by member against
-its CRC, each dataset block's arrays loaded, Hydra's two other files parsed and held against each
-other, and each plot checked from its PNG signature to its end chunk. Only ``hydra_app.log``
-(free text) is not checked. `train resume=` of a finished run runs this first.
+its CRC, the arrays of each dataset block and each ``eval_paths`` file loaded, Hydra's two other
+files parsed and held against each other, and each plot checked from its PNG signature to its end
+chunk. Only ``hydra_app.log`` (free text) is not checked. `train resume=` of a finished run runs this first.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from imitcli.errors import RunDamaged, UserError
-from imitcli.eval_log import EPISODES_FILE
+from imitcli.eval_log import EPISODES_FILE, PATHS_DIR
 from imitcli.runs import RunDir, saved_config
 
 PNG_START, PNG_END = b"\x89PNG\r\n\x1a\n", b"IEND\xaeB`\x82"
@@ -223,6 +223,10 @@ def verify_run(run_dir: Path) -> Verdict:
                 reason = ""  # an on-robot run's policies are ONNX files
             reason = reason if reason in ("", "missing") else f"damaged ({reason})"
             counted([Problem(path, i, reason)] if reason else [], path)
+    for i, found in sorted(_numbered(run.root / PATHS_DIR).items()):  # kept for the plot; an older run has none
+        for path in found:
+            reason = _block_problem(path)
+            counted([Problem(path, i, f"damaged ({reason})")] if reason else [], path)
     for path in sorted((run.root / "plots").glob("*.png")):
         reason = _png_problem(path)
         counted([Problem(path, None, reason)] if reason else [], path)

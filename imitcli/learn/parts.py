@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from imitcli.eval_log import read_paths
 from imitcli.learn.dagger import StartPoseSampler
 from imitcli.learn.mixed_policy import Action
 from imitcli.learn.policy import Agent, Heads, head_weight_image, train_heads
@@ -109,21 +110,27 @@ class Parts:
         plots = run.plots_dir()
         if rows:
             plot_aef(rows, plots / "aef.png", f"{self.world.scene.name}: evaluation AEF per iteration")
-        # Every evaluation episode: the expert's, pi_1's and the last policy's, from every start pose.
+        # Every evaluation episode: the expert's, pi_1's and the last policy's, from every start pose;
+        # the policies' as their iterations drove them (eval_paths/), labelled with metrics.csv's numbers.
         current = {k: v.clone() for k, v in self.agent.agent.heads.state_dict().items()}
         lines: list[tuple[str, np.ndarray]] = []
         colours: list[str] = []
 
-        def group(label: str, colour: str, episodes: list[Any]) -> None:
-            for k, ep in enumerate(episodes):
-                lines.append((label if k == 0 else f"_{label}", ep.poses[:, :2]))
+        def group(label: str, colour: str, paths: list[np.ndarray]) -> None:
+            for k, xy in enumerate(paths):
+                lines.append((label if k == 0 else f"_{label}", xy))
                 colours.append(colour)
 
-        group("expert", "0.35", expert_eval.episodes)
+        group("expert", "0.35", [ep.poses[:, :2] for ep in expert_eval.episodes])
         for i, colour in sorted({1: "C1", len(rows): "C0"}.items()) if rows else []:
-            self.agent.load_heads(run.policy_path(i))
-            ev = evaluate(self.world, self.expert, self.agent, starts, settings)
-            group(f"pi_{i} (AEF {ev.aef():.3f}, {ev.progress():.1f} m)", colour, ev.episodes)
+            paths = read_paths(run.root, i, len(starts))
+            if paths is None:  # a run made before the paths were kept: drive pi_i again
+                self.agent.load_heads(run.policy_path(i))
+                paths = [
+                    ep.poses[:, :2] for ep in evaluate(self.world, self.expert, self.agent, starts, settings).episodes
+                ]
+            row = rows[i - 1]
+            group(f"pi_{i} (AEF {float(row['aef']):.3f}, {float(row['progress']):.1f} m)", colour, paths)
         self.agent.agent.heads.load_state_dict(current)
         title = f"Evaluation trajectories ({len(starts)} episodes each, dots: start poses)"
         plot_trajectories(self.world.scene, lines, plots / "trajectories.png", title, colours)
