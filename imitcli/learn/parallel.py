@@ -96,7 +96,8 @@ def _episodes(conn: Connection, world: SimWorld, expert: ExpertLike) -> None:
         try:
             if command == "begin":
                 mixer, frames, start, constant_throttle, keep_frames, condition, with_agent = arg
-                episode = Episode(world, expert, mixer, frames, start, constant_throttle, keep_frames, None, condition)
+                args = (mixer, frames, start, constant_throttle, keep_frames, None, condition)
+                episode = Episode(world, expert, *args, render=bool(with_agent))  # the expert's own: no frames
                 reply: Any = _drive_to_agent(episode, with_agent)
             elif command == "advance":
                 assert episode is not None

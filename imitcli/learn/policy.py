@@ -8,6 +8,7 @@ hypervector size, perception key); loading refuses a file whose manifest does no
 
 from __future__ import annotations
 
+import collections
 import io
 import json
 import time
@@ -480,8 +481,13 @@ class Agent:
 
 
 def _on_cpu(state: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
-    """A state dict's tensors on the CPU (those already there as they are, not copied)."""
-    return {k: v.cpu() for k, v in state.items()}
+    """A state dict with its tensors on the CPU: itself when they are there already (the file's bytes
+    unchanged), else a copy that keeps the modules' version metadata."""
+    if all(v.device.type == "cpu" for v in state.values()):
+        return state
+    out = collections.OrderedDict((k, v.cpu()) for k, v in state.items())
+    out._metadata = getattr(state, "_metadata", None)  # type: ignore[attr-defined]
+    return out
 
 
 def head_weight_image(heads: Heads, which: str = "steer") -> np.ndarray:

@@ -145,7 +145,8 @@ class Episode:
     frame is kept, and :meth:`fill` writes the actions a batched CNN call computed); either has the
     expert label the state, mixes, records the row (labels, actions, AEF components, pose) and steps
     the world, which renders the next frame. ``end_early`` (a person's button on the robot) ends the
-    episode after at least one frame.
+    episode after at least one frame. ``render=False``: no frame after the first is rendered, for
+    the expert's own episodes, where nothing looks at them (the expert reads the world's state).
     """
 
     def __init__(
@@ -159,6 +160,7 @@ class Episode:
         keep_frames: bool = False,
         end_early: Callable[[], bool] | None = None,
         condition: str | None = None,
+        render: bool = True,
     ) -> None:
         self.t0 = time.perf_counter()
         self.world, self.expert, self.mixer = world, expert, mixer
@@ -166,6 +168,7 @@ class Episode:
             world.set_condition(condition)  # type: ignore[attr-defined]
         self.frames, self.constant_throttle, self.keep_frames = frames, constant_throttle, keep_frames
         self.end_early = end_early
+        self.render = render or keep_frames
         self.frame = world.reset(pose=start_pose)
         self.j = 0
         self.dim = 0
@@ -238,7 +241,7 @@ class Episode:
         if self.keep_frames:
             self.kept.append(self.frame)
         last = j == self.frames - 1
-        next_frame = world.step(executed[0], executed[1], render=not last)
+        next_frame = world.step(executed[0], executed[1], render=self.render and not last)
         if next_frame is not None:
             self.frame = next_frame
         self.j += 1
@@ -348,7 +351,8 @@ def rollout(
         end_early: polled before each frame after the first; True ends the episode there.
         condition: the named condition to drive in (None: the world's current one).
     """
-    episode = Episode(world, expert, mixer, frames, start_pose, constant_throttle, keep_frames, end_early, condition)
+    args = (mixer, frames, start_pose, constant_throttle, keep_frames, end_early, condition)
+    episode = Episode(world, expert, *args, render=learner is not None)  # the expert's own: no frames
     while not episode.done:
         if learner is None:
             episode.advance(None, (0.0, 0.0))

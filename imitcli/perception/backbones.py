@@ -13,7 +13,6 @@ from collections.abc import Sequence
 
 import torch
 from torch import nn
-from torchvision import models
 
 from imitcli.perception.mobilenet import MobileNetV1
 
@@ -61,6 +60,8 @@ class Trunk(nn.Module):
 
 
 def _vgg19() -> Trunk:
+    from torchvision import models  # here, not at the top: importing torchvision costs ~2 s of every command's start
+
     # Only the convolutional part: building all of vgg19() would initialise 120M classifier weights.
     features = models.vgg.make_layers(models.vgg.cfgs["E"], batch_norm=False)
     for module in features.modules():
@@ -80,6 +81,8 @@ def _vgg19() -> Trunk:
 
 
 def _inceptionv3() -> Trunk:
+    from torchvision import models
+
     net = models.inception_v3(weights=None, aux_logits=False, init_weights=True)
     # The classifier is not part of the perception module.
     del net.fc

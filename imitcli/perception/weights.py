@@ -24,7 +24,6 @@ from pathlib import Path
 from typing import Any
 
 import torch
-from torchvision import models
 
 from imitcli.errors import ConfigError, UserError
 from imitcli.perception import keras_weights
@@ -58,6 +57,8 @@ def hub_checkpoint_dir() -> Path:
 
 def torchvision_weights(name: str) -> Any:
     """The torchvision weight enum entry of ``name`` (VGG19 / InceptionV3 ImageNet-1k)."""
+    from torchvision import models  # only for these two backbones: the import costs ~2 s
+
     if name == "vgg19":
         return models.VGG19_Weights.IMAGENET1K_V1
     if name == "inceptionv3":
