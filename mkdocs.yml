@@ -110,3 +110,4 @@ nav:
       - "2026-12-24 near-obstacle starts": records/2026-12-24-near-obstacle-starts.md
       - "2026-12-24 prior with its data": records/2026-12-24-prior-with-its-data.md
       - "2026-12-24 lighter train start": records/2026-12-24-lighter-train-start.md
+      - "2026-12-24 memory and evasion": records/2026-12-24-memory-and-evasion.md
