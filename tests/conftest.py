@@ -43,6 +43,17 @@ def run_cli(*args: str, cwd: Path | None = None, timeout: float = 600) -> subpro
     )
 
 
+def train_each(root: Path, key: str, values: tuple[str, ...], *common: str) -> dict[str, Path]:
+    """`imitcli train *common key=<value>` once per value, each into ``root/<value>``; the run folders."""
+    runs = {}
+    for value in values:
+        out = root / value
+        result = run_cli("train", *common, f"{key}={value}", f"hydra.run.dir={out}")
+        assert result.returncode == 0, result.stderr[-2000:]
+        runs[value] = out
+    return runs
+
+
 def egl_unavailable() -> str | None:
     """Why pybullet's EGL plugin cannot render here, or None when it can."""
     import ctypes.util

@@ -17,7 +17,7 @@ from imitcli.learn.blocks import load_block
 from imitcli.learn.policy import Heads, train_heads
 from imitcli.runs import TIMING_COLUMNS
 
-from .conftest import run_cli
+from .conftest import run_cli, train_each
 
 pytestmark = pytest.mark.skipif(torch.cuda.is_available(), reason="these check the machine without a GPU")
 
@@ -76,12 +76,7 @@ def test_device_auto_is_the_device_cpu_run_bit_for_bit(tmp_path: Path) -> None:
         "dagger.eval_frames=30",
         "threads=1",
     ]
-    runs = {}
-    for device in ("auto", "cpu"):
-        out = tmp_path / device
-        result = run_cli("train", *common, f"device={device}", f"hydra.run.dir={out}")
-        assert result.returncode == 0, result.stderr[-2000:]
-        runs[device] = out
+    runs = train_each(tmp_path, "device", ("auto", "cpu"), *common)
     status = {d: json.loads((runs[d] / "status.json").read_text()) for d in runs}
     assert status["auto"]["device"] == status["cpu"]["device"] == "cpu"
     for name in ("policies/pi_1.pt", "policies/pi_2.pt"):

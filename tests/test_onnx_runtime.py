@@ -16,7 +16,7 @@ from imitcli.learn.policy import Agent, Heads
 from imitcli.perception import load_or_pretrain
 from imitcli.sim import SimWorld, load_scene
 
-from .conftest import run_cli, smoke_cache
+from .conftest import smoke_cache, train_each
 
 
 def _frames(n: int) -> np.ndarray:
@@ -65,12 +65,7 @@ def test_the_onnx_graph_gives_the_default_perceptions_hypervectors_and_steering(
 def test_a_run_with_the_onnx_runtime_drives_the_same_frames_as_torch(tmp_path: Path, smoke_perception: Path) -> None:
     cache = smoke_cache(smoke_perception, tmp_path / "cache")
     common = ["+experiment=smoke", f"perception.cache_dir={cache}", "threads=1", "dagger.iterations=2"]
-    runs = {}
-    for runtime in ("torch", "onnx"):
-        out = tmp_path / runtime
-        result = run_cli("train", *common, f"perception.runtime={runtime}", f"hydra.run.dir={out}")
-        assert result.returncode == 0, result.stderr[-2000:]
-        runs[runtime] = out
+    runs = train_each(tmp_path, "perception.runtime", ("torch", "onnx"), *common)
     status = {r: json.loads((runs[r] / "status.json").read_text()) for r in runs}
     assert status["onnx"]["perception_runtime"] == "onnx" and status["torch"]["perception_runtime"] == "torch"
     # iteration 1 is the expert's (beta = 1): the same frames, so the hypervectors differ by the runtime alone
