@@ -88,3 +88,13 @@ def test_device_auto_is_the_device_cpu_run_bit_for_bit(tmp_path: Path) -> None:
     assert len(rows["auto"]) == 2
     untimed = [[{k: v for k, v in row.items() if k not in TIMING_COLUMNS} for row in rows[d]] for d in runs]
     assert untimed[0] == untimed[1]
+
+
+def test_a_sweep_plans_device_cuda_and_leaves_the_check_to_each_job(tmp_path: Path) -> None:
+    """A sweep's jobs may run on a cluster's GPU nodes: planning on this GPU-less machine accepts
+    device=cuda (each job checks its own machine when it starts) and writes nothing."""
+    from imitcli.commands.sweep import plan
+
+    jobs = plan(["+experiment=smoke", "device=cuda", "seed=0,1", f"hydra.sweep.dir={tmp_path / 'sweep'}"]).jobs
+    assert [job.config.device for job in jobs] == ["cuda", "cuda"]
+    assert not (tmp_path / "sweep").exists()

@@ -28,7 +28,7 @@ from hydra.types import RunMode
 from omegaconf import DictConfig
 
 from imitcli import progress
-from imitcli.commands.preflight import check_scene_choices
+from imitcli.commands.preflight import check_device, check_scene_choices
 from imitcli.commands.presets import apply_presets
 from imitcli.commands.resume import check_resumable, parse_resume_from, rewind
 from imitcli.config import SCHEMAS, compose, validate
@@ -177,6 +177,7 @@ def run(command: str, args: list[str], multirun: bool = False) -> None:
         return
     cfg, run_dir = compose_run(command, overrides)
     check_available(cfg)
+    check_device(cfg)
     # Pinned: Hydra writes where the preflight looked, even when the clock ticks over in between.
     pinned = [*(a for a in args if not a.startswith("hydra.run.dir=")), f"hydra.run.dir={_quote(str(run_dir))}"]
     check_writable(run_dir, "hydra.run.dir=DIR")
@@ -331,6 +332,7 @@ def train(args: list[str]) -> None:
             rewind(run_, parse_resume_from(resume_from[0]))
         if preflight_run(run_, cfg, hint):
             check_resumable(run_, f"imitcli train resume={run_dir}")
+            check_device(cfg)
             check_scene_choices(cfg)
             from imitcli.commands.train import train_run  # after the checks: it imports torch and pybullet
 

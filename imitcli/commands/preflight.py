@@ -26,14 +26,9 @@ def check_scene_choices(cfg: Any) -> None:
     ONNX perception nothing here runs and the robot needs no shapely.
 
     Raises:
-        UserError: ``device=cuda`` where torch sees no GPU.
         SceneError: a missing or malformed scene file, an unknown condition or start pose.
         ConfigError: perception or dagger conditions the scenes do not have.
     """
-    if getattr(cfg, "device", None):
-        from imitcli.device import resolve_device
-
-        resolve_device(cfg.device)  # device=cuda where torch sees no GPU: one line, nothing made
     scene_cfg = getattr(cfg, "scene", None)
     on_robot = getattr(getattr(cfg, "onrobot", None), "world", "sim") != "sim"
     if scene_cfg is not None and not on_robot:
@@ -71,6 +66,19 @@ def check_scene_choices(cfg: Any) -> None:
         from imitcli.perception.scenedata import resolve_conditions
 
         resolve_conditions(perception)
+
+
+def check_device(cfg: Any) -> None:
+    """Refuse (one UserError line) ``device=cuda`` where torch sees no GPU, before any folder is made.
+
+    Not part of :func:`check_scene_choices`, which a sweep also runs on every job before it
+    launches: a sweep's jobs may run on other machines (a cluster's GPU nodes), which check their
+    own device when they start.
+    """
+    if getattr(cfg, "device", None):
+        from imitcli.device import resolve_device
+
+        resolve_device(cfg.device)
 
 
 HEAD_LAYOUT = ("hidden", "scale_hidden", "memory")  # what must match for a policy's heads to fit the run's
