@@ -191,13 +191,16 @@ def deploy(
     adapt_frames: int = typer.Option(
         0, "--adapt-frames", help="with --train: first adapt the perception (AdaBN) on N frames of the camera"
     ),
+    device: str = typer.Option(
+        "auto", "--device", help="where the policy's CNN runs: auto (a CUDA GPU where there is one), cpu, cuda"
+    ),
 ) -> None:
     """Drive the robot: camera -> policy -> DRIVE over serial; ESTOP at the end. --train: DAgger on the robot."""
     from imitcli.deploy.command import DeployArgs, run
 
     args = DeployArgs(
         policy, camera, port, rate, max_throttle, dry_run, record, frames, arm, boot_wait,
-        train, reference_policy, sim, scripted, resume, list(overrides or []), adapt_frames,
+        train, reference_policy, sim, scripted, resume, list(overrides or []), adapt_frames, device,
     )  # fmt: skip
     line = _guard(lambda: run(args))
     if line:

@@ -36,24 +36,50 @@ def cuda_available() -> bool:
     return bool(torch.cuda.is_available())
 
 
-def resolve_device(requested: str = "auto") -> str:
-    """``"cpu"`` or ``"cuda"`` for a ``device=`` value.
+def resolve_device(requested: str = "auto", flag: str = "device=") -> str:
+    """``"cpu"`` or ``"cuda"`` for a ``device=`` value (``flag`` spells the option in messages:
+    ``"--device "`` for ``deploy``).
 
     Raises:
         ConfigError: a value that is not one of :data:`DEVICES`.
         UserError: ``cuda`` where torch sees no GPU.
     """
-    from imitcli.errors import ConfigError, UserError
-
-    if requested not in DEVICES:
-        raise ConfigError(f"config error: device={requested!r}: choose one of {', '.join(DEVICES)}")
+    _check_choice(requested, flag)
     if requested == "cpu":
         return "cpu"
     if cuda_available():
         return "cuda"
     if requested == "cuda":
-        raise UserError(f"device=cuda: {_why_no_cuda()}; use device=auto or device=cpu")
+        _refuse(flag, _why_no_cuda())
     return "cpu"
+
+
+def resolve_onnx_device(requested: str = "auto", flag: str = "device=") -> str:
+    """:func:`resolve_device` for a graph that onnxruntime runs alone (the torch-free robot): ``cuda``
+    where the installed onnxruntime has its CUDA provider; torch is not imported."""
+    _check_choice(requested, flag)
+    if requested == "cpu":
+        return "cpu"
+    import onnxruntime as ort
+
+    if CUDA_PROVIDER in ort.get_available_providers():
+        return "cuda"
+    if requested == "cuda":
+        _refuse(flag, f"this onnxruntime ({ort.__version__}) has no CUDA provider; install onnxruntime-gpu")
+    return "cpu"
+
+
+def _check_choice(requested: str, flag: str) -> None:
+    from imitcli.errors import ConfigError
+
+    if requested not in DEVICES:
+        raise ConfigError(f"config error: {flag}{requested!r}: choose one of {', '.join(DEVICES)}")
+
+
+def _refuse(flag: str, why: str) -> None:
+    from imitcli.errors import UserError
+
+    raise UserError(f"{flag}cuda: {why}; use {flag}auto or {flag}cpu")
 
 
 def _why_no_cuda() -> str:
@@ -66,9 +92,9 @@ def _why_no_cuda() -> str:
     return f"torch {torch.__version__} (CUDA {torch.version.cuda}) sees no GPU on this machine"
 
 
-def use_device(requested: str = "auto") -> str:
+def use_device(requested: str = "auto", flag: str = "device=") -> str:
     """:func:`resolve_device`, and on a GPU cuDNN kept to deterministic kernels; returns the device."""
-    device = resolve_device(requested)
+    device = resolve_device(requested, flag)
     if device == "cuda":
         import torch
 

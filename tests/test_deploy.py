@@ -172,6 +172,15 @@ def test_bad_input_is_one_line(video: Path, policy: Path, tmp_path: Path) -> Non
         assert "Traceback" not in result.stderr and result.stderr.strip().count("\n") == 0
 
 
+def test_device_cuda_without_a_gpu_is_one_line_in_the_flags_spelling(video: Path, policy: Path) -> None:
+    result = run_cli("deploy", "--policy", str(policy), "--camera", str(video), "--dry-run", "--device", "cuda")
+    assert result.returncode == 2 and "Traceback" not in result.stderr
+    assert result.stderr.strip().count("\n") == 0
+    assert result.stderr.startswith("error: --device cuda: ") and "use --device auto or --device cpu" in result.stderr
+    report = run_deploy(DeployOptions(policy, str(video), dry_run=True, rate=0, device="cpu"))
+    assert report.frames == FRAMES
+
+
 def test_a_camera_of_another_aspect_ratio_is_refused(policy: Path, tmp_path: Path) -> None:
     wide = tmp_path / "wide.avi"
     writer = cv2.VideoWriter(str(wide), cv2.VideoWriter_fourcc(*"MJPG"), 10, (64, 32))

@@ -36,6 +36,19 @@ def test_onnxruntime_gets_its_cuda_provider_only_where_it_has_one() -> None:
     assert onnx_providers("cuda") == ([CUDA_PROVIDER, CPU_PROVIDER] if has_cuda else [CPU_PROVIDER])
 
 
+def test_an_onnx_graph_alone_resolves_by_onnxruntimes_providers() -> None:
+    """The torch-free robot: a .onnx policy's device comes from onnxruntime's providers alone."""
+    from imitcli.device import resolve_onnx_device
+
+    assert resolve_onnx_device("cpu") == "cpu"
+    if CUDA_PROVIDER in ort.get_available_providers():
+        assert resolve_onnx_device("auto") == resolve_onnx_device("cuda") == "cuda"
+    else:
+        assert resolve_onnx_device("auto") == "cpu"
+        with pytest.raises(UserError, match=r"^--device cuda: this onnxruntime .* has no CUDA provider; install"):
+            resolve_onnx_device("cuda", "--device ")
+
+
 def test_heads_fitted_through_the_device_path_are_the_cpu_fit_to_the_bit() -> None:
     """train_heads(device="cpu") moves nothing: the same weights as the default call, heads left on the CPU."""
     rng = np.random.default_rng(0)

@@ -41,6 +41,7 @@ class DeployArgs:
     resume: Path | None = None
     overrides: list[str] = field(default_factory=list)
     adapt_frames: int = 0
+    device: str = "auto"
 
 
 def _quote(value: str) -> str:
@@ -109,6 +110,8 @@ def run(a: DeployArgs) -> str:
             raise UserError(f"{flag} belongs to on-robot training; add --train")
     if a.sim or a.scripted or a.overrides:
         raise UserError("--sim, --scripted and config overrides belong to on-robot training; add --train")
+    if a.device != "auto" and a.train:
+        raise UserError("--device belongs to the plain loop; on-robot training runs its networks on the CPU")
     if a.adapt_frames:
         raise UserError(
             "--adapt-frames belongs to on-robot training (add --train); "
@@ -129,6 +132,7 @@ def run(a: DeployArgs) -> str:
         a.frames,
         a.arm,
         boot_wait=a.boot_wait if a.boot_wait is not None else 1.5,
+        device=a.device,
     )
     return " ".join(f"{k}={v}" for k, v in run_deploy(opts).summary().items())
 

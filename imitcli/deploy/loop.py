@@ -21,7 +21,7 @@ import numpy as np
 from imitcli.deploy import protocol as p
 from imitcli.deploy.camera import Camera
 from imitcli.deploy.link import BoardLink, LinkLost
-from imitcli.deploy.policy_file import Policy, load_policy
+from imitcli.deploy.policy_file import Policy, is_onnx, load_policy
 from imitcli.deploy.recording import Recorder, check_target
 from imitcli.errors import UserError
 from imitcli.memory import Recall
@@ -44,6 +44,7 @@ class DeployOptions:
     arm: bool = False
     hello_timeout: float = 5.0
     boot_wait: float = 1.5  # a Mega's bootloader after the DTR reset; 0 for a pty or a board that does not reset
+    device: str = "auto"  # where the policy's CNN runs (imitcli.device): a CUDA GPU where there is one
 
     def check(self) -> None:
         """Refuse impossible options with one line."""
@@ -137,7 +138,13 @@ def open_link(opts: DeployOptions, events: list[str]) -> BoardLink | None:
 def run_deploy(opts: DeployOptions, log: Callable[[str], None] = print) -> DeployReport:
     """Run the deploy loop until the video ends, ``opts.frames`` are done, or Ctrl-C."""
     opts.check()
-    agent = load_policy(opts.policy)  # a .onnx runs on onnxruntime: the loop then never imports torch
+    from imitcli.device import resolve_onnx_device, use_device
+
+    if is_onnx(opts.policy):  # a .onnx runs on onnxruntime: the loop then never imports torch
+        device = resolve_onnx_device(opts.device, "--device ")
+    else:
+        device = use_device(opts.device, "--device ")
+    agent = load_policy(opts.policy, device=device)
     shape = agent.manifest.get("frame_shape")
     camera = Camera.open(opts.camera, tuple(shape) if shape else None)
     report = DeployReport()
