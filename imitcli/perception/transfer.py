@@ -355,7 +355,8 @@ def _epoch(
 
 
 def _parameters(perception: Perception) -> dict[str, torch.Tensor]:
-    return {k: v.detach().clone() for k, v in perception.trunk.body.named_parameters()}
+    """Copies of the trunk's parameters, on the CPU (to compare before and after, wherever they trained)."""
+    return {k: v.detach().cpu().clone() for k, v in perception.trunk.body.named_parameters()}
 
 
 def transfer_learn(
