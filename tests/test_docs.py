@@ -66,7 +66,7 @@ def test_cli_reference_lists_every_command_and_option() -> None:
             assert f"`{name}`" in section, f"{path}: {name} missing"
     deploy = text.split("## `imitcli deploy`", 1)[1].split("\n## ", 1)[0]
     options = [p for p in commands["imitcli deploy"].params if p.param_type_name == "option"]  # type: ignore[attr-defined]
-    assert deploy.count("| `--") == len(options) == 16  # every deploy option, one row each
+    assert deploy.count("| `--") == len(options) == 17  # every deploy option, one row each
 
 
 def test_config_reference_lists_every_group_and_key_with_its_default_and_range() -> None:
