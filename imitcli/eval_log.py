@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import csv
 import io
-import zipfile
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -27,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from imitcli.errors import RunDamaged
-from imitcli.storage import write_npz, write_text
+from imitcli.storage import NPZ_UNREADABLE, write_npz, write_text
 
 EPISODES_FILE = "eval_episodes.csv"
 PATHS_DIR = "eval_paths"
@@ -136,7 +135,7 @@ def read_paths(root: Path, i: int, episodes: int) -> list[np.ndarray] | None:
             paths = [np.asarray(data[f"episode_{k}"]) for k in range(episodes)]
             if len(data.files) != episodes:
                 return None
-    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):
+    except NPZ_UNREADABLE:
         return None
     if any(p.ndim != 2 or p.shape[1] != 2 for p in paths):
         return None

@@ -124,11 +124,9 @@ def adapt(source_model: str, args: list[str]) -> None:
 
 def evaluate(target: Path, args: list[str], every: bool) -> str:
     """`imitcli evaluate`: compose and validate (no Hydra run directory), then the matrix."""
-    from imitcli.device import resolve_device
-
     _, overrides = split_flags(apply_presets("evaluate", args))
     cfg = compose("evaluate", overrides)
-    resolve_device(cfg.device)  # device=cuda without a GPU: one line, before the simulator loads
+    check_device(cfg)  # device=cuda without a GPU: one line, before the simulator loads
     from imitcli.commands.evaluate import run_evaluate
 
     return run_evaluate(cfg, target, every)

@@ -24,6 +24,7 @@ import numpy as np
 from imitcli.errors import RunDamaged, UserError
 from imitcli.eval_log import EPISODES_FILE, PATHS_DIR, paths_file
 from imitcli.runs import INTERRUPTED, METRIC_COLUMNS, RunDir
+from imitcli.storage import NPZ_UNREADABLE
 
 SET_ASIDE = "set_aside"
 
@@ -79,7 +80,7 @@ def _block_problem(path: Path) -> str:
         with np.load(path) as data:
             for key in data.files:
                 data[key]
-    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
+    except NPZ_UNREADABLE as exc:
         return f"unreadable: {type(exc).__name__}"
     return ""
 

@@ -3,7 +3,6 @@ metadata), written by every kind of run (one scene, several, the robot) and read
 
 from __future__ import annotations
 
-import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -12,10 +11,10 @@ import numpy as np
 from imitcli.errors import RunDamaged, UserError
 from imitcli.learn.rollout import Rollout
 from imitcli.runs import RunDir, write_npz
+from imitcli.storage import NPZ_UNREADABLE
 
 _BLOCK_KEYS = ("hypervectors", "expert", "agent", "executed", "errors", "poses", "expert_in_control")
 _META = "meta_"  # prefix of the extra per-frame columns (the on-robot log) in a block
-_UNREADABLE = (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile)  # a block missing or damaged
 
 
 def save_block(path: Path, D_i: Rollout) -> None:
@@ -31,7 +30,7 @@ def load_block_for_resume(path: Path) -> Rollout:
     """:func:`load_block` for a resume: a missing or unreadable block is one line."""
     try:
         return load_block(path)
-    except _UNREADABLE as exc:
+    except NPZ_UNREADABLE as exc:
         raise RunDamaged(
             f"{path} is damaged or missing ({type(exc).__name__}); this run cannot be continued; "
             "start a new one in another folder"
@@ -51,7 +50,7 @@ def prior_blocks(policy: Path) -> list[Rollout]:
         path = prior.dataset_path(i)
         try:
             blocks.append(load_block(path))
-        except _UNREADABLE as exc:
+        except NPZ_UNREADABLE as exc:
             raise UserError(
                 f"init_data=true: {path} is damaged or missing ({type(exc).__name__}); "
                 "pass init_data=false to start from the heads only"

@@ -245,7 +245,7 @@ def build_parts(cfg: Any, out: Path) -> Parts:
     torch.set_num_threads(choose_threads(cfg.threads))  # pretraining, if it runs, has the free cores
     scene = load_scene(cfg.scene.name)
     world = SimWorld(scene, cfg.camera, condition=cfg.scene.condition, seed=cfg.seed)
-    perception = load_or_pretrain(cfg)
+    perception = load_or_pretrain(cfg, device=device)
     torch.set_num_threads(run_threads(cfg, out))
     heads = Heads(perception.hypervector_size, cfg.head, seed=cfg.seed)
     if getattr(cfg, "init", None):  # a driving prior: its heads are pi_0 (checked to fit before any folder was made)

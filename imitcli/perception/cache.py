@@ -60,12 +60,13 @@ def find_checkpoint(cfg: Any) -> tuple[Path, bool]:
     return found.path, found.exists
 
 
-def load_or_pretrain(cfg: Any, log: Log = print, force: bool = False) -> Perception:
-    """The frozen perception of an app config (sections backbone, pooling, perception, camera, expert;
-    its ``device``, where there is one, is where a pretraining runs)."""
-    from imitcli.device import resolve_device
+def load_or_pretrain(cfg: Any, log: Log = print, force: bool = False, device: str | None = None) -> Perception:
+    """The frozen perception of an app config (sections backbone, pooling, perception, camera, expert).
+    A pretraining runs on ``device`` (a resolved one; None: the config's ``device``, where it has one)."""
+    if device is None:
+        from imitcli.device import resolve_device
 
-    device = resolve_device(getattr(cfg, "device", "cpu"))
+        device = resolve_device(getattr(cfg, "device", "cpu"))
     return load_or_pretrain_sections(
         cfg.backbone, cfg.pooling, cfg.perception, cfg.camera, getattr(cfg, "expert", None), log, force, device
     )
