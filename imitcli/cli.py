@@ -145,23 +145,9 @@ def bench(
     out: Path | None = typer.Option(None, help="JSON file (default benchmarks/results/<date>.json)"),
 ) -> None:
     """Speed and memory benchmarks: a table and benchmarks/results/<date>.json."""
+    from imitcli.commands.bench import run_bench
 
-    def call() -> None:
-        try:
-            from benchmarks.run import run_benchmarks
-        except ModuleNotFoundError as exc:
-            if exc.name is None or exc.name.split(".")[0] != "benchmarks":
-                raise UserError(f"imitcli bench needs {exc.name}; pip install -e '.[dev]' (make setup)") from None
-            raise UserError(
-                "imitcli bench needs the benchmarks/ folder of a source checkout (a wheel has none); "
-                "run `make bench` in a clone of the repository"
-            ) from None
-        try:
-            run_benchmarks(quick, only, out)
-        except ValueError as exc:
-            raise UserError(str(exc)) from None
-
-    _guard(call)
+    _guard(lambda: run_bench(quick, only, out))
 
 
 @app.command(context_settings=HYDRA)
