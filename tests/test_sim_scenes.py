@@ -89,6 +89,20 @@ def test_bad_scene_is_one_line_naming_file_and_key(tmp_path: Path, what: str, ed
     assert "\n" not in message
 
 
+def test_libyamls_parse_of_every_scene_file_is_pyyamls_and_errors_keep_pyyamls_words() -> None:
+    from imitcli.sim.scene_file import parse_yaml
+
+    assert yaml.__with_libyaml__, "PyYAML's wheel has libyaml here; without it the fast parser is never tried"
+    files = sorted(scenes_dir().glob("*.yaml")) + sorted((Path(__file__).parent / "scenes").glob("*.yaml"))
+    assert len(files) >= 6
+    for path in files:
+        text = path.read_text(encoding="utf-8")
+        assert parse_yaml(text) == yaml.safe_load(text), path
+    with pytest.raises(yaml.YAMLError) as fast:
+        parse_yaml("track: [1, 2\n")
+    assert fast.value.problem == "expected ',' or ']', but got '<stream end>'"  # libyaml: "did not find expected ..."
+
+
 def test_invalid_yaml_and_missing_file(tmp_path: Path) -> None:
     broken = tmp_path / "broken.yaml"
     broken.write_text("track: [1, 2\n")

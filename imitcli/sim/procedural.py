@@ -25,7 +25,7 @@ import yaml
 from imitcli.paths import scenes_dir
 from imitcli.sim.looks import paint_colour, road_colour, verge_colour
 from imitcli.sim.scene import TEXTURES, Scene
-from imitcli.sim.scene_file import scene_from_data
+from imitcli.sim.scene_file import parse_yaml, scene_from_data
 
 LANE_WIDTH = 0.45  # the robot's lane, as in every shipped scene: the lateral target keeps its meaning
 
@@ -191,7 +191,7 @@ def template_conditions(template: str | Path) -> dict[str, Any]:
     path = Path(template)
     if not path.suffix:
         path = scenes_dir() / f"{template}.yaml"
-    return dict(yaml.safe_load(path.read_text())["conditions"])
+    return dict(parse_yaml(path.read_text())["conditions"])
 
 
 # Layout seeds by split, so that no test layout is ever one that pretraining or training drew

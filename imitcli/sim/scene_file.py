@@ -147,6 +147,20 @@ class _Reader:
 LAYOUT = re.compile(r"^layout:(\d+)$")
 
 
+def parse_yaml(text: str) -> Any:
+    """``yaml.safe_load`` of ``text``, parsed by libyaml where PyYAML has it (about 8x faster: a
+    command reads a dozen scene files before it starts). The data are the same: only the parser is
+    in C, the safe constructor and the resolver are PyYAML's own. On an error the pure-Python
+    parser parses again, so that the message is its own words, whichever parser is installed."""
+    fast = getattr(yaml, "CSafeLoader", None)
+    if fast is not None:
+        try:
+            return yaml.load(text, Loader=fast)
+        except yaml.YAMLError:
+            pass
+    return yaml.safe_load(text)
+
+
 def load_scene(name_or_path: str | Path) -> Scene:
     """Load and validate a shipped scene by name, a scene file by path, or ``layout:<seed>``: the
     procedural layout of that seed (:mod:`imitcli.sim.procedural`, the same scene every time).
@@ -164,7 +178,7 @@ def load_scene(name_or_path: str | Path) -> Scene:
         known = ", ".join(sorted(p.stem for p in scenes_dir().glob("*.yaml")))
         raise SceneError(f"{path}: scene file not found; shipped scenes: {known} (scene.name=NAME or a path)")
     try:
-        data = yaml.safe_load(path.read_text(encoding="utf-8"))
+        data = parse_yaml(path.read_text(encoding="utf-8"))
     except UnicodeDecodeError as exc:
         raise SceneError(
             f"{path}: not a text file (byte {exc.object[exc.start]:#04x} at offset {exc.start} is not UTF-8); "
