@@ -105,3 +105,22 @@ def test_two_world_processes_render_with_egl_from_a_parent_that_renders_with_egl
     finally:
         egl.close()
         tiny.close()
+
+
+@pytest.mark.skipif(egl_unavailable() is not None, reason=str(egl_unavailable()))
+def test_a_run_with_egl_pretrains_its_perception_then_drives(tmp_path) -> None:
+    """`imitcli train camera.renderer=egl` from an empty cache: the perception of an EGL camera is
+    pretrained first (its render processes are forked, and a fork of a process that already holds an
+    EGL context hung there for good), then the run drives in spawned EGL world processes."""
+    from imitcli.runs import RunDir
+
+    from .conftest import run_cli
+
+    out, cache = tmp_path / "run", tmp_path / "cache"
+    args = ["+experiment=smoke", "camera.renderer=egl", "dagger.iterations=1", "threads=1"]
+    result = run_cli("train", *args, f"perception.cache_dir={cache}", f"hydra.run.dir={out}", timeout=240)
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert "pretraining (nature_cnn, 40px)" in result.stdout + result.stderr
+    assert len(list(cache.glob("nature_cnn-*.pt"))) == 1
+    assert RunDir(out).status()["state"] == "done"
+    assert [int(r["iteration"]) for r in RunDir(out).read_metrics()] == [1]

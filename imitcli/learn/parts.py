@@ -243,9 +243,11 @@ def build_parts(cfg: Any, out: Path) -> Parts:
 
     device = run_device(cfg, out)
     torch.set_num_threads(choose_threads(cfg.threads))  # pretraining, if it runs, has the free cores
+    # Before this process renders: pretraining forks its render processes, and a child forked from
+    # a process that holds an EGL context (camera.renderer=egl) hangs loading EGL.
+    perception = load_or_pretrain(cfg, device=device)
     scene = load_scene(cfg.scene.name)
     world = SimWorld(scene, cfg.camera, condition=cfg.scene.condition, seed=cfg.seed)
-    perception = load_or_pretrain(cfg, device=device)
     torch.set_num_threads(run_threads(cfg, out))
     heads = Heads(perception.hypervector_size, cfg.head, seed=cfg.seed)
     if getattr(cfg, "init", None):  # a driving prior: its heads are pi_0 (checked to fit before any folder was made)
