@@ -138,7 +138,7 @@ def _iteration(section: Section, world: Any, expert: Any, agent: Any, starts: li
                 fast = pool.run(agent, episodes(keep=False))
                 par = sum(e.n for e in fast) / (time.perf_counter() - t0)
                 t0 = time.perf_counter()  # the same episodes without the CNN: the render's own limit
-                alone = pool.run(None, episodes(keep=False))
+                alone = pool.run(None, episodes(keep=False), render=True)
                 render = sum(e.n for e in alone) / (time.perf_counter() - t0)
                 # batched CNN calls change the heads' last bits: the same AEF within a tolerance
                 same = all(abs(a.aef() - b.aef()) < 1e-3 for a, b in zip(plain, fast, strict=True))

@@ -43,6 +43,11 @@ def test_a_pool_drives_expert_episodes_and_refuses_more_than_it_has(world) -> No
     with WorldPool(world, Autopilot(), 2) as pool:
         runs = pool.run(None, [EpisodeSpec(Mixer("blend", 1.0, rng_for(0, k)), 5 + k, None) for k in range(2)])
         assert [r.n for r in runs] == [5, 6] and [r.hypervectors.shape[1] for r in runs] == [0, 0]
+        # Rendering frames nobody looks at (the benchmark's render-only limit) drives the same episodes.
+        drawn = pool.run(None, [EpisodeSpec(Mixer("blend", 1.0, rng_for(0, k)), 5 + k, None) for k in range(2)], True)
+        for a, b in zip(runs, drawn, strict=True):
+            assert np.array_equal(a.poses, b.poses) and np.array_equal(a.expert, b.expert)
+            assert a.frames is None and b.frames is None
         with pytest.raises(ValueError, match="the pool has 2"):
             pool.run(None, [EpisodeSpec(Mixer("blend", 1.0, rng_for(0, k)), 2, None) for k in range(3)])
         pids = [p.pid for p in pool._procs]

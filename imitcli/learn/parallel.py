@@ -95,9 +95,9 @@ def _episodes(conn: Connection, world: SimWorld, expert: ExpertLike) -> None:
             break
         try:
             if command == "begin":
-                mixer, frames, start, constant_throttle, keep_frames, condition, with_agent = arg
+                mixer, frames, start, constant_throttle, keep_frames, condition, with_agent, render = arg
                 args = (mixer, frames, start, constant_throttle, keep_frames, None, condition)
-                episode = Episode(world, expert, *args, render=bool(with_agent))  # the expert's own: no frames
+                episode = Episode(world, expert, *args, render=render)  # the expert's own: no frames but asked
                 reply: Any = _drive_to_agent(episode, with_agent)
             elif command == "advance":
                 assert episode is not None
@@ -208,7 +208,7 @@ class WorldPool:
             raise WorldProcessError(f"a world process failed: {value}")
         return value
 
-    def run(self, learner: Learner | None, episodes: Sequence[EpisodeSpec]) -> list[Rollout]:
+    def run(self, learner: Learner | None, episodes: Sequence[EpisodeSpec], render: bool = False) -> list[Rollout]:
         """Drive ``episodes`` (at most one per process) in lock-step; their rollouts, in order.
 
         Each tick gathers the current frame of every episode that needs the agent and runs ONE CNN
@@ -216,7 +216,8 @@ class WorldPool:
         the pool's width cost 100 CNN rows of 4 per training rollout), so an episode's last bits
         may depend on which episodes share its ticks: the callers drive the same episodes together
         on a resume as the first time (:func:`imitcli.learn.dagger.dagger`). ``learner`` None
-        drives expert-only episodes (no CNN), each world process on its own.
+        drives expert-only episodes (no CNN), each world process on its own, rendering no frames
+        unless ``render`` (the render's own limit, which ``benchmarks/rollout_speed.py`` measures).
         """
         if len(episodes) > len(self._conns):
             raise ValueError(f"{len(episodes)} episodes need {len(episodes)} world processes, the pool has {len(self)}")
@@ -225,7 +226,8 @@ class WorldPool:
         memory = getattr(learner, "memory", 0) if learner is not None else 0
         agent = "every" if memory else learner is not None
         for conn, ep in zip(conns, episodes, strict=True):
-            spec = (ep.mixer, ep.frames, ep.start, ep.constant_throttle, ep.keep_frames, ep.condition, agent)
+            drawn = bool(agent) or render
+            spec = (ep.mixer, ep.frames, ep.start, ep.constant_throttle, ep.keep_frames, ep.condition, agent, drawn)
             conn.send(("begin", spec))
         frames: list[np.ndarray | None] = [self._reply(conn) for conn in conns]
         hyper: list[list[np.ndarray]] = [[] for _ in episodes]
