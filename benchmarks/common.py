@@ -95,7 +95,7 @@ class Sizes:
             finetune_frames=128,
             deploy_frames=1000,  # p99 is then the 10th-slowest of 1000, not the 2nd of 200
             sustained_seconds=10.0,
-            # The default run (128 px camera, MobileNet at 96 px, 300 frames per iteration) with fewer iterations.
+            # The default run (128 px camera, NatureCNN at 96 px, 300 frames per iteration) with fewer iterations.
             train_overrides=("dagger.iterations=2", "dagger.eval_episodes=1", "dagger.eval_frames=100"),
             sweep_runs=4,
             sweep_overrides=(),

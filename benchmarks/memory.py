@@ -1,9 +1,10 @@
 """Memory: peak RSS of a default-sized training run and of the deploy loop, and dataset bytes per frame.
 
-The training run is ``imitcli train`` in a child process at the default sizes (128 px camera,
-MobileNet at 96 px, 300 frames per iteration) with fewer iterations, on a random-weight
-perception checkpoint so that transfer learning (its own, larger job) is left out. Peak RSS is
-the child's ``ru_maxrss``. Bytes per frame are the run's ``dataset/`` files over its frames.
+The training run is ``imitcli train`` in a child process on the default pipeline (128 px camera,
+the shipped NatureCNN perception at 96 px, 300 frames per iteration) with fewer iterations; the
+quick run drives a random-weight MobileNet at 32 px instead (no perception is shipped for it, and
+pretraining is its own benchmark). Peak RSS is the child's VmHWM. Bytes per frame are the run's
+``dataset/`` files over its frames.
 
 Usage: python -m benchmarks.memory [--quick]
 """
@@ -23,11 +24,11 @@ def training_run(sizes: Sizes, folder: Path) -> dict[str, float]:
     """Run the reduced default training in ``folder``; its wall seconds, peak RSS and dataset size."""
     from imitcli.runs import RunDir
 
-    input_size = 32 if sizes.quick else 96
-    ckpt = random_perception_checkpoint(folder / "perception.pt", "mobilenet", input_size)
     run_dir = folder / "train"
-    cmd = [sys.executable, "-m", "imitcli", "train", "backbone=mobilenet", f"perception.checkpoint={ckpt}"]
-    cmd.append(f"hydra.run.dir={run_dir}")
+    cmd = [sys.executable, "-m", "imitcli", "train", f"hydra.run.dir={run_dir}"]
+    if sizes.quick:
+        ckpt = random_perception_checkpoint(folder / "perception.pt", "mobilenet", 32)
+        cmd += ["backbone=mobilenet", f"perception.checkpoint={ckpt}"]
     seconds, rss, _ = run_measured([*cmd, *sizes.train_overrides])
     frames = int(RunDir(run_dir).read_metrics()[-1]["frames_total"])
     dataset = sum(f.stat().st_size for f in (run_dir / "dataset").iterdir() if f.is_file())

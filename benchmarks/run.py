@@ -20,7 +20,7 @@ from benchmarks.common import ROOT, Section, Sizes, machine, write_json
 from imitcli.progress import task
 from imitcli.storage import check_writable
 
-NAMES = ("extraction", "rollout", "retraining", "deploy", "runtimes", "memory", "sweep", "threads")
+NAMES = ("extraction", "rollout", "retraining", "deploy", "runtimes", "memory", "sweep", "threads", "pretraining")
 RESULTS = ROOT / "benchmarks" / "results"
 
 
@@ -30,6 +30,7 @@ def _runners() -> dict[str, Callable[[Sizes, dict[str, Section]], Section]]:
         deploy_runtimes,
         extract_speed,
         memory,
+        pretrain_speed,
         retrain_speed,
         rollout_speed,
         sweep_speed,
@@ -49,6 +50,7 @@ def _runners() -> dict[str, Callable[[Sizes, dict[str, Section]], Section]]:
         "memory": mem,
         "sweep": lambda s, _: sweep_speed.run(s),
         "threads": lambda s, _: threads_speed.run(s),
+        "pretraining": lambda s, _: pretrain_speed.run(s),
     }
 
 
