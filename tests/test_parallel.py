@@ -129,3 +129,40 @@ def test_a_run_with_egl_pretrains_its_perception_then_drives(tmp_path) -> None:
     assert len(list(cache.glob("nature_cnn-*.pt"))) == 1
     assert RunDir(out).status()["state"] == "done"
     assert [int(r["iteration"]) for r in RunDir(out).read_metrics()] == [1]
+
+
+EGL_THEN_RENDER = """
+import sys
+import numpy as np
+from imitcli.config import compose
+from imitcli.perception.scenedata import generate_scene_images
+from imitcli.sim import SimWorld
+from imitcli.sim.camera import holds_egl
+
+cfg = compose("train", ["+experiment=smoke", "camera.renderer=egl", f"perception.render_processes={sys.argv[3]}"])
+before = holds_egl()
+if sys.argv[1] == "egl-first":
+    SimWorld("lane_keep", cfg.camera).close()  # this process now holds an EGL context
+print("holds_egl", before, holds_egl())
+images = generate_scene_images(cfg.perception, cfg.camera, cfg.expert, ["noon", "dusk"], 4, 0)
+np.save(sys.argv[2], np.asarray(images.frames))
+"""
+
+
+@pytest.mark.skipif(egl_unavailable() is not None, reason=str(egl_unavailable()))
+def test_pretraining_images_from_a_process_that_holds_egl_are_rendered_there(tmp_path) -> None:
+    """With an EGL context in this process (`deploy --train` in the simulator makes its world first),
+    two render processes asked for, the scene images are rendered here instead of in forked render
+    processes, which hung: the images one render process gives from a clean process (with EGL, one
+    process's later conditions differ a little from those of a process of their own)."""
+    frames = {}
+    for order, processes in (("egl-first", 2), ("clean", 1)):
+        out = tmp_path / f"{order}.npy"
+        script = [sys.executable, "-c", EGL_THEN_RENDER, order, str(out), str(processes)]
+        result = subprocess.run(script, capture_output=True, text=True, timeout=120)
+        assert result.returncode == 0, result.stderr[-2000:]
+        held = [line.split()[1:] for line in result.stdout.splitlines() if line.startswith("holds_egl ")]
+        assert held == [["False", str(order == "egl-first")]]
+        frames[order] = np.load(out)
+    assert frames["clean"].shape[0] == 8 and frames["clean"].std() > 0
+    assert np.array_equal(frames["egl-first"], frames["clean"])

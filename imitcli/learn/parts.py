@@ -243,8 +243,8 @@ def build_parts(cfg: Any, out: Path) -> Parts:
 
     device = run_device(cfg, out)
     torch.set_num_threads(choose_threads(cfg.threads))  # pretraining, if it runs, has the free cores
-    # Before this process renders: pretraining forks its render processes, and a child forked from
-    # a process that holds an EGL context (camera.renderer=egl) hangs loading EGL.
+    # Before this process renders: pretraining then forks its render processes even with
+    # camera.renderer=egl (a process that holds an EGL context renders them itself, more slowly).
     perception = load_or_pretrain(cfg, device=device)
     scene = load_scene(cfg.scene.name)
     world = SimWorld(scene, cfg.camera, condition=cfg.scene.condition, seed=cfg.seed)

@@ -287,12 +287,15 @@ def generate_scene_images(
 def _render_all(
     job: _Job, processes: int, out: RowFile
 ) -> list[tuple[np.ndarray, np.ndarray, list[str], np.ndarray | None]]:
-    """Every condition of ``job``, in order, here or in ``processes`` forked processes, its frames
-    written into ``out``: (targets, drives, looks, mirrored targets) per condition."""
+    """Every condition of ``job``, in order, here or in ``processes`` forked processes (here when this
+    process holds an EGL context, which a fork cannot use), its frames written into ``out``:
+    (targets, drives, looks, mirrored targets) per condition."""
+    from imitcli.sim.camera import holds_egl
+
     n = len(job.conditions)
     parts: list[tuple[np.ndarray, np.ndarray, list[str], np.ndarray | None]] = []
     with contextlib.ExitStack() as stack:
-        if processes == 1:
+        if processes == 1 or holds_egl():  # a fork of a process with an EGL context hangs: render here
             stack.callback(_close_worlds)
             rendered: Iterator[Any] = (_render_condition(job, i, out) for i in range(n))
         else:

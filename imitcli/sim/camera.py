@@ -4,7 +4,8 @@ TinyRenderer (CPU) is the default and is deterministic. ``renderer='egl'`` loads
 plugin for GPU rendering (Mesa's llvmpipe where there is no GPU); where that is not possible a
 warning line is printed and TinyRenderer is used. A process that holds an EGL context cannot fork
 a child that renders with EGL (the child hangs in the plugin's start-up, in Mesa's state copied
-mid-use), so world processes are spawned then (:class:`imitcli.learn.parallel.WorldPool`).
+mid-use), so world processes are spawned then (:class:`imitcli.learn.parallel.WorldPool`), and
+pretraining renders its images itself rather than in forked processes (:func:`holds_egl`).
 """
 
 from __future__ import annotations
@@ -19,9 +20,17 @@ from imitcli.config import CameraConfig
 from imitcli.sim.robot import Pose, camera_mount
 from imitcli.sim.scene import Condition
 
+_egl_loaded = False  # whether this process has loaded the EGL plugin (its state outlives the world)
+
+
+def holds_egl() -> bool:
+    """Whether this process has loaded the EGL plugin, so that a child forked from it would hang."""
+    return _egl_loaded
+
 
 def load_egl(cid: int) -> bool:
     """Try to load the EGL renderer plugin into client ``cid``; True when it is usable."""
+    global _egl_loaded
     try:
         import pkgutil
 
@@ -31,6 +40,7 @@ def load_egl(cid: int) -> bool:
         plugin = p.loadPlugin(loader.get_filename(), "_eglRendererPlugin", physicsClientId=cid)  # type: ignore[attr-defined]
     except (ImportError, AttributeError, p.error):
         return False
+    _egl_loaded = _egl_loaded or plugin >= 0
     return plugin >= 0
 
 
