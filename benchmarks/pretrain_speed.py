@@ -69,31 +69,15 @@ def run(sizes: Sizes) -> Section:
     for name, seconds in steps(report).items():
         section.add(f"pretraining: {name}", seconds, "s", note=what if name.startswith("total") else "")
     full = not sizes.quick
-    wall = result["seconds"]
-    section.add(
-        "pretraining: wall, start-up included",
-        wall,
-        "s",
-        target=f"<= {WALL_TARGET_S:.0f}" if full else "",
-        met=wall <= WALL_TARGET_S if full else None,
-    )
-    rss = result["peak_rss_bytes"] / MIB
-    section.add(
-        "pretraining: peak RSS",
-        rss,
-        "MiB",
-        target=f"<= {RSS_TARGET_MIB:.0f}" if full else "",
-        met=rss <= RSS_TARGET_MIB if full else None,
-    )
-    difference = result["largest_r2_difference"]
-    if difference is not None:
-        section.add(
-            "pretraining: largest R^2 difference from the shipped",
-            difference,
-            "",
-            target=f"<= {R2_TARGET}",
-            met=difference <= R2_TARGET,
-        )
+
+    def against(name: str, value: float, unit: str, limit: float) -> None:
+        """A row held against its aim (the full sizes only: the quick run's figures mean nothing)."""
+        section.add(name, value, unit, target=f"<= {limit:g}" if full else "", met=value <= limit if full else None)
+
+    against("pretraining: wall, start-up included", result["seconds"], "s", WALL_TARGET_S)
+    against("pretraining: peak RSS", result["peak_rss_bytes"] / MIB, "MiB", RSS_TARGET_MIB)
+    if result["largest_r2_difference"] is not None:
+        against("pretraining: largest R^2 difference from the shipped", result["largest_r2_difference"], "", R2_TARGET)
     section.details = result
     return section
 
