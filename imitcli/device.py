@@ -54,6 +54,15 @@ def resolve_device(requested: str = "auto", flag: str = "device=") -> str:
     return "cpu"
 
 
+def check_requested(requested: str, flag: str = "device=") -> None:
+    """Refuse a ``device=`` value that cannot run here (not one of :data:`DEVICES`, or ``cuda`` where
+    torch sees no GPU), importing torch only for ``cuda``: ``auto`` always runs, on what it finds."""
+    if requested == "cuda":
+        resolve_device(requested, flag)
+    else:
+        _check_choice(requested, flag)
+
+
 def resolve_onnx_device(requested: str = "auto", flag: str = "device=") -> str:
     """:func:`resolve_device` for a graph that onnxruntime runs alone (the torch-free robot): ``cuda``
     where the installed onnxruntime has its CUDA provider; torch is not imported."""

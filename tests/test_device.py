@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import csv
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -11,7 +13,7 @@ import onnxruntime as ort
 import pytest
 import torch
 
-from imitcli.device import CPU_PROVIDER, CUDA_PROVIDER, onnx_providers, resolve_device
+from imitcli.device import CPU_PROVIDER, CUDA_PROVIDER, check_requested, onnx_providers, resolve_device
 from imitcli.errors import ConfigError, UserError
 from imitcli.learn.blocks import load_block
 from imitcli.learn.policy import Heads, train_heads
@@ -28,6 +30,21 @@ def test_auto_is_the_cpu_and_cuda_is_refused_where_torch_sees_no_gpu() -> None:
         resolve_device("cuda")
     with pytest.raises(ConfigError, match="device='gpu'"):
         resolve_device("gpu")
+
+
+def test_the_preflight_checks_device_auto_without_importing_torch() -> None:
+    """`imitcli drive` with the autopilot never needs torch, so its device check must not load it
+    (2.5 s and 600 MB a call); a bad value is still refused there, and cuda still asks torch."""
+    code = (
+        "import sys; from imitcli.device import check_requested; check_requested('auto'); check_requested('cpu'); "
+        "print('torch' in sys.modules)"
+    )
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert result.stdout.strip() == "False"
+    with pytest.raises(ConfigError, match="device='gpu'"):
+        check_requested("gpu")
+    with pytest.raises(UserError, match=r"^device=cuda: .*sees no GPU"):
+        check_requested("cuda")
 
 
 def test_onnxruntime_gets_its_cuda_provider_only_where_it_has_one() -> None:

@@ -76,9 +76,9 @@ def check_device(cfg: Any) -> None:
     own device when they start.
     """
     if getattr(cfg, "device", None):
-        from imitcli.device import resolve_device
+        from imitcli.device import check_requested
 
-        resolve_device(cfg.device)
+        check_requested(cfg.device)
 
 
 HEAD_LAYOUT = ("hidden", "scale_hidden", "memory")  # what must match for a policy's heads to fit the run's
