@@ -99,6 +99,33 @@ def smoke_perception(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return cache
 
 
+@pytest.fixture(scope="session")
+def smoke_run(smoke_perception: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A finished ``imitcli train +experiment=smoke threads=1`` run on the smoke perception, trained
+    once per test session (shared by the workers like :func:`smoke_perception`). The preset is
+    deterministic, so it is the run every module's own smoke run would be: copy it
+    (:func:`copy_run`) rather than train again or write into it."""
+    base = tmp_path_factory.getbasetemp()
+    root = base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base
+    out, done = root / "smoke_run", root / "smoke_run.done"
+    with open(root / "smoke_run.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not done.exists():
+            shutil.rmtree(out, ignore_errors=True)
+            cache = smoke_cache(smoke_perception, root / "smoke_run_cache")
+            args = ["+experiment=smoke", f"perception.cache_dir={cache}", f"hydra.run.dir={out}", "threads=1"]
+            result = run_cli("train", *args)
+            assert result.returncode == 0, result.stderr[-2000:]
+            done.touch()
+    return out
+
+
+def copy_run(run: Path, folder: Path) -> Path:
+    """A copy of a finished run in ``folder`` (made; it must not exist yet)."""
+    shutil.copytree(run, folder)
+    return folder
+
+
 def smoke_cache(smoke_perception: Path, folder: Path) -> Path:
     """A perception cache of one's own in ``folder`` (made), holding a copy of the smoke perception."""
     shutil.copytree(smoke_perception, folder, dirs_exist_ok=True)

@@ -28,21 +28,16 @@ from imitcli.learn.policy import Agent, Heads
 from imitcli.perception import build_perception
 from imitcli.sim import SimWorld, load_scene
 
-from .conftest import run_cli, smoke_cache
+from .conftest import copy_run, run_cli
 from .robot_process import check_robot_imports, run_on_robot
 
 torch.set_num_threads(1)
 
 
 @pytest.fixture(scope="module")
-def smoke_policy(smoke_perception: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+def smoke_policy(smoke_run: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The last policy of a `+experiment=smoke` run: NatureCNN, per-frame normalisation, 32x32 frames."""
-    root = tmp_path_factory.mktemp("smoke")
-    cache = smoke_cache(smoke_perception, root / "cache")
-    args = ["+experiment=smoke", f"hydra.run.dir={root / 'run'}", f"perception.cache_dir={cache}", "threads=1"]
-    result = run_cli("train", *args)
-    assert result.returncode == 0, result.stderr[-1500:]
-    return root / "run" / "policies" / "pi_4.pt"
+    return copy_run(smoke_run, tmp_path_factory.mktemp("smoke") / "run") / "policies" / "pi_4.pt"
 
 
 @pytest.fixture(scope="module")

@@ -26,7 +26,7 @@ import pytest
 from imitcli.errors import SceneError, UserError
 from imitcli.runs import FAILED, INTERRUPTED, RunDir
 
-from .conftest import REPO, run_cli, smoke_cache
+from .conftest import REPO, copy_run, run_cli, smoke_cache
 from .test_deploy import drive_video, random_policy
 from .test_faults import assert_one_error, remount, same_results, temporaries, tmpfs
 from .test_integrity import assert_one_line, error_lines, tree_hashes
@@ -40,12 +40,9 @@ def cache(smoke_perception: Path, tmp_path_factory: pytest.TempPathFactory) -> P
 
 
 @pytest.fixture(scope="module")
-def reference(cache: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+def reference(smoke_run: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     """An uninterrupted smoke run: what every run below must end as."""
-    out = tmp_path_factory.mktemp("runs") / "reference"
-    result = run_cli("train", *smoke_args(cache, out))
-    assert result.returncode == 0, result.stderr[-2000:]
-    return out
+    return copy_run(smoke_run, tmp_path_factory.mktemp("runs") / "reference")
 
 
 # ----------------------------------------------------------------------- Hydra's log, full disk

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import pytest
 
-from .conftest import REPO, run_cli, smoke_cache
+from .conftest import REPO, copy_run, run_cli, smoke_cache
 from .test_train_run import deterministic_rows, smoke_args
 
 pytestmark = pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads the process table in /proc")
@@ -105,11 +105,8 @@ def cache(smoke_perception: Path, tmp_path_factory: pytest.TempPathFactory) -> P
 
 
 @pytest.fixture(scope="module")
-def reference(cache: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
-    out = tmp_path_factory.mktemp("runs") / "reference"
-    result = run_cli("train", *smoke_args(cache, out))
-    assert result.returncode == 0, result.stderr[-2000:]
-    return out
+def reference(smoke_run: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return copy_run(smoke_run, tmp_path_factory.mktemp("runs") / "reference")
 
 
 def assert_interrupted(out: Path, stderr: str) -> None:

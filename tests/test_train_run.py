@@ -17,7 +17,7 @@ import pytest
 from imitcli.eval_log import read_paths
 from imitcli.runs import METRIC_COLUMNS, TIMING_COLUMNS
 
-from .conftest import REPO, run_cli, smoke_cache
+from .conftest import REPO, copy_run, run_cli, smoke_cache
 
 pytestmark = pytest.mark.slow
 
@@ -74,11 +74,8 @@ def stop_after(proc: subprocess.Popen[str], out: Path, iteration: int) -> dict[s
 
 
 @pytest.fixture(scope="module")
-def full_run(cache: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
-    out = tmp_path_factory.mktemp("runs") / "full"
-    result = run_cli("train", *smoke_args(cache, out))
-    assert result.returncode == 0, result.stderr[-2000:]
-    return out
+def full_run(smoke_run: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return copy_run(smoke_run, tmp_path_factory.mktemp("runs") / "full")
 
 
 def test_smoke_run_writes_the_whole_run_directory(full_run: Path) -> None:

@@ -10,20 +10,16 @@ import pytest
 
 from imitcli.commands.verify import verify_run
 
-from .conftest import run_cli
+from .conftest import copy_run, run_cli
 from .test_faults import DAMAGES, NEEDED, NOT_NEEDED, truncated
 from .test_integrity import tree_hashes
-from .test_train_run import smoke_args
 
 FILES = sorted({*NEEDED, *NOT_NEEDED} - {"hydra_app.log"})  # the log is free text: nothing to check
 
 
 @pytest.fixture(scope="module")
-def finished(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    out = tmp_path_factory.mktemp("runs") / "finished"
-    result = run_cli("train", *smoke_args(tmp_path_factory.mktemp("cache"), out))
-    assert result.returncode == 0, result.stderr[-2000:]
-    return out
+def finished(smoke_run: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return copy_run(smoke_run, tmp_path_factory.mktemp("runs") / "finished")
 
 
 def damaged_copy(finished: Path, tmp_path: Path, name: str, damage: str = "truncated") -> Path:
