@@ -122,7 +122,9 @@ def test_a_run_with_egl_pretrains_its_perception_then_drives(tmp_path) -> None:
     from .conftest import run_cli
 
     out, cache = tmp_path / "run", tmp_path / "cache"
-    args = ["+experiment=smoke", "camera.renderer=egl", "dagger.iterations=1", "threads=1"]
+    # One scene and no random layouts to pretrain on: each EGL world of a render process costs seconds.
+    few = ["perception.scenes=[lane_keep]", "perception.random_scenes=0"]
+    args = ["+experiment=smoke", "camera.renderer=egl", "dagger.iterations=1", "threads=1", *few]
     result = run_cli("train", *args, f"perception.cache_dir={cache}", f"hydra.run.dir={out}", timeout=240)
     assert result.returncode == 0, result.stderr[-2000:]
     assert "pretraining (nature_cnn, 40px)" in result.stdout + result.stderr
@@ -139,7 +141,8 @@ from imitcli.perception.scenedata import generate_scene_images
 from imitcli.sim import SimWorld
 from imitcli.sim.camera import holds_egl
 
-cfg = compose("train", ["+experiment=smoke", "camera.renderer=egl", f"perception.render_processes={sys.argv[3]}"])
+few = ["perception.scenes=[lane_keep]", "perception.random_scenes=0"]  # EGL worlds cost seconds each
+cfg = compose("train", ["+experiment=smoke", "camera.renderer=egl", f"perception.render_processes={sys.argv[3]}", *few])
 before = holds_egl()
 if sys.argv[1] == "egl-first":
     SimWorld("lane_keep", cfg.camera).close()  # this process now holds an EGL context
