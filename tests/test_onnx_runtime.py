@@ -62,10 +62,14 @@ def test_the_onnx_graph_gives_the_default_perceptions_hypervectors_and_steering(
     assert seconds["onnx"] < seconds["torch"]
 
 
-def test_a_run_with_the_onnx_runtime_drives_the_same_frames_as_torch(tmp_path: Path, smoke_perception: Path) -> None:
+def test_a_run_with_the_onnx_runtime_drives_the_same_frames_as_torch(
+    tmp_path: Path, smoke_perception: Path, smoke_run: Path
+) -> None:
+    """The session's smoke run is the torch run (its first two iterations are a two-iteration run's:
+    every iteration draws from its own seeded streams)."""
     cache = smoke_cache(smoke_perception, tmp_path / "cache")
     common = ["+experiment=smoke", f"perception.cache_dir={cache}", "threads=1", "dagger.iterations=2"]
-    runs = train_each(tmp_path, "perception.runtime", ("torch", "onnx"), *common)
+    runs = {"torch": smoke_run, **train_each(tmp_path, "perception.runtime", ("onnx",), *common)}
     status = {r: json.loads((runs[r] / "status.json").read_text()) for r in runs}
     assert status["onnx"]["perception_runtime"] == "onnx" and status["torch"]["perception_runtime"] == "torch"
     # iteration 1 is the expert's (beta = 1): the same frames, so the hypervectors differ by the runtime alone
