@@ -16,21 +16,17 @@ from imitcli.learn.blocks import load_block
 from imitcli.learn.policy import Agent
 from imitcli.sim import load_scene
 
-from .conftest import run_cli, smoke_cache
+from .conftest import copy_run, run_cli, smoke_cache
 
 SMOKE = ["+experiment=smoke", "threads=1"]
 
 
 @pytest.fixture(scope="module")
-def prior(smoke_perception: Path, tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
-    """(the last policy of a smoke run, its perception cache)."""
+def prior(smoke_perception: Path, smoke_run: Path, tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    """(the policy of iteration 2 of a copy of the session's smoke run, a perception cache of its perception)."""
     root = tmp_path_factory.mktemp("prior")
     cache = smoke_cache(smoke_perception, root / "cache")
-    result = run_cli(
-        "train", *SMOKE, "dagger.iterations=2", f"hydra.run.dir={root / 'run'}", f"perception.cache_dir={cache}"
-    )
-    assert result.returncode == 0, result.stderr[-1500:]
-    return root / "run" / "policies" / "pi_2.pt", cache
+    return copy_run(smoke_run, root / "run") / "policies" / "pi_2.pt", cache
 
 
 def test_a_run_from_init_starts_from_the_priors_heads(prior: tuple[Path, Path], tmp_path: Path) -> None:
