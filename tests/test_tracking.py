@@ -279,13 +279,11 @@ def test_the_mlflow_ui_shows_the_runs(tracked_sweep: Path, mlflow_ui: str, tmp_p
     # ... and the compare view of the two children names both, with their params and metrics.
     children = [json.loads((job / ID_FILE).read_text())["run_id"] for job in jobs]
     compare = f"{mlflow_ui}/#/compare-runs?runs={json.dumps(children)}&experiments={json.dumps([experiment])}"
-    dom = chromium("--virtual-time-budget=30000", "--dump-dom", compare)
+    # The picture in the README (docs/mlflow_compare.png) is this screenshot, taken by the same run.
+    shot = tmp_path / "mlflow_compare.png"
+    window = ["--hide-scrollbars", "--window-size=1400,1800", f"--screenshot={shot}"]
+    dom = chromium("--virtual-time-budget=30000", *window, "--dump-dom", compare)
     missing = [name for name in (*(job.name for job in jobs), "dagger.beta0", "aef_steer") if name not in dom]
     assert not missing, f"not in the compare page: {missing}"
-    # The picture in the README (docs/mlflow_compare.png) is this screenshot.
-    shot = tmp_path / "mlflow_compare.png"
-    chromium(
-        "--virtual-time-budget=30000", "--hide-scrollbars", "--window-size=1400,1800", f"--screenshot={shot}", compare
-    )
     assert shot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     print(f"\nmlflow compare view: {shot}")
