@@ -106,11 +106,14 @@ def adapt(
 def sweep(
     overrides: list[str] = OVERRIDES,
     resume: Path | None = typer.Option(None, help="re-run a sweep folder in place: done runs skipped"),
+    chunk: str | None = typer.Option(
+        None, "--chunk", help="K/N: run only the K-th of N consecutive parts of the grid, into the same sweep folder"
+    ),
 ) -> None:
     """Hydra multirun of train over a grid (seed=0,1,2 +experiment=fig9_beta0), each point checked first."""
     from imitcli.commands import sweep as sweeps
 
-    _guard(lambda: sweeps.run_sweep(overrides or [], resume))
+    _guard(lambda: sweeps.run_sweep(overrides or [], resume, chunk))
 
 
 @app.command()
@@ -123,11 +126,17 @@ def report(
     margin: float | None = typer.Option(
         None, "--margin", help="a difference in final AEF too small to matter: intervals within it are 'equivalent'"
     ),
+    records: Path | None = typer.Option(
+        None,
+        "--records",
+        help="first copy each finished run's small files (configs, status, metrics, episodes) into this folder, "
+        "to commit; then report from it (into DIR/report unless --out)",
+    ),
 ) -> None:
     """AEF curves with 95% bands over seeds, paired verdicts, a summary table and the unfinished runs."""
-    from imitcli.report import summary as reports
+    from imitcli.report.summary import run_report
 
-    print(_guard(lambda: reports.describe(reports.write_report(paths, out, power, margin))))
+    print(_guard(lambda: run_report(paths, out, power, margin, records)))
 
 
 @app.command()

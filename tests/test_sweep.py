@@ -68,6 +68,33 @@ def test_presets_sweep_over_five_seeds_with_six_episodes(preset: str, jobs: int,
     assert all(j.config.dagger.eval_episodes >= 6 for j in sweep.jobs)
 
 
+@pytest.mark.parametrize(
+    ("preset", "variants"),
+    [
+        ("paper_fig7", ["head=linear", "head=1024-8", "head=1024-512", "head=1024-1024"]),
+        ("paper_fig8", ["pooling=avg", "pooling=max"]),
+        ("paper_fig9", ["dagger.beta0=0.5", "dagger.beta0=0.7", "dagger.beta0=0.95"]),
+    ],
+)
+def test_the_paper_scale_presets_are_15_iterations_of_300_frames_over_24_seeds(
+    preset: str, variants: list[str]
+) -> None:
+    """The whole grid is expanded as the sweep expands it (every variant x seeds 0..23); one seed of
+    it is composed and validated (each point of the whole grid would take a minute)."""
+    from imitcli.commands.sweep import _grid, _hydra, _master
+
+    with _hydra() as hydra:
+        grid = _grid(hydra, _master(hydra, [f"+experiment={preset}"]))
+    assert len(grid) == 24 * len(variants)
+    assert {tuple(p[:2]) for p in grid} == {(v, f"seed={s}") for v in variants for s in range(24)}
+    sweep = plan([f"+experiment={preset}", "seed=0"])
+    assert [j.overrides[0] for j in sweep.jobs] == variants
+    for job in sweep.jobs:
+        d = job.config.dagger
+        assert (d.iterations, d.frames, d.eval_episodes, d.eval_frames) == (15, 300, 6, 200)
+        assert d.beta0 == (0.75 if preset == "paper_fig7" else d.beta0 if preset == "paper_fig9" else 0.7)
+
+
 def test_command_line_narrows_a_preset() -> None:
     sweep = plan(["+experiment=fig9_beta0", "seed=0"])
     assert [j.overrides[0] for j in sweep.jobs] == ["dagger.beta0=0.5", "dagger.beta0=0.7", "dagger.beta0=0.95"]
@@ -298,3 +325,103 @@ def test_resume_skips_done_and_continues_interrupted(tmp_path: Path, basic: Path
 def test_resume_needs_a_sweep_dir(tmp_path: Path) -> None:
     with pytest.raises(UserError, match="not a sweep directory"):
         resume_args(tmp_path)
+
+
+def test_records_of_a_sweep_redraw_its_report_and_are_never_rewritten(basic: Path, tmp_path: Path) -> None:
+    """`report --records DIR`: each finished run's small files, a few kB, in DIR; the report drawn from
+    DIR alone (the sweep folder gone) has the sweep's own numbers; a second export adds nothing, and
+    another run under a recorded name is refused in one line with nothing written."""
+    from imitcli.report.records import RECORD_FILES
+
+    original = write_report([basic], tmp_path / "original").out  # the sweep's own report
+    sweep = tmp_path / "sweep"
+    shutil.copytree(basic, sweep, ignore=shutil.ignore_patterns("report"))
+    failed = sweep / "9_failed"  # an unfinished run beside them: listed by the report, never recorded
+    shutil.copytree(next(sweep.glob("0_*")), failed)
+    status = json.loads((failed / "status.json").read_text())
+    (failed / "status.json").write_text(json.dumps({**status, "state": FAILED, "error": "boom"}))
+    records = tmp_path / "records"
+    result = CliRunner().invoke(app, ["report", str(sweep), "--records", str(records)])
+    assert result.exit_code == 0, result.output
+    assert result.output.splitlines()[:2] == [
+        f"records: 4 runs recorded in {records}",
+        "records: 1 unfinished runs not recorded",
+    ]
+    recorded = sorted(p for p in records.iterdir() if p.name != "report")
+    assert [p.name for p in recorded] == sorted(p.name for p in basic.iterdir() if (p / ".hydra").is_dir())
+    for run in recorded:
+        files = sorted(str(p.relative_to(run)) for p in run.rglob("*") if p.is_file())
+        assert files == sorted(RECORD_FILES)
+        assert sum((run / f).stat().st_size for f in files) < 64_000
+        assert all((run / f).read_bytes() == (sweep / run.name / f).read_bytes() for f in files)
+    # A fresh clone has the records and nothing else: the report from a moved copy of them alone.
+    shutil.rmtree(sweep)
+    moved = tmp_path / "clone" / "records"
+    shutil.copytree(records, moved, ignore=shutil.ignore_patterns("report"))
+    redrawn = CliRunner().invoke(app, ["report", str(moved)])
+    assert redrawn.exit_code == 0, redrawn.output
+    for table in ("summary.csv", "pairwise.csv"):
+        ours = (moved / "report" / table).read_bytes()
+        assert ours == (records / "report" / table).read_bytes()
+        assert pd.read_csv(moved / "report" / table).equals(pd.read_csv(original / table)), table
+    # Records are added to, never rewritten.
+    before = {p: p.read_bytes() for p in moved.rglob("*") if p.is_file() and "report" not in p.parts}
+    again = CliRunner().invoke(app, ["report", str(basic), "--records", str(moved)])
+    assert again.exit_code == 0, again.output
+    assert again.output.splitlines()[:2] == [
+        f"records: 0 runs recorded in {moved}",
+        "records: 4 runs were recorded there before (the same files)",
+    ]
+    other = moved / recorded[0].name / "metrics.csv"
+    other.write_bytes(other.read_bytes().replace(b"\n1,", b"\n1,0", 1))
+    before[other] = other.read_bytes()
+    refused = CliRunner().invoke(app, ["report", str(basic), "--records", str(moved)])
+    assert refused.exit_code == 2
+    assert refused.output.strip() == (
+        f"error: --records: {moved / recorded[0].name} holds another record of {recorded[0].name} "
+        "(records are never rewritten); record into a new folder"
+    )
+    assert {p: p.read_bytes() for p in moved.rglob("*") if p.is_file() and "report" not in p.parts} == before
+
+
+def test_a_sweep_in_chunks_leaves_the_whole_sweeps_runs_and_the_report_reads_any_part(
+    basic: Path, cache: Path, tmp_path: Path
+) -> None:
+    """`--chunk 2/2` runs jobs 2 and 3 of the 2x2 grid, with the folders and numbers of the whole
+    sweep and its runs' own numbers; the report reads that part; with the other part beside it the
+    report's numbers are the whole sweep's; a resume of the folder is the whole grid again."""
+    root = tmp_path / "sweep"
+    outcomes = run_sweep(smoke_args(root, cache), chunk="2/2")
+    assert [(o.job.num, o.state) for o in outcomes] == [(2, DONE), (3, DONE)]
+    whole = sorted(p for p in basic.iterdir() if (p / ".hydra").is_dir())
+    assert sorted(p.name for p in root.iterdir() if (p / ".hydra").is_dir()) == [p.name for p in whole[2:]]
+    untimed = [{k: v for k, v in r.items() if k not in TIMING_COLUMNS} for r in metrics(root / whole[2].name)]
+    assert untimed == [{k: v for k, v in r.items() if k not in TIMING_COLUMNS} for r in metrics(whole[2])]
+    part = write_report([root], tmp_path / "part")
+    # Both its runs are beta0 = 0.7 (nothing but the seed varies yet): one variant of two seeds.
+    assert list(part.summary["runs"]) == [2] and part.unfinished == ()
+    for run in whole[:2]:  # the other chunk, as run on another machine into the same folder
+        shutil.copytree(run, root / run.name)
+    ours = write_report([root], tmp_path / "ours").summary.set_index("variant")
+    theirs = write_report([basic], tmp_path / "theirs").summary.set_index("variant")
+    numbers = ["runs", "final_aef", "final_aef_steer", "auc_aef", "expert_aef", "trainable_parameters"]
+    assert ours[numbers].equals(theirs[numbers])
+    assert len(plan(resume_args(root)).jobs) == 4  # the folder resumes as the whole grid
+
+
+@pytest.mark.parametrize(
+    ("chunk", "needle"),
+    [
+        ("0/2", "--chunk 0/2: give K/N with 1 <= K <= N"),
+        ("3/2", "--chunk 3/2: give K/N with 1 <= K <= N"),
+        ("half", "--chunk half: give K/N with 1 <= K <= N"),
+        ("1/8", "--chunk 1/8: the grid has 4 jobs, so part 1/8 is empty; split it into at most 4 parts"),
+    ],
+)
+def test_a_bad_chunk_is_one_line_and_nothing_is_made(chunk: str, needle: str, cache: Path, tmp_path: Path) -> None:
+    root = tmp_path / "sweep"
+    result = CliRunner().invoke(app, ["sweep", *smoke_args(root, cache), "--chunk", chunk])
+    assert result.exit_code == 2, result.output
+    (line,) = result.output.strip().splitlines()
+    assert line.startswith(f"error: config error: {needle}")
+    assert not root.exists()

@@ -25,6 +25,7 @@ from typing import Any
 
 from omegaconf import DictConfig, OmegaConf, open_dict
 
+from imitcli.commands.chunks import Chunk, launching_only, parse_chunk
 from imitcli.commands.preflight import check_scene_choices
 from imitcli.config import SCHEMAS, validate
 from imitcli.errors import ConfigError, RunDamaged, SceneError, UserError
@@ -66,6 +67,8 @@ class SweepPlan:
     sweep_dir: Path
     jobs: tuple[Job, ...]
     args: tuple[str, ...]
+    chunk: Chunk | None = None  # the part of the grid its jobs are (None: the whole grid)
+    grid: int = 0  # the number of jobs of the whole grid
 
 
 @dataclass(frozen=True)
@@ -184,14 +187,17 @@ def _quote(value: str) -> str:
     return "'" + value.replace("\\", "\\\\").replace("'", "\\'") + "'"
 
 
-def plan(args: list[str]) -> SweepPlan:
+def plan(args: list[str], chunk: Chunk | None = None) -> SweepPlan:
     """Expand and validate the whole grid of ``imitcli sweep args`` without starting anything.
 
     The sweep directory is resolved once (``runs/sweep_<time>`` by default) and pinned in the
-    returned ``args``, so the jobs land where the plan says even when a second ticks over.
+    returned ``args``, so the jobs land where the plan says even when a second ticks over. With
+    ``chunk`` (:mod:`imitcli.commands.chunks`) the plan holds only that part's jobs, and
+    :func:`launch` launches only them.
 
     Raises:
-        ConfigError: one line naming the first invalid point; no directory has been created.
+        ConfigError: one line naming the first invalid point, or a chunk of no job; no directory
+            has been created.
     """
     from hydra.core.hydra_config import HydraConfig
 
@@ -212,8 +218,16 @@ def plan(args: list[str]) -> SweepPlan:
             jobs = tuple(_job(hydra, master, i, p, len(points)) for i, p in enumerate(points))
     finally:
         HydraConfig.instance().cfg = saved  # type: ignore[assignment]
+    if chunk is not None:
+        part = chunk.jobs(len(jobs))
+        if not part:
+            raise ConfigError(
+                f"config error: --chunk {chunk}: the grid has {len(jobs)} jobs, so part {chunk} is empty; "
+                f"split it into at most {len(jobs)} parts"
+            )
+        jobs = jobs[part.start : part.stop]
     check_existing(jobs)
-    return SweepPlan(sweep_dir=Path(sweep_dir), jobs=jobs, args=tuple(pinned))
+    return SweepPlan(sweep_dir=Path(sweep_dir), jobs=jobs, args=tuple(pinned), chunk=chunk, grid=len(points))
 
 
 # -------------------------------------------------------------------------------------------- run
@@ -235,8 +249,10 @@ def launch(sweep: SweepPlan) -> list[Outcome]:
     """Run the planned sweep through the training app's Hydra multirun and read every job's outcome."""
     from imitcli.commands import hydra_app
 
+    only = launching_only(sweep.chunk, sweep.grid) if sweep.chunk is not None else contextlib.nullcontext()
     try:
-        hydra_app.run_app(COMMAND, list(sweep.args), multirun=True)
+        with only:
+            hydra_app.run_app(COMMAND, list(sweep.args), multirun=True)
     except KeyboardInterrupt as exc:  # here, not in a job: the launcher's workers (joblib) were killed
         mark_interrupted(sweep, stop_reason(exc))
         raise
@@ -312,18 +328,24 @@ def summary(outcomes: list[Outcome]) -> list[str]:
     return lines
 
 
-def run_sweep(args: list[str], resume: Path | None = None) -> list[Outcome]:
+def run_sweep(args: list[str], resume: Path | None = None, chunk: str | None = None) -> list[Outcome]:
     """`imitcli sweep [overrides]`: preflight every grid point, launch them all, summarise.
 
     With ``resume``, the sweep in that folder is started again with its own overrides (then
-    ``args``): finished runs are skipped, interrupted or failed ones continue.
+    ``args``): finished runs are skipped, interrupted or failed ones continue. With ``chunk``
+    (``K/N``), only the K-th of N consecutive parts of the grid is launched, into the same folder.
 
     Raises:
-        ConfigError: a grid point is invalid (nothing was launched).
+        ConfigError: a grid point is invalid, or the chunk is (nothing was launched).
         SweepFailed: at least one job did not finish; the others did.
     """
-    sweep = plan([*resume_args(resume), *args] if resume else args)
-    print(f"sweep: {len(sweep.jobs)} jobs validated -> {sweep.sweep_dir}", flush=True)
+    part = parse_chunk(chunk) if chunk is not None else None
+    sweep = plan([*resume_args(resume), *args] if resume else args, part)
+    if part is None:
+        print(f"sweep: {len(sweep.jobs)} jobs validated -> {sweep.sweep_dir}", flush=True)
+    else:
+        first, last = sweep.jobs[0].num, sweep.jobs[-1].num
+        print(f"sweep: chunk {part}: jobs {first} to {last} validated -> {sweep.sweep_dir}", flush=True)
     # tracking=mlflow: the sweep's parent run, made before the jobs so that each finds its id
     tracker = SweepTracker(sweep.jobs[0].config, sweep.sweep_dir, list(sweep.args), len(sweep.jobs))
     with watch_jobs(sweep.jobs):

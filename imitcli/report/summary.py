@@ -483,6 +483,22 @@ def write_report(
     return Report(out, summary, unfinished, tuple(files), pairs, tuple(warnings), power_text)
 
 
+def run_report(
+    paths: Sequence[Path],
+    out: Path | None = None,
+    power: float | None = None,
+    margin: float | None = None,
+    records: Path | None = None,
+) -> str:
+    """`imitcli report`: write the report of ``paths`` (with ``records``, from the records made of
+    them first: :mod:`imitcli.report.records`); returns what it prints."""
+    if records is not None:
+        from imitcli.report.records import record_and_report
+
+        return record_and_report(list(paths), records, out, power, margin)
+    return describe(write_report(paths, out, power, margin))
+
+
 def describe(report: Report) -> str:
     """What `imitcli report` prints: where the files went and which runs did not finish."""
     lines = [f"report: {len(report.summary)} variants -> {report.out}"]
