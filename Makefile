@@ -3,10 +3,12 @@ PY      ?= python3
 VENV    := .venv
 BIN     := $(VENV)/bin
 STAMP   := $(VENV)/.installed
-# pytest workers: one per core, at most 4 (each holds a torch process of 1-2 GB); a file stays on one
-# worker (--dist loadfile), so a module's fixtures (a SLURM cluster, a trained run) are built once;
-# the wall-clock tests (marker `alone`) run afterwards, one at a time, with nothing beside them.
-WORKERS ?= $(shell n=$$(nproc 2>/dev/null || echo 1); [ $$n -gt 4 ] && n=4; echo $$n)
+# pytest workers: one more than the cores, at most 4 (each holds a torch process of 1-2 GB). Many tests
+# wait on a child (a daemon starting, a signal, a sync), so a third worker on 2 cores keeps both busy:
+# 13:20 against 15:06 side by side on 2 cores. A file stays on one worker (--dist loadfile), so a
+# module's fixtures (a SLURM cluster, a trained run) are built once; the wall-clock tests (marker
+# `alone`) run afterwards, one at a time, with nothing beside them.
+WORKERS ?= $(shell n=$$(( $$(nproc 2>/dev/null || echo 1) + 1 )); [ $$n -gt 4 ] && n=4; echo $$n)
 APT_PKGS := gcc-avr avr-libc arduino-core-avr simavr libsimavr-dev libelf-dev pkg-config make gcc libc6-dev \
             munge slurmctld slurmd slurm-client chromium
 
