@@ -71,6 +71,7 @@ def test_presets_sweep_over_five_seeds_with_six_episodes(preset: str, jobs: int,
 @pytest.mark.parametrize(
     ("preset", "variants"),
     [
+        ("paper_fig6", ["backbone=mobilenet", "backbone=inceptionv3"]),
         ("paper_fig7", ["head=linear", "head=1024-8", "head=1024-512", "head=1024-1024"]),
         ("paper_fig8", ["pooling=avg", "pooling=max"]),
         ("paper_fig9", ["dagger.beta0=0.5", "dagger.beta0=0.7", "dagger.beta0=0.95"]),
@@ -87,6 +88,10 @@ def test_the_paper_scale_presets_are_15_iterations_of_300_frames_over_24_seeds(
         grid = _grid(hydra, _master(hydra, [f"+experiment={preset}"]))
     assert len(grid) == 24 * len(variants)
     assert {tuple(p[:2]) for p in grid} == {(v, f"seed={s}") for v in variants for s in range(24)}
+    if preset == "paper_fig6":  # VGG19's own grid: 6 seeds (its cost is in the preset)
+        with _hydra() as hydra:
+            vgg = _grid(hydra, _master(hydra, ["+experiment=paper_fig6_vgg19"]))
+        assert [p[0] for p in vgg] == [f"seed={s}" for s in range(6)]
     sweep = plan([f"+experiment={preset}", "seed=0"])
     assert [j.overrides[0] for j in sweep.jobs] == variants
     for job in sweep.jobs:
