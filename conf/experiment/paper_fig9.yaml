@@ -1,7 +1,7 @@
 # @package _global_
 # Figure 9 of the paper at the paper's scale: beta = beta0^(i-1) for beta0 = 0.5, 0.7, 0.95 on the
 # default perception + average pooling + one dense layer per head; 15 iterations of 300 frames, 6
-# evaluation episodes of 200 frames after each, 24 seeds (72 runs, about 4 minutes each on 2 cores):
+# evaluation episodes of 200 frames after each, 24 seeds (72 runs; one took 3:04 on 2 cores, so about 3.7 hours):
 # `imitcli sweep +experiment=paper_fig9 --chunk 1/6` (and 2/6 ... 6/6, on any machines).
 defaults:
   - override /pooling: avg
