@@ -250,13 +250,25 @@ class HeadConfig:
     memory: int = spec(
         0, low=0, high=16, doc="the heads also see the k hypervectors before the frame (imitcli.memory); 0: the paper's"
     )
+    slow_weight: float = spec(
+        1.0,
+        low=1.0,
+        high=1000.0,
+        doc="weight in the throttle head's loss of the frames whose label slows or stops (the rare frames "
+        "where the expert evades or brakes; imitcli.learn.policy.slow_weights); 1: the paper's plain loss",
+    )
 
     def check(self, prefix: str) -> None:
-        """Hidden sizes are positive."""
+        """Hidden sizes are positive; the closed-form solver has linear heads and the plain loss."""
         if any(h < 1 for h in self.hidden):
             raise ConfigError(f"config error: {prefix}hidden={self.hidden} needs positive sizes")
         if self.solver == "ridge" and self.hidden:
             raise ConfigError(f"config error: {prefix}solver=ridge needs linear heads (use lbfgs)")
+        if self.solver == "ridge" and self.slow_weight != 1.0:
+            raise ConfigError(
+                f"config error: {prefix}slow_weight={self.slow_weight} weighs the cross-entropy that "
+                f"{prefix}solver=lbfgs fits; the closed-form ridge has none (use lbfgs, or slow_weight=1)"
+            )
 
 
 @dataclass

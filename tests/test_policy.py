@@ -207,3 +207,46 @@ def test_the_whitened_linear_fit_reaches_the_optimum_plain_lbfgs_approaches() ->
     more = np.concatenate([X, X[:300] + 0.01])
     warm = train_heads(whitened, more, np.concatenate([steer, steer[:300]]), np.concatenate([throttle, throttle[:300]]))
     assert warm.iterations <= 15
+
+
+def _rare_slowing(n: int = 3000, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """D as a track gives it: the expert cruises at 0.6 except in 2% of the frames, those with an
+    obstacle close ahead (a few features of the hypervector higher), where it slows to 0.3 or stops."""
+    rng = np.random.default_rng(seed)
+    X = rng.random((n, 1024), dtype=np.float32)
+    near = rng.random(n) < 0.02
+    X[near, :8] += 0.5  # the obstacle
+    throttle = np.where(near, rng.choice([0.0, 0.3], size=n), 0.6).astype(np.float32)
+    return X, np.zeros(n, dtype=np.float32), throttle, near
+
+
+@pytest.mark.parametrize("layout", ["linear", "1024-8"])
+def test_slow_weight_teaches_the_throttle_head_the_rare_slowing_frames(layout: str) -> None:
+    """head.slow_weight weighs the frames whose label slows in the throttle loss: on frames it never
+    saw, the fitted head slows before an obstacle clearly more than with the plain loss (which the
+    cruise frames outvote), and still cruises everywhere else."""
+    X, steer, throttle, _ = _rare_slowing(seed=0)
+    unseen, _, _, near = _rare_slowing(seed=1)
+    out = {}
+    for weight in (1.0, 20.0):
+        cfg = compose("describe", [f"head={layout}", f"head.slow_weight={weight}"]).head
+        heads = Heads(1024, cfg, seed=0)
+        train_heads(heads, X, steer, throttle, seed=0)
+        with torch.no_grad():
+            out[weight] = heads(torch.as_tensor(unseen))[1].numpy()
+    plain, weighted = out[1.0], out[20.0]
+    assert weighted[near].mean() < plain[near].mean() - 0.05, (plain[near].mean(), weighted[near].mean())
+    assert abs(weighted[~near].mean() - 0.6) < 0.05 and abs(plain[~near].mean() - 0.6) < 0.05
+
+
+def test_slow_weight_1_is_the_plain_loss_and_ridge_refuses_another() -> None:
+    from imitcli.errors import ConfigError
+    from imitcli.learn.policy import slow_weights
+
+    u = torch.tensor([0.6, 0.6, 0.3, 0.0, 0.6])
+    assert slow_weights(u, 1.0) is None
+    assert slow_weights(u, 5.0).tolist() == [1.0, 1.0, 5.0, 5.0, 1.0]
+    with pytest.raises(ConfigError, match=r"^config error: head.slow_weight=5.0 weighs the cross-entropy"):
+        compose("train", ["head=linear", "head.solver=ridge", "head.slow_weight=5"])
+    with pytest.raises(ConfigError, match=r"head.slow_weight=0.5 is out of range"):
+        compose("train", ["head.slow_weight=0.5"])

@@ -154,13 +154,29 @@ def _folded(heads: Heads, w: torch.Tensor, bias: torch.Tensor) -> tuple[torch.Te
 
 
 def _objective(
-    heads: Heads, x: torch.Tensor, s01: torch.Tensor, u: torch.Tensor, l2: float
+    heads: Heads, x: torch.Tensor, s01: torch.Tensor, u: torch.Tensor, l2: float, slow: torch.Tensor | None = None
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
-    """(steering loss, throttle loss, steering pre-activation a, throttle pre-activation b)."""
+    """(steering loss, throttle loss, steering pre-activation a, throttle pre-activation b); ``slow``:
+    the throttle loss's per-row weights (:func:`slow_weights`), None: plain."""
     a, b = _pre_activations(heads, x)
     loss_s = F.binary_cross_entropy_with_logits(2.0 * a, s01) + l2 * _penalty(heads.steer)
-    loss_t = F.binary_cross_entropy_with_logits(b, u) + l2 * _penalty(heads.throttle)
+    loss_t = F.binary_cross_entropy_with_logits(b, u, weight=slow) + l2 * _penalty(heads.throttle)
     return loss_s, loss_t, a, b
+
+
+SLOW_SHARE = 0.8  # a throttle label below this share of D's cruise throttle is the expert slowing
+
+
+def slow_weights(u: torch.Tensor, weight: float) -> torch.Tensor | None:
+    """Per-row weights of the throttle head's loss: ``weight`` on the rows whose label is below
+    SLOW_SHARE of the cruise throttle (D's 90th percentile of throttle labels, so it follows
+    ``expert.cruise_throttle``), 1 on the others. They are the rare frames where the expert evades
+    (at its evading throttle) or brakes, which the plain loss lets the cruise frames outvote.
+    None for ``weight`` 1: the paper's plain loss, to the bit."""
+    if weight == 1.0:
+        return None
+    cruise = torch.quantile(u, 0.9)
+    return torch.where(u < SLOW_SHARE * cruise, weight, 1.0).to(u.dtype)
 
 
 PRECONDITIONER_ROWS = 1024  # rows of D (evenly spaced) that estimate the whitening of the linear pair
@@ -200,7 +216,9 @@ def _whitening(z: torch.Tensor, ridge: float) -> torch.Tensor:
     raise ValueError("the hypervectors' covariance cannot be factorised: are they finite?")
 
 
-def _fit_linear(heads: Heads, x: torch.Tensor, s01: torch.Tensor, u: torch.Tensor, l2: float, max_iter: int) -> int:
+def _fit_linear(
+    heads: Heads, x: torch.Tensor, s01: torch.Tensor, u: torch.Tensor, l2: float, max_iter: int, slow: Any = None
+) -> int:
     """L-BFGS on the linear pair in whitened weights: the same objective and optimum, a shorter path.
 
     The data term's Hessian in a head's weights is about c * Cov(z), with z the normalised
@@ -240,7 +258,7 @@ def _fit_linear(heads: Heads, x: torch.Tensor, s01: torch.Tensor, u: torch.Tenso
         out = F.linear(x, *_folded(heads, w, bias))
         loss = (
             F.binary_cross_entropy_with_logits(2.0 * out[:, 0], s01)
-            + F.binary_cross_entropy_with_logits(out[:, 1], u)
+            + F.binary_cross_entropy_with_logits(out[:, 1], u, weight=slow)
             + l2 * w.pow(2).sum()
         )
         loss.backward()
@@ -257,21 +275,25 @@ def _fit_linear(heads: Heads, x: torch.Tensor, s01: torch.Tensor, u: torch.Tenso
     return calls[0]
 
 
-def _fit(heads: Heads, x: torch.Tensor, s01: torch.Tensor, u: torch.Tensor, l2: float, max_iter: int) -> int:
+def _fit(
+    heads: Heads, x: torch.Tensor, s01: torch.Tensor, u: torch.Tensor, l2: float, max_iter: int, slow: Any = None
+) -> int:
     """Minimise the sum of both (independent) head losses; returns the number of evaluations."""
     if len(heads.steer) == 1 and len(heads.throttle) == 1:
-        return _fit_linear(heads, x, s01, u, l2, max_iter)
-    return _fit_plain(heads, x, s01, u, l2, max_iter)
+        return _fit_linear(heads, x, s01, u, l2, max_iter, slow)
+    return _fit_plain(heads, x, s01, u, l2, max_iter, slow)
 
 
-def _fit_plain(heads: Heads, x: torch.Tensor, s01: torch.Tensor, u: torch.Tensor, l2: float, max_iter: int) -> int:
+def _fit_plain(
+    heads: Heads, x: torch.Tensor, s01: torch.Tensor, u: torch.Tensor, l2: float, max_iter: int, slow: Any = None
+) -> int:
     """L-BFGS on the heads' own parameters (any layout)."""
     opt = _lbfgs(list(heads.parameters()), max_iter)
     calls = [0]
 
     def closure() -> torch.Tensor:
         opt.zero_grad()
-        loss_s, loss_t, _, _ = _objective(heads, x, s01, u, l2)
+        loss_s, loss_t, _, _ = _objective(heads, x, s01, u, l2, slow)
         loss = loss_s + loss_t
         loss.backward()
         calls[0] += 1
@@ -342,12 +364,13 @@ def train_heads(
         heads.fitted.fill_(True)
     s01 = (s + 1.0) / 2.0
     x, s, s01, u = (v.to(device) for v in (x, s, s01, u))
+    slow = slow_weights(u, heads.config.slow_weight)
     heads.to(device)
     try:
         with torch.enable_grad():
-            calls = _fit(heads, x, s01, u, penalty, iters)
+            calls = _fit(heads, x, s01, u, penalty, iters, slow)
         with torch.no_grad():
-            loss_s, loss_t, a, b = _objective(heads, x, s01, u, penalty)
+            loss_s, loss_t, a, b = _objective(heads, x, s01, u, penalty, slow)
             ps, pt = torch.tanh(a), torch.sigmoid(b)
     finally:
         heads.to("cpu")
