@@ -114,3 +114,4 @@ nav:
       - "2026-12-24 new tracks, defaults": records/2026-12-24-new-tracks-defaults.md
       - "2026-12-24 ten test layouts": records/2026-12-24-ten-test-layouts.md
       - "2026-12-25 clearance and collision labels": records/2026-12-25-clearance-and-collision-labels.md
+      - "2026-12-25 slow weight": records/2026-12-25-slow-weight.md
