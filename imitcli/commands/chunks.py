@@ -55,15 +55,15 @@ def parse_chunk(text: str) -> Chunk:
 
 
 @contextmanager
-def launching_only(chunk: Chunk, total: int) -> Iterator[None]:
-    """Within it, every launcher Hydra makes (the sweeper makes one) launches only the jobs of
-    ``chunk`` of a grid of ``total`` jobs, each with its number in the whole grid."""
+def launching_only(wanted: range) -> Iterator[None]:
+    """Within it, every launcher Hydra makes (the sweeper makes one) launches only the jobs whose
+    numbers in the whole grid are in ``wanted``, each with that number."""
     from hydra.core.plugins import Plugins
 
     made = Plugins.instantiate_launcher
 
     def instantiate_launcher(self: Plugins, *args: Any, **kwargs: Any) -> Any:
-        return _ChunkLauncher(made(self, *args, **kwargs), chunk.jobs(total))
+        return _ChunkLauncher(made(self, *args, **kwargs), wanted)
 
     Plugins.instantiate_launcher = instantiate_launcher  # type: ignore[method-assign]
     try:

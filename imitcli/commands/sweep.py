@@ -68,7 +68,6 @@ class SweepPlan:
     jobs: tuple[Job, ...]
     args: tuple[str, ...]
     chunk: Chunk | None = None  # the part of the grid its jobs are (None: the whole grid)
-    grid: int = 0  # the number of jobs of the whole grid
 
 
 @dataclass(frozen=True)
@@ -227,7 +226,7 @@ def plan(args: list[str], chunk: Chunk | None = None) -> SweepPlan:
             )
         jobs = jobs[part.start : part.stop]
     check_existing(jobs)
-    return SweepPlan(sweep_dir=Path(sweep_dir), jobs=jobs, args=tuple(pinned), chunk=chunk, grid=len(points))
+    return SweepPlan(sweep_dir=Path(sweep_dir), jobs=jobs, args=tuple(pinned), chunk=chunk)
 
 
 # -------------------------------------------------------------------------------------------- run
@@ -249,7 +248,8 @@ def launch(sweep: SweepPlan) -> list[Outcome]:
     """Run the planned sweep through the training app's Hydra multirun and read every job's outcome."""
     from imitcli.commands import hydra_app
 
-    only = launching_only(sweep.chunk, sweep.grid) if sweep.chunk is not None else contextlib.nullcontext()
+    numbers = range(sweep.jobs[0].num, sweep.jobs[-1].num + 1)  # a chunk's jobs are consecutive
+    only = launching_only(numbers) if sweep.chunk is not None else contextlib.nullcontext()
     try:
         with only:
             hydra_app.run_app(COMMAND, list(sweep.args), multirun=True)

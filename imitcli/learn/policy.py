@@ -217,7 +217,13 @@ def _whitening(z: torch.Tensor, ridge: float) -> torch.Tensor:
 
 
 def _fit_linear(
-    heads: Heads, x: torch.Tensor, s01: torch.Tensor, u: torch.Tensor, l2: float, max_iter: int, slow: Any = None
+    heads: Heads,
+    x: torch.Tensor,
+    s01: torch.Tensor,
+    u: torch.Tensor,
+    l2: float,
+    max_iter: int,
+    slow: torch.Tensor | None = None,
 ) -> int:
     """L-BFGS on the linear pair in whitened weights: the same objective and optimum, a shorter path.
 
@@ -276,7 +282,13 @@ def _fit_linear(
 
 
 def _fit(
-    heads: Heads, x: torch.Tensor, s01: torch.Tensor, u: torch.Tensor, l2: float, max_iter: int, slow: Any = None
+    heads: Heads,
+    x: torch.Tensor,
+    s01: torch.Tensor,
+    u: torch.Tensor,
+    l2: float,
+    max_iter: int,
+    slow: torch.Tensor | None = None,
 ) -> int:
     """Minimise the sum of both (independent) head losses; returns the number of evaluations."""
     if len(heads.steer) == 1 and len(heads.throttle) == 1:
@@ -285,7 +297,13 @@ def _fit(
 
 
 def _fit_plain(
-    heads: Heads, x: torch.Tensor, s01: torch.Tensor, u: torch.Tensor, l2: float, max_iter: int, slow: Any = None
+    heads: Heads,
+    x: torch.Tensor,
+    s01: torch.Tensor,
+    u: torch.Tensor,
+    l2: float,
+    max_iter: int,
+    slow: torch.Tensor | None = None,
 ) -> int:
     """L-BFGS on the heads' own parameters (any layout)."""
     opt = _lbfgs(list(heads.parameters()), max_iter)

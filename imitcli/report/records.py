@@ -23,17 +23,9 @@ from imitcli.errors import UserError
 from imitcli.runs import DONE, RunDir
 from imitcli.storage import check_writable, disk_errors
 
-# What the report reads of a run; the first five every finished run has.
-RECORD_FILES = (
-    ".hydra/config.yaml",
-    ".hydra/overrides.yaml",
-    ".hydra/hydra.yaml",
-    "status.json",
-    "metrics.csv",
-    "identity.json",
-    "eval_episodes.csv",
-)
-REQUIRED = 5
+# What the report reads of a run: what every finished run has, then what a run of an older version may lack.
+REQUIRED_FILES = (".hydra/config.yaml", ".hydra/overrides.yaml", ".hydra/hydra.yaml", "status.json", "metrics.csv")
+RECORD_FILES = (*REQUIRED_FILES, "identity.json", "eval_episodes.csv")
 
 
 @dataclass(frozen=True)
@@ -74,7 +66,7 @@ def export_records(runs: list[Path], dest: Path) -> Exported:
     kept = []
     for run in done:
         files = _files(run)
-        lacking = [name for name in RECORD_FILES[:REQUIRED] if name not in files]
+        lacking = [name for name in REQUIRED_FILES if name not in files]
         if lacking:
             raise UserError(f"--records: {run} is finished but has no {lacking[0]}; nothing was recorded")
         record = dest / run.name
@@ -131,11 +123,9 @@ def record_and_report(
     Raises:
         UserError: as :func:`export_records`, or no finished run under ``paths`` and none in ``dest``.
     """
-    from imitcli.report.summary import describe, find_runs, write_report
+    from imitcli.report.summary import check_paths, describe, find_runs, write_report
 
-    missing = [p for p in paths if not p.exists()]
-    if missing:
-        raise UserError(f"{missing[0]}: no such directory; pass a sweep directory or run directories")
+    check_paths(paths)
     exported = export_records(find_runs(paths), dest)
     if not exported.added and not exported.kept and not dest.is_dir():
         raise UserError(f"--records: no finished run under {', '.join(map(str, paths))}; nothing was recorded")

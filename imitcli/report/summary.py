@@ -411,6 +411,13 @@ def runs_table(runs: Sequence[Run]) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+def check_paths(paths: Sequence[Path]) -> None:
+    """Refuse (one UserError line) a path that does not exist."""
+    missing = [p for p in paths if not p.exists()]
+    if missing:
+        raise UserError(f"{missing[0]}: no such directory; pass a sweep directory or run directories")
+
+
 def default_out(paths: Sequence[Path]) -> Path:
     """``<sweep dir>/report`` for one sweep directory, else ``report`` beside the run directories."""
     import os
@@ -443,9 +450,7 @@ def write_report(
     for flag, value in (("--power", power), ("--margin", margin)):
         if value is not None and not (math.isfinite(value) and value > 0):
             raise UserError(f"{flag} {value}: give a difference in AEF above 0, e.g. {flag} 0.05")
-    missing = [p for p in paths if not p.exists()]
-    if missing:
-        raise UserError(f"{missing[0]}: no such directory; pass a sweep directory or run directories")
+    check_paths(paths)
     out = out or default_out(paths)
     check_writable(out, "--out DIR")  # a read-only or full place is one line, before any reading
     runs = load_runs(paths)
