@@ -735,16 +735,24 @@ def compose(command: str, overrides: list[str]) -> Any:
 
     Used for preflight checks before a Hydra app starts, and by tests.
     """
+    return validate(composed(command, overrides), SCHEMAS[command])
+
+
+def composed(command: str, overrides: list[str]) -> DictConfig:
+    """``conf/<command>.yaml`` with ``overrides`` as Hydra composes it, not yet validated.
+
+    Raises:
+        ConfigError: Hydra refuses an override (one line).
+    """
     from hydra import compose as hydra_compose
     from hydra import initialize_config_dir
     from hydra.errors import HydraException
 
     try:
         with initialize_config_dir(config_dir=str(conf_dir()), version_base="1.3", job_name=command):
-            cfg = hydra_compose(config_name=command, overrides=list(overrides))
+            return hydra_compose(config_name=command, overrides=list(overrides))
     except HydraException as exc:
         raise ConfigError(f"config error: {_hydra_message(exc)}") from None
-    return validate(cfg, SCHEMAS[command])
 
 
 def _hydra_message(exc: Exception) -> str:

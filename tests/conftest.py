@@ -7,6 +7,7 @@ import os
 import shutil
 import subprocess
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -72,52 +73,51 @@ def cli():
     return run_cli
 
 
+def once_per_session(tmp_path_factory: pytest.TempPathFactory, name: str, make: Callable[[Path, Path], None]) -> Path:
+    """``root/<name>``, made by ``make(target, root)`` once per test session: the pytest-xdist
+    workers share it through a lock and a done-marker in their common temporary folder ``root``."""
+    base = tmp_path_factory.getbasetemp()
+    root = base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base
+    target, done = root / name, root / f"{name}.done"
+    with open(root / f"{name}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not done.exists():
+            shutil.rmtree(target, ignore_errors=True)
+            make(target, root)
+            done.touch()
+    return target
+
+
 @pytest.fixture(scope="session")
 def smoke_perception(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A perception cache holding the smoke preset's perception (``imitcli pretrain +experiment=smoke
-    threads=1``), pretrained once per test session: the pytest-xdist workers share it through a lock
-    in their common temporary folder. Copy it (:func:`smoke_cache`) rather than write into it."""
-    base = tmp_path_factory.getbasetemp()
-    root = base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base
-    cache, done = root / "smoke_perception", root / "smoke_perception.done"
-    with open(root / "smoke_perception.lock", "w") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)
-        if not done.exists():
-            shutil.rmtree(cache, ignore_errors=True)
-            out = root / "smoke_perception_run"
-            args = [
-                "pretrain",
-                "+experiment=smoke",
-                f"perception.cache_dir={cache}",
-                f"hydra.run.dir={out}",
-                "threads=1",
-            ]
-            result = run_cli(*args)
-            assert result.returncode == 0, result.stderr[-2000:]
-            assert len(list(cache.glob("*.pt"))) == 1, sorted(cache.iterdir())
-            done.touch()
-    return cache
+    threads=1``), pretrained once per test session (:func:`once_per_session`). Copy it
+    (:func:`smoke_cache`) rather than write into it."""
+
+    def pretrain(cache: Path, root: Path) -> None:
+        out = root / "smoke_perception_run"
+        args = ["pretrain", "+experiment=smoke", f"perception.cache_dir={cache}", f"hydra.run.dir={out}", "threads=1"]
+        result = run_cli(*args)
+        assert result.returncode == 0, result.stderr[-2000:]
+        assert len(list(cache.glob("*.pt"))) == 1, sorted(cache.iterdir())
+
+    return once_per_session(tmp_path_factory, "smoke_perception", pretrain)
 
 
 @pytest.fixture(scope="session")
 def smoke_run(smoke_perception: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A finished ``imitcli train +experiment=smoke threads=1`` run on the smoke perception, trained
-    once per test session (shared by the workers like :func:`smoke_perception`). The preset is
-    deterministic, so it is the run every module's own smoke run would be: copy it
-    (:func:`copy_run`) rather than train again or write into it."""
-    base = tmp_path_factory.getbasetemp()
-    root = base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base
-    out, done = root / "smoke_run", root / "smoke_run.done"
-    with open(root / "smoke_run.lock", "w") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)
-        if not done.exists():
-            shutil.rmtree(out, ignore_errors=True)
-            cache = smoke_cache(smoke_perception, root / "smoke_run_cache")
-            args = ["+experiment=smoke", f"perception.cache_dir={cache}", f"hydra.run.dir={out}", "threads=1"]
-            result = run_cli("train", *args)
-            assert result.returncode == 0, result.stderr[-2000:]
-            done.touch()
-    return out
+    once per test session (:func:`once_per_session`). The preset is deterministic, so it is the run
+    every module's own smoke run would be: copy it (:func:`copy_run`) rather than train again or
+    write into it."""
+
+    def train(out: Path, root: Path) -> None:
+        cache = smoke_cache(smoke_perception, root / "smoke_run_cache")
+        args = ["+experiment=smoke", f"perception.cache_dir={cache}", f"hydra.run.dir={out}", "threads=1"]
+        result = run_cli("train", *args)
+        assert result.returncode == 0, result.stderr[-2000:]
+
+    return once_per_session(tmp_path_factory, "smoke_run", train)
 
 
 def copy_run(run: Path, folder: Path) -> Path:

@@ -25,7 +25,7 @@ import pytest
 import yaml
 
 from imitcli.commands.sweep import outcome, plan
-from imitcli.config import SCHEMAS, compose, validate
+from imitcli.config import SCHEMAS, compose, composed, validate
 from imitcli.errors import ConfigError, RunBusy, RunDamaged, RunMismatch, SceneError
 from imitcli.paths import scenes_dir
 from imitcli.report.summary import write_report
@@ -109,17 +109,6 @@ def test_the_generated_cases_cover_the_known_float_fields() -> None:
     assert {c for c, *_ in CASES} == set(SCHEMAS)
 
 
-def _composed(command: str) -> Any:
-    """The command's config as Hydra composes it with no override (a DictConfig, not yet validated)."""
-    from hydra import compose as hydra_compose
-    from hydra import initialize_config_dir
-
-    from imitcli.paths import conf_dir
-
-    with initialize_config_dir(config_dir=str(conf_dir()), version_base="1.3", job_name=command):
-        return hydra_compose(config_name=command)
-
-
 def _with_override(base: Any, override: str) -> Any:
     """``base`` with one command-line override applied as Hydra applies it: its value parsed by
     Hydra's own override grammar, then set at its key."""
@@ -137,7 +126,7 @@ def test_every_float_field_refuses_nan_and_infinities(command: str) -> None:
     """Every case through the validation of a composed config, and the command's first case through
     the whole compose (Hydra composing the defaults with the override), which must give the same
     line: a Hydra compose costs about 0.3 s, and the cases are 167."""
-    base, wrong = _composed(command), []
+    base, wrong = composed(command, []), []
     cases = [c for c in CASES if c[0] == command]
     for n, (_, override, key, text) in enumerate(cases):
         try:
@@ -147,9 +136,9 @@ def test_every_float_field_refuses_nan_and_infinities(command: str) -> None:
             if f"config error: {key}={text} is not a finite number" not in message or "\n" in message:
                 wrong.append(f"{override}: {message}")
             if n == 0:
-                with pytest.raises(ConfigError) as composed:
+                with pytest.raises(ConfigError) as whole:
                     compose(command, [override])
-                assert str(composed.value) == message
+                assert str(whole.value) == message
         else:
             wrong.append(f"{override}: accepted")
     assert not wrong, wrong
