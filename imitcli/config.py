@@ -171,7 +171,7 @@ class DaggerConfig:
     )
     eval_conditions: Any = spec(None, doc="evaluation episodes' looks: null (scene.condition), a name or a list")
     scenes: list[str] = spec(
-        factory=list, doc="scenes of one run (names or files, imitcli.learn.multiscene); empty: the one scene.name"
+        factory=list, doc="scenes of one run (names or files, imitcli.learn.dagger); empty: the one scene.name"
     )
     scene_order: str = spec(
         "interleaved",

@@ -1,7 +1,7 @@
 """The per-episode evaluation record of a run: ``eval_episodes.csv``, and the paths driven.
 
 ``metrics.csv`` keeps one mean per iteration; this file keeps what the mean is made of, one row per
-(iteration, evaluation episode): the start pose, the pure agent's AEF (Eq. 1 and Eq. 2), its
+(iteration, evaluation episode): its scene, the start pose, the pure agent's AEF (Eq. 1 and Eq. 2), its
 collision frames and progress, and the expert's AEF and progress from the same start. Every variant
 of a sweep draws its evaluation start poses from the seed alone, so episode ``k`` of seed ``s`` is
 the same start for all of them: the report pairs variants on these (seed, episode) units.
@@ -33,6 +33,7 @@ PATHS_DIR = "eval_paths"
 EPISODE_COLUMNS = (
     "iteration",
     "episode",
+    "scene",
     "start_x",
     "start_y",
     "start_yaw",
@@ -47,18 +48,23 @@ EPISODE_COLUMNS = (
 )
 
 
-def episode_rows(i: int, agent: Sequence[Any], expert: Sequence[Any], starts: Sequence[Any]) -> list[dict[str, Any]]:
-    """The rows of iteration ``i``: agent episode ``k`` beside the expert's episode ``k`` from ``starts[k]``.
+def episode_rows(
+    i: int, agent: Sequence[Any], expert: Sequence[Any], starts: Sequence[Any], scene: str, first: int = 0
+) -> list[dict[str, Any]]:
+    """The rows of iteration ``i`` in ``scene``: agent episode ``k`` beside the expert's episode ``k``
+    from ``starts[k]``, numbered from ``first`` (a run over several scenes numbers its episodes on
+    across them, scene after scene).
 
     ``agent`` and ``expert`` are :class:`imitcli.learn.rollout.Rollout` s; a start is a
     :class:`imitcli.sim.Pose` (or None where the episode started where the robot stood).
     """
     rows = []
-    for k, (a, e, start) in enumerate(zip(agent, expert, starts, strict=True)):
+    for k, (a, e, start) in enumerate(zip(agent, expert, starts, strict=True), start=first):
         rows.append(
             {
                 "iteration": i,
                 "episode": k,
+                "scene": scene,
                 "start_x": float("nan") if start is None else float(start.x),
                 "start_y": float("nan") if start is None else float(start.y),
                 "start_yaw": float("nan") if start is None else float(start.yaw),
@@ -106,7 +112,7 @@ def write_episode_rows(root: Path, rows: Sequence[dict[str, Any]]) -> None:
     writer = csv.DictWriter(out, fieldnames=list(EPISODE_COLUMNS), lineterminator="\n")
     writer.writeheader()
     for row in rows:
-        writer.writerow({k: _fmt(row[k]) for k in EPISODE_COLUMNS})
+        writer.writerow({k: _fmt(row.get(k, "")) for k in EPISODE_COLUMNS})  # a run from before a column: empty
     write_text(root / EPISODES_FILE, out.getvalue())
 
 

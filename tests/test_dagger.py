@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from imitcli.config import BackboneConfig, CameraConfig, HeadConfig, PoolingConfig
-from imitcli.learn.dagger import DaggerSettings, Dataset, IterationResult, dagger, rng_for
+from imitcli.learn.dagger import DaggerSettings, Dataset, IterationResult, dagger, rng_for, scene_task
 from imitcli.learn.mixed_policy import Envelope, Mixer
 from imitcli.learn.parts import OnlineAgent, StartPoseSampler
 from imitcli.learn.policy import Agent, Heads
@@ -43,7 +43,7 @@ def _run(world, agent, mixing: str, iterations: int) -> tuple[Dataset, list[Iter
     )
     results: list[IterationResult] = []
     poses = StartPoseSampler(world, 0.05, 0.1)
-    D = dagger(settings, 3, world, poses, Autopilot(), agent, Dataset(), 1, results.append)
+    D = dagger(settings, 3, [scene_task(world, poses, settings, 3)], Autopilot(), agent, Dataset(), 1, results.append)
     return D, results
 
 
@@ -109,7 +109,7 @@ def test_rollouts_split_the_f_frames_over_start_poses_and_world_processes_change
     poses = StartPoseSampler(world, 0.05, 0.1)
     fresh = lambda: OnlineAgent(Agent(agent.agent.perception, Heads(1024, HeadConfig(max_iter=5), seed=0)), 5)  # noqa: E731
     alone: list[IterationResult] = []
-    dagger(settings, 3, world, poses, Autopilot(), fresh(), Dataset(), 1, alone.append)
+    dagger(settings, 3, [scene_task(world, poses, settings, 3)], Autopilot(), fresh(), Dataset(), 1, alone.append)
     block = alone[0].D_i
     assert block.n == 3 * F + 1 and [s.stop - s.start for s in episodes_of(block)] == [F + 1, F, F]
     assert list(np.unique(block.meta[EPISODE_META])) == [0, 1, 2]
@@ -117,7 +117,8 @@ def test_rollouts_split_the_f_frames_over_start_poses_and_world_processes_change
     assert min(np.linalg.norm(a[:2] - b[:2]) for k, a in enumerate(firsts) for b in firsts[k + 1 :]) > 0.05
     pooled: list[IterationResult] = []
     with WorldPool(world, Autopilot(), settings.eval_episodes + settings.rollouts) as pool:
-        dagger(settings, 3, world, poses, Autopilot(), fresh(), Dataset(), 1, pooled.append, pool=pool)
+        tasks = [scene_task(world, poses, settings, 3, pool=pool)]
+        dagger(settings, 3, tasks, Autopilot(), fresh(), Dataset(), 1, pooled.append)
     np.testing.assert_array_equal(alone[0].D_i.poses, pooled[0].D_i.poses)  # beta = 1: the expert drives
     for a, b in zip(alone, pooled, strict=True):
         starts = [s.start for s in episodes_of(a.D_i)]

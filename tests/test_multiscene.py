@@ -1,4 +1,4 @@
-"""Multi-scene DAgger (imitcli.learn.multiscene), the EWC-style anchor and the forgetting matrix."""
+"""Multi-scene DAgger (imitcli.learn.dagger), the EWC-style anchor and the forgetting matrix."""
 
 from __future__ import annotations
 
@@ -17,7 +17,7 @@ import torch
 
 from imitcli.config import HeadConfig
 from imitcli.learn.anchor import Anchor, head_matrix
-from imitcli.learn.multiscene import Step, plan, stage_ends
+from imitcli.learn.dagger import Step, plan, stage_ends
 from imitcli.learn.policy import Heads
 from imitcli.learn.ridge_heads import RidgeHeads
 from imitcli.report.forgetting import backward_transfer
@@ -216,13 +216,16 @@ def test_unknown_scene_fails_before_anything_is_written(tmp_path: Path) -> None:
     assert not out.exists()
 
 
-def test_anchor_without_sequential_is_refused(tmp_path: Path) -> None:
+@pytest.mark.parametrize(
+    ("scenes", "needs"),
+    [(TWO, "dagger.scene_order=sequential"), ("dagger.scenes=[]", "several, dagger.scenes=[a,b,...]")],
+)
+def test_anchor_without_sequential_scenes_is_refused(scenes: str, needs: str, tmp_path: Path) -> None:
     out = tmp_path / "run"
-    result = run_cli("train", f"hydra.run.dir={out}", TWO, "dagger.anchor=1", "head=linear", "head.solver=ridge")
+    result = run_cli("train", f"hydra.run.dir={out}", scenes, "dagger.anchor=1", "head=linear", "head.solver=ridge")
     assert result.returncode != 0
-    assert _error_lines(result.stderr) == [
-        "error: config error: dagger.anchor anchors finished scenes: it needs dagger.scene_order=sequential"
-    ]
+    refusal = f"error: config error: dagger.anchor anchors finished scenes: it needs {needs}"
+    assert _error_lines(result.stderr) == [refusal]
     assert not out.exists()
 
 

@@ -20,7 +20,7 @@ start_near_obstacles: 0.0  # share of training starts 0.25-1 m before an obstacl
 # the perception's held-out ones), a condition name, or a list ([noon] is the paper's setting).
 conditions: random
 eval_conditions: null   # null: scene.condition; or a name, or a list taken in turn by the episodes
-# Several scenes in one run (imitcli.learn.multiscene): [] keeps the one scene.name.
+# Several scenes in one run (imitcli.learn.dagger): [] keeps the one scene.name.
 scenes: []
 scene_order: interleaved   # interleaved: one rollout per scene per iteration | sequential: N iterations per scene in turn
 anchor: 0.0                # sequential: EWC-style anchor lambda on finished scenes' linear ridge heads (0: plain)

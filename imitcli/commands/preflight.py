@@ -56,12 +56,9 @@ def check_scene_choices(cfg: Any) -> None:
     if perception.checkpoint:
         check_checkpoint_file(Path(perception.checkpoint).expanduser())
     if scene_cfg is not None and getattr(cfg, "dagger", None) is not None:
-        from imitcli.learn.parts import run_conditions
+        from imitcli.learn.parts import check_scenes
 
-        run_conditions(cfg)  # the perception's scenes and conditions too
-        from imitcli.commands.train_scenes import scene_run_dir_check
-
-        scene_run_dir_check(cfg)  # dagger.scenes: each scene, its looks, the order's options
+        check_scenes(cfg)  # each scene of the run, its looks (the perception's too), the order's options
     else:
         from imitcli.perception.scenedata import resolve_conditions
 

@@ -38,7 +38,15 @@ from imitcli.deploy.policy_file import load_policy
 from imitcli.deploy.robot_world import CameraSource, LoopWorld, Operator, StandStill
 from imitcli.errors import UserError
 from imitcli.learn.blocks import load_block, save_block
-from imitcli.learn.dagger import Dataset, IterationResult, StartPoseSampler, Trainable, dagger, dagger_settings
+from imitcli.learn.dagger import (
+    Dataset,
+    IterationResult,
+    StartPoseSampler,
+    Trainable,
+    dagger,
+    dagger_settings,
+    scene_task,
+)
 from imitcli.learn.mixed_policy import Action
 from imitcli.learn.rollout import Rollout, World
 from imitcli.memory import stacked
@@ -327,7 +335,7 @@ def _build_learner(cfg: DeployTrainApp, run: RunDir, source: World, log: Log) ->
 
 
 def _train(cfg: DeployTrainApp, run: RunDir, first: int, stack: ExitStack, log: Log) -> None:
-    settings = dataclasses.replace(dagger_settings(cfg, conditions=False), eval_episodes=0)
+    settings = dataclasses.replace(dagger_settings(cfg), eval_episodes=0)
     source, poses = _frame_source(cfg, stack)
     learner, manifest = _build_learner(cfg, run, source, log)
     reference = Reference(Path(cfg.onrobot.reference_policy), manifest) if cfg.onrobot.reference_policy else None
@@ -374,7 +382,8 @@ def _train(cfg: DeployTrainApp, run: RunDir, first: int, stack: ExitStack, log: 
             + ("  (ended early)" if row["ended_early"] else "")
         )
 
-    dagger(settings, cfg.seed, world, poses, expert, agent, D, first, on_iteration, end_early=world.end_requested)
+    tasks = [scene_task(world, poses, settings, cfg.seed, cfg.onrobot.world)]
+    dagger(settings, cfg.seed, tasks, expert, agent, D, first, on_iteration, end_early=world.end_requested)
     from imitcli.deploy.onrobot_plots import plot_run
 
     plot_run(run, rows, world.source if cfg.onrobot.world == "sim" else None)

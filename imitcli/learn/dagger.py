@@ -16,6 +16,10 @@ After each retraining the pure agent (beta = 0) drives E evaluation episodes fro
 that training never uses; their AEF (Eq. 1 and Eq. 2) is the iteration's score, and the expert's
 own AEF from the same start poses is the floor. Every random choice of iteration i comes from a
 generator seeded by (seed, i), so a resumed run repeats an uninterrupted one exactly.
+
+The same loop runs over several scenes (``dagger.scenes``): a world per scene (:class:`SceneTask`),
+their training rollouts interleaved in each iteration or one scene after another (:func:`plan`), and
+the evaluation on every scene. A run of one scene is the paper's algorithm above.
 """
 
 from __future__ import annotations
@@ -32,7 +36,7 @@ import numpy as np
 
 from imitcli.learn.mixed_policy import Envelope, Mixer, beta_schedule
 from imitcli.learn.parallel import EpisodeSpec, WorldPool
-from imitcli.learn.rollout import ExpertLike, Learner, Rollout, World, episodes_of, join, rollout
+from imitcli.learn.rollout import SCENE_META, ExpertLike, Learner, Rollout, World, episodes_of, join, rollout
 from imitcli.memory import stacked
 from imitcli.sim import Pose
 
@@ -95,13 +99,14 @@ class DaggerSettings:
     eval_conditions: list[str] | None = None  # evaluation episode k drives in [k % len]; None: the world's
     rollouts: int = 1  # the f frames of an iteration come from this many episodes, each from its own start
 
-    def training_condition(self, seed: int, i: int, j: int = 0) -> str | None:
-        """The condition of iteration i's training rollout j: drawn from ``conditions`` on its own stream."""
+    def training_condition(self, seed: int, i: int, *stream: int) -> str | None:
+        """The condition of a training rollout of iteration i: drawn from ``conditions`` on its own
+        stream (``stream``: the scene's index where there are several, then the rollout's after the first)."""
         if not self.conditions:
             return None
         if len(self.conditions) == 1:
             return self.conditions[0]
-        return str(rng_for(seed, i, _CONDITION, *([j] if j else [])).choice(self.conditions))
+        return str(rng_for(seed, i, _CONDITION, *stream).choice(self.conditions))
 
     def rollout_frames(self) -> list[int]:
         """The frames of each of an iteration's ``rollouts`` training episodes: f in all, the first the longest."""
@@ -157,19 +162,6 @@ class Evaluation:
     def progress(self) -> float:
         """Mean metres driven along the centreline per episode (standing still scores 0, not a perfect AEF)."""
         return float(np.mean([e.progress for e in self.episodes])) if self.episodes else float("nan")
-
-
-@dataclass
-class IterationResult:
-    """What iteration i produced, handed to the caller to log and save."""
-
-    i: int
-    beta: float
-    D_i: Rollout
-    frames_total: int
-    train_seconds: float
-    evaluation: Evaluation
-    drive_fps: float = 0.0  # frames/s of all the driving done in this iteration (rollouts and evaluation)
 
 
 def in_simulator(world: World) -> bool:
@@ -248,87 +240,196 @@ def evaluate(
     return Evaluation(drive(world, expert, learner, evaluation_episodes(learner, starts, settings), pool))
 
 
+ORDERS = ("interleaved", "sequential")
+
+
+@dataclass
+class SceneTask:
+    """One scene of a run: its world, start poses, looks (``settings``) and fixed evaluation starts.
+
+    A run of one scene (the paper's) is a run of one task; ``dagger.scenes`` gives several.
+    """
+
+    name: str
+    world: World
+    poses: StartPoses
+    settings: DaggerSettings
+    starts: list[Pose | None]  # the fixed evaluation start poses (evaluation_poses)
+    pool: WorldPool | None = None  # its world processes (at least E + rollouts), or None: one after another
+
+
+def scene_task(
+    world: World, poses: StartPoses, settings: DaggerSettings, seed: int, name: str = "", pool: WorldPool | None = None
+) -> SceneTask:
+    """The task of a run in one world, its evaluation starts drawn from ``seed``."""
+    return SceneTask(name, world, poses, settings, evaluation_poses(poses, seed, settings.eval_episodes), pool)
+
+
+@dataclass(frozen=True)
+class Step:
+    """One iteration of a run: the metrics row ``i``, beta's exponent ``k``, the scenes it rolls out in."""
+
+    i: int  # global iteration (the row of metrics.csv, the block and policy number)
+    k: int  # the iteration within its stage: beta = beta0 ** (k - 1)
+    stage: int  # sequential: the index of the scene trained; interleaved: 0
+    scenes: tuple[int, ...]  # indices of the scenes whose training rollouts this iteration drives
+
+
+def plan(order: str, scenes: int, iterations: int) -> list[Step]:
+    """Every iteration of a run of ``scenes`` scenes, N = ``iterations`` (per scene when sequential).
+
+    With one scene both orders are Algorithm 1's N iterations.
+    """
+    if order == "interleaved":
+        return [Step(i, i, 0, tuple(range(scenes))) for i in range(1, iterations + 1)]
+    if order == "sequential":
+        return [Step(s * iterations + k, k, s, (s,)) for s in range(scenes) for k in range(1, iterations + 1)]
+    raise ValueError(f"scene order {order!r}: pick one of {', '.join(ORDERS)}")
+
+
+def stage_ends(order: str, scenes: int, iterations: int) -> list[int]:
+    """The global iterations after which a stage (a scene of a sequential run) is finished."""
+    return [s.i for s in plan(order, scenes, iterations) if order == "sequential" and s.k == iterations]
+
+
+def scene_rows(D: Dataset, scene: int) -> np.ndarray:
+    """The hypervectors of D driven in scene ``scene`` (a run of several scenes tags each row)."""
+    return np.concatenate([b.hypervectors[b.meta[SCENE_META] == scene] for b in D.blocks])
+
+
+@dataclass
+class IterationResult:
+    """What iteration i produced, handed to the caller to log and save."""
+
+    step: Step
+    beta: float
+    D_i: Rollout  # this iteration's training rollouts, one block (rows tagged by scene when there are several)
+    rollouts: list[Rollout]  # the same rollouts one by one, in the order of step.scenes
+    frames_total: int
+    train_seconds: float
+    evaluations: list[Evaluation]  # one per scene, in the order of the tasks
+    drive_fps: float = 0.0  # frames/s of all the driving done in this iteration (rollouts and evaluation)
+
+    @property
+    def i(self) -> int:
+        """The iteration's number (its row, block and policy)."""
+        return self.step.i
+
+    @property
+    def evaluation(self) -> Evaluation:
+        """Every scene's evaluation episodes together (a run of one scene: its evaluation)."""
+        return Evaluation([e for ev in self.evaluations for e in ev.episodes])
+
+
 def dagger(
     settings: DaggerSettings,
     seed: int,
-    world: World,
-    poses: StartPoses,
+    tasks: list[SceneTask],
     expert: ExpertLike,
     agent: Trainable,
     D: Dataset,
     first: int = 1,
     on_iteration: Callable[[IterationResult], None] | None = None,
+    order: str = "interleaved",
     end_early: Callable[[], bool] | None = None,
-    pool: WorldPool | None = None,
 ) -> Dataset:
-    """Run iterations ``first`` .. N of Algorithm 1 and return the aggregated dataset D.
+    """Run iterations ``first`` .. of :func:`plan` over ``tasks`` and return the aggregated dataset D.
 
     ``D`` and ``agent`` hold the state after iteration ``first - 1`` (empty and untrained for a new
     run; loaded from the run directory on resume). ``on_iteration`` saves each result before the
     next iteration starts. ``end_early`` (a person's button on the robot) ends an iteration before
-    its f frames. With ``settings.eval_episodes == 0`` no evaluation episodes are driven. With
-    ``pool`` (at least E + 1 world processes) the evaluation of pi_i and the training rollout of
-    iteration i + 1 run in lock-step; the results are the same as without.
+    its f frames. A scene with ``eval_episodes == 0`` drives no evaluation episodes.
+
+    Several scenes (``order``): ``interleaved`` drives one training rollout in *every* scene per
+    iteration; ``sequential`` (the paper's way) N iterations in scene 1, then N in scene 2, ..., beta
+    restarting at 1 on each new scene; one D throughout. After every retraining the pure agent drives
+    the evaluation starts of every scene. Every random choice of iteration i comes from a generator
+    seeded by (seed, i, stream), with the scene's index appended where there are several scenes, so a
+    resumed run repeats an uninterrupted one exactly and a run of one scene is the paper's.
+
+    With a scene's world processes (``task.pool``) its evaluation of pi_i and its training rollouts
+    of the next iteration, which drive with pi_i too, run in lock-step: the same results, faster.
     """
     beta_of = beta_schedule(settings.schedule, settings.beta0)
-    eval_starts = evaluation_poses(poses, seed, settings.eval_episodes)
-    ahead = pool is not None and end_early is None and in_simulator(world)
+    steps = plan(order, len(tasks), settings.iterations)
+    several = len(tasks) > 1
 
-    def training_episodes(i: int) -> list[EpisodeSpec]:
-        """Iteration i's training rollouts: f frames from ``settings.rollouts`` start poses (one: the paper's)."""
-        starts = rng_for(seed, i, _START)
+    def training_episodes(step: Step, s: int) -> list[EpisodeSpec]:
+        """Step's training rollouts in scene s: f frames from ``settings.rollouts`` start poses (one: the paper's)."""
+        task = tasks[s]
+        tag = (s,) if several else ()
+        starts = rng_for(seed, step.i, _START, *tag)
         out = []
-        for j, frames in enumerate(settings.rollout_frames()):
-            mixing = rng_for(seed, i, _MIX, *([j] if j else []))
-            pi_mix = Mixer(settings.mixing, beta_of(i), mixing, settings.envelope)
-            condition = settings.training_condition(seed, i, j)
-            spec = EpisodeSpec(
-                pi_mix, frames, poses.random_pose(starts), settings.constant_throttle, settings.keep_frames, condition
-            )
-            out.append(spec)
+        for j, frames in enumerate(task.settings.rollout_frames()):
+            stream = (*tag, *((j,) if j else ()))
+            pi_mix = Mixer(settings.mixing, beta_of(step.k), rng_for(seed, step.i, _MIX, *stream), settings.envelope)
+            condition = task.settings.training_condition(seed, step.i, *stream)
+            start = task.poses.random_pose(starts)
+            out.append(EpisodeSpec(pi_mix, frames, start, settings.constant_throttle, settings.keep_frames, condition))
         return out
 
-    E = settings.eval_episodes
-    D_next: Rollout | None = None  # D_i, driven beside the evaluation of pi_(i-1)
-    if ahead and first > 1 and E:
-        # A resumed run drives D_first beside the evaluation of pi_(first-1) again, as the
+    def drives_ahead(task: SceneTask) -> bool:
+        """Whether a scene's next training rollouts drive beside its evaluation (world processes)."""
+        return task.pool is not None and end_early is None and in_simulator(task.world)
+
+    ahead: dict[int, list[Rollout]] = {}  # scene -> this iteration's rollouts, driven beside the last evaluation
+    if first > 1 and first <= len(steps):
+        # A resumed run drives its first rollouts beside the last evaluation again, as the
         # uninterrupted run did: the same episodes share the same CNN batches, so the same bits.
-        replay = evaluation_episodes(agent, eval_starts, settings) + training_episodes(first)
-        D_next = join(drive(world, expert, agent, replay, pool)[E:])
-    for i in range(first, settings.iterations + 1):
-        beta = beta_of(i)
-        driving = 0.0
+        for s in steps[first - 1].scenes:
+            task = tasks[s]
+            E = task.settings.eval_episodes
+            if drives_ahead(task) and E:
+                episodes = evaluation_episodes(agent, task.starts, task.settings)
+                episodes += training_episodes(steps[first - 1], s)
+                ahead[s] = drive(task.world, expert, agent, episodes, task.pool)[E:]
+    for n in range(first - 1, len(steps)):
+        step = steps[n]
+        driving, frames = 0.0, 0
         t0 = time.perf_counter()
-        D_i = D_next if D_next is not None else join(drive(world, expert, agent, training_episodes(i), pool, end_early))
+        rollouts: list[Rollout] = []
+        tags: list[np.ndarray] = []  # per rollout: its scene's index on every row
+        for s in step.scenes:
+            if s in ahead:
+                driven = ahead.pop(s)
+            else:
+                driven = drive(tasks[s].world, expert, agent, training_episodes(step, s), tasks[s].pool, end_early)
+                frames += sum(r.n for r in driven)
+            rollouts += driven
+            tags += [np.full(r.n, s, dtype=np.int16) for r in driven]
         driving += time.perf_counter() - t0
-        frames = 0 if D_next is not None else D_i.n
+        D_i = join(rollouts, {SCENE_META: np.concatenate(tags)} if several else None)
         D.add(D_i)
         t0 = time.perf_counter()
-        agent.fit(*D.arrays(getattr(agent, "memory", 0)), seed=int(rng_for(seed, i, _TRAIN).integers(2**31)))
+        agent.fit(*D.arrays(getattr(agent, "memory", 0)), seed=int(rng_for(seed, step.i, _TRAIN).integers(2**31)))
         train_seconds = time.perf_counter() - t0
-        episodes = evaluation_episodes(agent, eval_starts, settings) if settings.eval_episodes else []
-        if episodes:
-            assert in_simulator(world), "evaluation episodes need the simulator"
-        # D_(i+1) depends only on pi_i, like the evaluation: with world processes it runs beside it.
-        if ahead and i < settings.iterations:
-            episodes += training_episodes(i + 1)
+        following = steps[n + 1] if n + 1 < len(steps) else None
+        evaluations = []
         t0 = time.perf_counter()
-        driven = drive(world, expert, agent, episodes, pool) if episodes else []
+        for s, task in enumerate(tasks):
+            E = task.settings.eval_episodes
+            episodes = evaluation_episodes(agent, task.starts, task.settings) if E else []
+            if episodes:
+                assert in_simulator(task.world), "evaluation episodes need the simulator"
+            # The next iteration's rollouts in this scene drive with pi_i too: beside the evaluation.
+            if drives_ahead(task) and following is not None and s in following.scenes:
+                episodes += training_episodes(following, s)
+            driven = drive(task.world, expert, agent, episodes, task.pool) if episodes else []
+            frames += sum(r.n for r in driven)
+            evaluations.append(Evaluation(driven[:E]))
+            if len(driven) > E:
+                ahead[s] = driven[E:]
         driving += time.perf_counter() - t0
-        frames += sum(r.n for r in driven)
-        evaluation = Evaluation(driven[:E])
-        D_next = join(driven[E:]) if len(driven) > E else None
         if on_iteration is not None:
             fps = frames / driving if driving > 0 else 0.0
-            on_iteration(IterationResult(i, beta, D_i, len(D), train_seconds, evaluation, fps))
+            result = IterationResult(step, beta_of(step.k), D_i, rollouts, len(D), train_seconds, evaluations, fps)
+            on_iteration(result)
     return D
 
 
-def dagger_settings(cfg: Any, conditions: bool = True) -> DaggerSettings:
-    """The algorithm's numbers from the validated ``dagger`` config section.
-
-    ``conditions=False``: no rollout or evaluation conditions (a robot has the one look it sees).
-    """
+def dagger_settings(cfg: Any) -> DaggerSettings:
+    """The algorithm's numbers from the validated ``dagger`` config section; a scene's looks
+    (``conditions``, ``eval_conditions``) are its task's (:func:`imitcli.learn.parts.scene_tasks`)."""
     d = cfg.dagger
     return DaggerSettings(
         iterations=d.iterations,
@@ -342,15 +443,4 @@ def dagger_settings(cfg: Any, conditions: bool = True) -> DaggerSettings:
         eval_frames=d.eval_frames,
         constant_throttle=d.constant_throttle if d.throttle == "constant" else None,
         keep_frames=d.keep_frames,
-        **(_conditions(cfg) if conditions else {}),
     )
-
-
-def _conditions(cfg: Any) -> dict[str, Any]:
-    """``conditions`` and ``eval_conditions`` of a simulated run (none for the robot, which has one look)."""
-    if getattr(cfg, "scene", None) is None or getattr(cfg, "perception", None) is None:
-        return {}
-    from imitcli.learn.parts import run_conditions
-
-    conditions, eval_conditions = run_conditions(cfg)
-    return {"conditions": conditions, "eval_conditions": eval_conditions}

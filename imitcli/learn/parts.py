@@ -8,22 +8,23 @@ heads on D. The CNN runs once per visited frame; retraining never re-runs it.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import torch
 
 from imitcli.eval_log import read_paths
-from imitcli.learn.dagger import StartPoseSampler
+from imitcli.learn.dagger import SceneTask, StartPoseSampler, dagger_settings, scene_task
 from imitcli.learn.mixed_policy import Action
 from imitcli.learn.policy import Agent, Heads, head_weight_image, train_heads
 from imitcli.learn.ridge_heads import RidgeHeads, is_linear
 from imitcli.perception import parameter_counts
-from imitcli.report.run_plots import plot_aef, plot_head_images
+from imitcli.report.run_plots import plot_aef, plot_head_images, plot_scene_aef
 from imitcli.runs import RunDir
 from imitcli.sim import Autopilot, SimWorld, load_scene
 from imitcli.sim.topdown import plot_trajectories
@@ -97,17 +98,30 @@ def expert_distance(cfg: Any, frames: int) -> float:
 class Parts:
     """Everything a simulated run needs, and what it reports about itself."""
 
-    world: SimWorld
+    world: SimWorld  # the first scene's
     expert: Autopilot
     agent: OnlineAgent
-    poses: StartPoseSampler
+    poses: StartPoseSampler  # the first scene's
+    tasks: list[SceneTask]  # every scene of the run (one: the paper's), the first in ``world``
     describe: dict[str, Any] = field(default_factory=dict)
 
-    def plot(self, run: Any, rows: list[dict[str, Any]], expert_eval: Any, starts: list[Any], settings: Any) -> None:
-        """aef.png, trajectories.png and head_weights.png of the run."""
+    def close(self) -> None:
+        """Close the worlds of the scenes after the first (the first is ``world``, closed with the process)."""
+        for task in self.tasks[1:]:
+            cast(SimWorld, task.world).close()
+
+    def plot(self, run: Any, rows: list[dict[str, Any]], expert_evals: list[Any], order: str) -> None:
+        """aef.png, trajectories.png and head_weights.png of a run of one scene; aef.png per scene
+        (and head_weights.png) of a run of several."""
         from imitcli.learn.dagger import evaluate
 
         plots = run.plots_dir()
+        if len(self.tasks) > 1:
+            names = [t.name for t in self.tasks]
+            plot_scene_aef(rows, names, plots / "aef.png", f"{order}: AEF per scene")
+            self._plot_heads(run, len(rows))
+            return
+        expert_eval, starts, settings = expert_evals[0], self.tasks[0].starts, self.tasks[0].settings
         if rows:
             plot_aef(rows, plots / "aef.png", f"{self.world.scene.name}: evaluation AEF per iteration")
         # Every evaluation episode: the expert's, pi_1's and the last policy's, from every start pose;
@@ -134,15 +148,19 @@ class Parts:
         self.agent.agent.heads.load_state_dict(current)
         title = f"Evaluation trajectories ({len(starts)} episodes each, dots: start poses)"
         plot_trajectories(self.world.scene, lines, plots / "trajectories.png", title, colours)
+        self._plot_heads(run, len(rows))
+
+    def _plot_heads(self, run: Any, last: int) -> None:
+        """head_weights.png: both heads' weights at pi_0 and at the last policy."""
         before = Agent.load(run.policy_path(0)).heads
         heads = self.agent.agent.heads
         images = [
             ("steering head, pi_0", head_weight_image(before, "steer")),
-            (f"steering head, pi_{len(rows)}", head_weight_image(heads, "steer")),
+            (f"steering head, pi_{last}", head_weight_image(heads, "steer")),
             ("throttle head, pi_0", head_weight_image(before, "throttle")),
-            (f"throttle head, pi_{len(rows)}", head_weight_image(heads, "throttle")),
+            (f"throttle head, pi_{last}", head_weight_image(heads, "throttle")),
         ]
-        plot_head_images(images, plots / "head_weights.png")
+        plot_head_images(images, run.plots_dir() / "head_weights.png")
 
 
 def run_conditions(cfg: Any, scene_name: str | None = None) -> tuple[list[str], list[str]]:
@@ -246,7 +264,8 @@ def build_parts(cfg: Any, out: Path) -> Parts:
     # Before this process renders: pretraining then forks its render processes even with
     # camera.renderer=egl (a process that holds an EGL context renders them itself, more slowly).
     perception = load_or_pretrain(cfg, device=device)
-    scene = load_scene(cfg.scene.name)
+    specs = run_scenes(cfg)
+    scene = load_scene(specs[0])
     world = SimWorld(scene, cfg.camera, condition=cfg.scene.condition, seed=cfg.seed)
     torch.set_num_threads(run_threads(cfg, out))
     heads = Heads(perception.hypervector_size, cfg.head, seed=cfg.seed)
@@ -269,11 +288,79 @@ def build_parts(cfg: Any, out: Path) -> Parts:
         "perception_runtime": cfg.perception.runtime,
         "perception_key": perception.key,
     }
-    poses = StartPoseSampler(
+    tasks = scene_tasks(cfg, specs, world)
+    online = OnlineAgent(agent, device=device)
+    return Parts(world, Autopilot(cfg.expert), online, tasks[0].poses, tasks, describe)  # type: ignore[arg-type]
+
+
+def start_poses(cfg: Any, world: SimWorld) -> StartPoseSampler:
+    """The training start poses of a scene, with the config's perturbation (``dagger.start_*``)."""
+    return StartPoseSampler(
         world,
         cfg.dagger.start_lateral_m,
         math.radians(cfg.dagger.start_heading_deg),
         expert_distance(cfg, cfg.dagger.eval_frames),
         cfg.dagger.start_near_obstacles,
     )
-    return Parts(world, Autopilot(cfg.expert), OnlineAgent(agent, device=device), poses, describe)
+
+
+def run_scenes(cfg: Any) -> list[str]:
+    """The scenes a train config drives: ``dagger.scenes`` (``procedural:train:N`` spelt out as
+    ``layout:<seed>`` names), or the one ``scene.name``."""
+    from imitcli.errors import ConfigError
+    from imitcli.sim.procedural import expand_scene_names
+
+    if not cfg.dagger.scenes:
+        return [cfg.scene.name]
+    try:
+        return expand_scene_names(list(cfg.dagger.scenes))
+    except ValueError as exc:
+        raise ConfigError(f"config error: dagger.scenes: {exc}") from None
+
+
+def check_scenes(cfg: Any) -> list[str]:
+    """The names (from the scene files) of the run's scenes, checked before anything is written:
+    each loads, none twice, each has the looks asked for, and the scene order's options fit.
+
+    Raises:
+        SceneError: a scene that is not shipped and not a file (one line naming it).
+        ConfigError: a scene named twice, a look a scene lacks, or an anchor where it cannot work.
+    """
+    from imitcli.errors import ConfigError
+
+    specs = run_scenes(cfg)
+    names = [load_scene(s).name for s in specs]
+    twice = [n for n in names if names.count(n) > 1]
+    if twice:
+        raise ConfigError(f"config error: dagger.scenes names {twice[0]} twice; list each scene once")
+    for s in specs:
+        run_conditions(cfg, s)
+    d = cfg.dagger
+    if d.anchor > 0:
+        if len(specs) < 2:
+            raise ConfigError(
+                "config error: dagger.anchor anchors finished scenes: it needs several, dagger.scenes=[a,b,...]"
+            )
+        if d.scene_order != "sequential":
+            raise ConfigError(
+                "config error: dagger.anchor anchors finished scenes: it needs dagger.scene_order=sequential"
+            )
+        if cfg.head.hidden or cfg.head.solver != "ridge":
+            raise ConfigError(
+                "config error: dagger.anchor needs the closed-form linear heads: head=linear head.solver=ridge"
+            )
+    return names
+
+
+def scene_tasks(cfg: Any, specs: list[str], world: SimWorld) -> list[SceneTask]:
+    """A task per scene of ``specs``: its world (``world`` is the first scene's), start poses, looks and
+    evaluation starts."""
+    base = dagger_settings(cfg)
+    tasks = []
+    for k, spec in enumerate(specs):
+        if k:
+            world = SimWorld(load_scene(spec), cfg.camera, cfg.scene.condition, cfg.seed)
+        conditions, eval_conditions = run_conditions(cfg, spec)
+        settings = dataclasses.replace(base, conditions=conditions, eval_conditions=eval_conditions)
+        tasks.append(scene_task(world, start_poses(cfg, world), settings, cfg.seed, world.scene.name))
+    return tasks

@@ -267,6 +267,7 @@ class Episode:
 
 
 EPISODE_META = "episode"  # the per-frame column of a joined block: which of its episodes a row was driven in
+SCENE_META = "scene"  # the per-frame column of a run over several scenes: the index of the scene a row was driven in
 
 
 def join(rollouts: list[Rollout], meta: dict[str, np.ndarray] | None = None) -> Rollout:
