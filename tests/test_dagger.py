@@ -124,3 +124,26 @@ def test_rollouts_split_the_f_frames_over_start_poses_and_world_processes_change
         starts = [s.start for s in episodes_of(a.D_i)]
         np.testing.assert_array_equal(a.D_i.poses[starts], b.D_i.poses[starts])  # the same three starts
         assert a.D_i.aef() == pytest.approx(b.D_i.aef(), abs=1e-3)
+
+
+def test_two_scenes_with_two_rollouts_each_tag_every_row_with_its_scene_and_episode(world, agent) -> None:
+    """A run over two scenes, dagger.rollouts=2: each iteration's block holds both scenes' two
+    rollouts, scene after scene, each row tagged with its scene and its episode."""
+    from imitcli.learn.rollout import EPISODE_META, SCENE_META, episodes_of
+
+    settings = DaggerSettings(iterations=2, frames=2 * F, beta0=0.7, eval_episodes=1, eval_frames=5, rollouts=2)
+    with SimWorld(load_scene("brake_wall"), CameraConfig(width=32, height=32), seed=0) as other:
+        tasks = [scene_task(w, StartPoseSampler(w, 0.05, 0.1), settings, 3, w.scene.name) for w in (world, other)]
+        results: list[IterationResult] = []
+        D = dagger(settings, 3, tasks, Autopilot(), agent, Dataset(), 1, results.append)
+    assert len(D) == 2 * 2 * 2 * F
+    for r in results:
+        block = r.D_i
+        assert list(block.meta[SCENE_META]) == [0] * 2 * F + [1] * 2 * F
+        assert [s.stop - s.start for s in episodes_of(block)] == [F] * 4
+        assert list(np.unique(block.meta[EPISODE_META])) == [0, 1, 2, 3]
+        assert [len(ev.episodes) for ev in r.evaluations] == [1, 1] and len(r.evaluation.episodes) == 2
+    # each scene's starts come from its own stream: (seed, i, start stream, scene index)
+    for s in (0, 1):
+        start = tasks[s].poses.random_pose(rng_for(3, 1, 1, s))
+        np.testing.assert_allclose(results[0].rollouts[2 * s].poses[0], [start.x, start.y, start.yaw], atol=1e-9)

@@ -156,6 +156,27 @@ def test_per_scene_columns_match_driving_each_scene_alone(interleaved: Path) -> 
     assert (interleaved / "plots" / "aef.png").stat().st_size > 1000
 
 
+def test_a_run_over_scenes_keeps_every_scenes_evaluation_episodes(interleaved: Path) -> None:
+    """eval_episodes.csv: each scene's E episodes per iteration, numbered on across the scenes, whose
+    means are metrics.csv's aef@<scene>; their paths in eval_paths/."""
+    from imitcli.eval_log import read_paths
+
+    E = 2  # the smoke preset's dagger.eval_episodes
+    with open(interleaved / "eval_episodes.csv", newline="") as fh:
+        episodes = list(csv.DictReader(fh))
+    rows = _rows(interleaved)
+    assert len(episodes) == len(rows) * 2 * E
+    for row in rows:
+        mine = [e for e in episodes if e["iteration"] == row["iteration"]]
+        assert [e["scene"] for e in mine] == ["lane_keep"] * E + ["brake_wall"] * E
+        assert [int(e["episode"]) for e in mine] == list(range(2 * E))
+        for name in ("lane_keep", "brake_wall"):
+            mean = np.mean([float(e["aef"]) for e in mine if e["scene"] == name])
+            assert mean == pytest.approx(float(row[f"aef@{name}"]), rel=1e-4, abs=1e-6)
+        paths = read_paths(interleaved, int(row["iteration"]), 2 * E)
+        assert paths is not None and all(len(p) == 20 for p in paths)  # the preset's eval_frames
+
+
 @pytest.mark.slow
 def test_resume_after_kill_9_gives_identical_metrics(cache: Path, sequential: Path, tmp_path: Path) -> None:
     """A sequential, anchored run killed after iteration 3 (mid second scene) resumes to the same metrics."""
