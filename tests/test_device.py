@@ -19,7 +19,7 @@ from imitcli.learn.blocks import load_block
 from imitcli.learn.policy import Heads, train_heads
 from imitcli.runs import TIMING_COLUMNS
 
-from .conftest import run_cli, train_each
+from .conftest import run_cli, smoke_cache
 
 pytestmark = pytest.mark.skipif(torch.cuda.is_available(), reason="these check the machine without a GPU")
 
@@ -97,25 +97,24 @@ def test_device_cuda_without_a_gpu_is_one_line_exit_2_and_nothing_written(tmp_pa
     assert not out.exists() and not cache.exists()
 
 
-def test_device_auto_is_the_device_cpu_run_bit_for_bit(tmp_path: Path) -> None:
-    """The default perception (shipped), two short iterations: the same dataset, metrics and policy files."""
-    common = [
-        "dagger.iterations=2",
-        "dagger.frames=40",
-        "dagger.eval_episodes=1",
-        "dagger.eval_frames=30",
-        "threads=1",
-    ]
-    runs = train_each(tmp_path, "device", ("auto", "cpu"), *common)
+def test_device_auto_is_the_device_cpu_run_bit_for_bit(smoke_run: Path, smoke_perception: Path, tmp_path: Path) -> None:
+    """The session's smoke run (device=auto) and the same run with device=cpu: the same dataset,
+    metrics and policy files."""
+    cache = smoke_cache(smoke_perception, tmp_path / "cache")
+    cpu = tmp_path / "cpu"
+    args = ["+experiment=smoke", f"perception.cache_dir={cache}", f"hydra.run.dir={cpu}", "threads=1", "device=cpu"]
+    result = run_cli("train", *args)
+    assert result.returncode == 0, result.stderr[-2000:]
+    runs = {"auto": smoke_run, "cpu": cpu}
     status = {d: json.loads((runs[d] / "status.json").read_text()) for d in runs}
     assert status["auto"]["device"] == status["cpu"]["device"] == "cpu"
-    for name in ("policies/pi_1.pt", "policies/pi_2.pt"):
+    for i in range(1, 5):
+        name = f"policies/pi_{i}.pt"
         assert (runs["auto"] / name).read_bytes() == (runs["cpu"] / name).read_bytes(), name
-    for i in (1, 2):
         a, b = (load_block(runs[d] / "dataset" / f"iter_{i:03d}.npz") for d in ("auto", "cpu"))
         assert np.array_equal(a.hypervectors, b.hypervectors)
     rows = {d: list(csv.DictReader((runs[d] / "metrics.csv").open())) for d in runs}
-    assert len(rows["auto"]) == 2
+    assert len(rows["auto"]) == 4
     untimed = [[{k: v for k, v in row.items() if k not in TIMING_COLUMNS} for row in rows[d]] for d in runs]
     assert untimed[0] == untimed[1]
 

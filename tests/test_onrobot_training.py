@@ -189,7 +189,9 @@ def test_robot_world_with_a_video_camera_and_aef_against_a_reference(
         f"onrobot.camera={video}",
         f"onrobot.port={board.port}",
         "onrobot.boot_wait=0",
-        "onrobot.rate=0",
+        # 25 frames/s: the board has 40 ms a frame to answer, which a machine busy with other tests
+        # once missed for all 12 frames of an iteration at full speed (no STATUS acknowledged a DRIVE)
+        "onrobot.rate=25",
         f"onrobot.reference_policy={reference}",
         "gamepad=generic",
     ]
