@@ -136,6 +136,8 @@ def test_two_scenes_with_two_rollouts_each_tag_every_row_with_its_scene_and_epis
         tasks = [scene_task(w, StartPoseSampler(w, 0.05, 0.1), settings, 3, w.scene.name) for w in (world, other)]
         results: list[IterationResult] = []
         D = dagger(settings, 3, tasks, Autopilot(), agent, Dataset(), 1, results.append)
+        # each scene's starts come from its own stream: (seed, i, start stream, scene index)
+        starts = [tasks[s].poses.random_pose(rng_for(3, 1, 1, s)) for s in (0, 1)]
     assert len(D) == 2 * 2 * 2 * F
     for r in results:
         block = r.D_i
@@ -143,7 +145,5 @@ def test_two_scenes_with_two_rollouts_each_tag_every_row_with_its_scene_and_epis
         assert [s.stop - s.start for s in episodes_of(block)] == [F] * 4
         assert list(np.unique(block.meta[EPISODE_META])) == [0, 1, 2, 3]
         assert [len(ev.episodes) for ev in r.evaluations] == [1, 1] and len(r.evaluation.episodes) == 2
-    # each scene's starts come from its own stream: (seed, i, start stream, scene index)
-    for s in (0, 1):
-        start = tasks[s].poses.random_pose(rng_for(3, 1, 1, s))
+    for s, start in enumerate(starts):
         np.testing.assert_allclose(results[0].rollouts[2 * s].poses[0], [start.x, start.y, start.yaw], atol=1e-9)
