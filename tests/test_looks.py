@@ -10,11 +10,11 @@ import pytest
 
 from imitcli.config import compose
 from imitcli.errors import ConfigError
-from imitcli.learn.parts import run_conditions
+from imitcli.learn.scenes import run_conditions
 from imitcli.perception.augment import sensor_jitter
-from imitcli.perception.scenedata import generate_scene_images, resolve_conditions
+from imitcli.perception.scenedata import generate_scene_images
 from imitcli.sim import SimWorld
-from imitcli.sim.looks import random_look
+from imitcli.sim.looks import random_look, resolve_conditions
 from imitcli.sim.scene import SURFACES, TEXTURES
 
 from .conftest import smoke_cache

@@ -56,11 +56,11 @@ def check_scene_choices(cfg: Any) -> None:
     if perception.checkpoint:
         check_checkpoint_file(Path(perception.checkpoint).expanduser())
     if scene_cfg is not None and getattr(cfg, "dagger", None) is not None:
-        from imitcli.learn.parts import check_scenes
+        from imitcli.learn.scenes import check_scenes
 
         check_scenes(cfg)  # each scene of the run, its looks (the perception's too), the order's options
     else:
-        from imitcli.perception.scenedata import resolve_conditions
+        from imitcli.sim.looks import resolve_conditions
 
         resolve_conditions(perception)
 

@@ -23,6 +23,7 @@ from imitcli.learn.dagger import SceneTask, StartPoseSampler, dagger_settings, s
 from imitcli.learn.mixed_policy import Action
 from imitcli.learn.policy import Agent, Heads, head_weight_image, train_heads
 from imitcli.learn.ridge_heads import RidgeHeads, is_linear
+from imitcli.learn.scenes import run_conditions, run_scenes
 from imitcli.perception import parameter_counts
 from imitcli.report.run_plots import plot_aef, plot_head_images, plot_scene_aef
 from imitcli.runs import RunDir
@@ -163,57 +164,6 @@ class Parts:
         plot_head_images(images, run.plots_dir() / "head_weights.png")
 
 
-def run_conditions(cfg: Any, scene_name: str | None = None) -> tuple[list[str], list[str]]:
-    """(training rollout conditions, evaluation conditions) of a train config.
-
-    ``dagger.conditions``: ``random`` (a fresh draw per rollout from the scene's conditions less the
-    perception's held-out ones), one condition name, or a list. ``dagger.eval_conditions``: null
-    (the scene's condition, ``scene.condition``), a name, or a list that evaluation episode k takes
-    in turn. A held-out condition named for training is refused: it must stay unseen. ``scene_name``:
-    one scene of ``dagger.scenes`` instead of ``scene.name``.
-    """
-    from imitcli.errors import ConfigError
-    from imitcli.perception.scenedata import resolve_conditions
-
-    scene = load_scene(scene_name or cfg.scene.name)
-    heldout = set(resolve_conditions(cfg.perception)[1])
-
-    def names(key: str, value: Any) -> list[str]:
-        listed = [value] if isinstance(value, str) else list(value)
-        if not listed or not all(isinstance(v, str) for v in listed):
-            raise ConfigError(f"config error: dagger.{key}={value}: give random, a condition name or a list of names")
-        for name in listed:
-            if name not in scene.conditions:
-                raise ConfigError(
-                    f"config error: dagger.{key}: scene {scene.name} has no condition {name!r}; "
-                    f"pick from {', '.join(scene.condition_names)}"
-                )
-        return listed
-
-    spec = cfg.dagger.conditions
-    if spec == "random":
-        training = [c for c in scene.condition_names if c not in heldout]
-    else:
-        training = names("conditions", spec)
-        leaked = [c for c in training if c in heldout]
-        if leaked:
-            raise ConfigError(
-                f"config error: dagger.conditions: {leaked[0]} is held out of training "
-                "(perception.holdout_conditions); it may only be evaluated"
-            )
-    if cfg.dagger.eval_conditions is None and cfg.scene.condition not in scene.conditions:
-        raise ConfigError(
-            f"config error: scene.condition={cfg.scene.condition}: scene {scene.name} has no such condition; "
-            f"pick from {', '.join(scene.condition_names)}"
-        )
-    evaluation = (
-        [cfg.scene.condition]
-        if cfg.dagger.eval_conditions is None
-        else names("eval_conditions", cfg.dagger.eval_conditions)
-    )
-    return training, evaluation
-
-
 def run_threads(cfg: Any, out: Path | None = None) -> int:
     """torch threads of a train run's CNN: ``threads``, or the free cores (:mod:`imitcli.threads`).
 
@@ -302,54 +252,6 @@ def start_poses(cfg: Any, world: SimWorld) -> StartPoseSampler:
         expert_distance(cfg, cfg.dagger.eval_frames),
         cfg.dagger.start_near_obstacles,
     )
-
-
-def run_scenes(cfg: Any) -> list[str]:
-    """The scenes a train config drives: ``dagger.scenes`` (``procedural:train:N`` spelt out as
-    ``layout:<seed>`` names), or the one ``scene.name``."""
-    from imitcli.errors import ConfigError
-    from imitcli.sim.procedural import expand_scene_names
-
-    if not cfg.dagger.scenes:
-        return [cfg.scene.name]
-    try:
-        return expand_scene_names(list(cfg.dagger.scenes))
-    except ValueError as exc:
-        raise ConfigError(f"config error: dagger.scenes: {exc}") from None
-
-
-def check_scenes(cfg: Any) -> list[str]:
-    """The names (from the scene files) of the run's scenes, checked before anything is written:
-    each loads, none twice, each has the looks asked for, and the scene order's options fit.
-
-    Raises:
-        SceneError: a scene that is not shipped and not a file (one line naming it).
-        ConfigError: a scene named twice, a look a scene lacks, or an anchor where it cannot work.
-    """
-    from imitcli.errors import ConfigError
-
-    specs = run_scenes(cfg)
-    names = [load_scene(s).name for s in specs]
-    twice = [n for n in names if names.count(n) > 1]
-    if twice:
-        raise ConfigError(f"config error: dagger.scenes names {twice[0]} twice; list each scene once")
-    for s in specs:
-        run_conditions(cfg, s)
-    d = cfg.dagger
-    if d.anchor > 0:
-        if len(specs) < 2:
-            raise ConfigError(
-                "config error: dagger.anchor anchors finished scenes: it needs several, dagger.scenes=[a,b,...]"
-            )
-        if d.scene_order != "sequential":
-            raise ConfigError(
-                "config error: dagger.anchor anchors finished scenes: it needs dagger.scene_order=sequential"
-            )
-        if cfg.head.hidden or cfg.head.solver != "ridge":
-            raise ConfigError(
-                "config error: dagger.anchor needs the closed-form linear heads: head=linear head.solver=ridge"
-            )
-    return names
 
 
 def scene_tasks(cfg: Any, specs: list[str], world: SimWorld) -> list[SceneTask]:

@@ -60,30 +60,6 @@ class SceneImages:
         )
 
 
-def resolve_conditions(cfg: PerceptionConfig) -> tuple[list[str], list[str]]:
-    """(training conditions, held-out conditions) of a perception config.
-
-    ``conditions: null`` takes every condition of the first scene; the last ``holdout_conditions``
-    of the list are held out for the R^2 report.
-    """
-    from imitcli.sim import load_scene
-
-    if not cfg.scenes:
-        raise ConfigError("config error: perception.scenes is empty; name at least one scene")
-    names = list(cfg.conditions) if cfg.conditions else load_scene(cfg.scenes[0]).condition_names
-    for scene_name in cfg.scenes:
-        missing = sorted(set(names) - set(load_scene(scene_name).condition_names))
-        if missing:
-            raise ConfigError(f"config error: perception.conditions: scene {scene_name} has no {missing[0]!r}")
-    if cfg.holdout_conditions >= len(names):
-        raise ConfigError(
-            f"config error: perception.holdout_conditions={cfg.holdout_conditions} leaves no training "
-            f"condition out of {len(names)}"
-        )
-    split = len(names) - cfg.holdout_conditions
-    return names[:split], names[split:]
-
-
 @dataclass(frozen=True)
 class _Job:
     """What rendering any one condition's images needs (sent to the render processes)."""

@@ -32,8 +32,9 @@ from imitcli.perception.batchnorm import batchnorm_layers, reestimate_batchnorm
 from imitcli.perception.model import Perception, build_perception
 from imitcli.perception.ridge import heldout_r2, select_penalty
 from imitcli.perception.rowfile import NoRoom, RowFile, work_folder
-from imitcli.perception.scenedata import SceneImages, generate_scene_images, resolve_conditions
+from imitcli.perception.scenedata import SceneImages, generate_scene_images
 from imitcli.progress import Bar, task, track
+from imitcli.sim.looks import resolve_conditions
 
 Log = Callable[[str], None]
 

@@ -7,7 +7,8 @@ same under every look; what a hypervector has to learn is what stays when the lo
 
 The ranges are wide on purpose (dark, bright, warm, cold, grey and coloured roads, faded or yellow
 paint) but keep what a camera on a road shows: markings lighter than the road, a road that differs
-from its verge. Named conditions are never drawn here, so a held-out condition stays held out.
+from its verge. Named conditions are never drawn here, so a held-out condition stays held out:
+:func:`resolve_conditions` says which named ones a perception trains on and which it holds out.
 """
 
 from __future__ import annotations
@@ -17,6 +18,8 @@ import math
 
 import numpy as np
 
+from imitcli.config import PerceptionConfig
+from imitcli.errors import ConfigError
 from imitcli.sim.scene import RGB, TEXTURES, Condition
 
 
@@ -82,3 +85,27 @@ def random_look(rng: np.random.Generator) -> Condition:
         colours=surfaces,
         textures=textures,
     )
+
+
+def resolve_conditions(cfg: PerceptionConfig) -> tuple[list[str], list[str]]:
+    """(training conditions, held-out conditions) of a perception config.
+
+    ``conditions: null`` takes every condition of the first scene; the last ``holdout_conditions``
+    of the list are held out for the R^2 report.
+    """
+    from imitcli.sim.scene_file import load_scene
+
+    if not cfg.scenes:
+        raise ConfigError("config error: perception.scenes is empty; name at least one scene")
+    names = list(cfg.conditions) if cfg.conditions else load_scene(cfg.scenes[0]).condition_names
+    for scene_name in cfg.scenes:
+        missing = sorted(set(names) - set(load_scene(scene_name).condition_names))
+        if missing:
+            raise ConfigError(f"config error: perception.conditions: scene {scene_name} has no {missing[0]!r}")
+    if cfg.holdout_conditions >= len(names):
+        raise ConfigError(
+            f"config error: perception.holdout_conditions={cfg.holdout_conditions} leaves no training "
+            f"condition out of {len(names)}"
+        )
+    split = len(names) - cfg.holdout_conditions
+    return names[:split], names[split:]
