@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import csv
+import subprocess
+import sys
 import tempfile
 
 import numpy as np
@@ -159,3 +161,13 @@ def test_left_lane_poses_put_that_share_of_poses_in_the_overtaking_lane() -> Non
     lateral = mixed.targets[:, 0]
     assert (np.abs(right.targets[:, 0]) < 0.35).all()
     assert 0.2 <= (lateral > 0.3).mean() <= 0.8
+
+
+def test_the_scene_and_look_checks_import_no_torch() -> None:
+    """A mistake in a scene or a look is refused before torch loads (about 2.5 s a command)."""
+    code = (
+        "import sys; from imitcli.config import compose; from imitcli.learn.scenes import check_scenes; "
+        "print(check_scenes(compose('train', ['dagger.scenes=[lane_keep,brake_wall]'])), 'torch' in sys.modules)"
+    )
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert result.stdout.split() == ["['lane_keep',", "'brake_wall']", "False"]
