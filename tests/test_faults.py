@@ -164,18 +164,34 @@ WRITES = {
 }
 
 
+# The file each write of iteration ``i`` follows: once the writer has written it, the write is next.
+GATES = {
+    "policy": "dataset/iter_{i:03d}.npz",
+    "dataset block": "policies/pi_{prev}.pt",
+    "metrics": "policies/pi_{i}.pt",
+    "status": "policies/pi_{i}.pt",
+}
+
+
 def kill_during(proc: subprocess.Popen[str], out: Path, kind: str, i: int) -> bool:
-    """SIGKILL ``proc`` during its write of ``kind`` in iteration ``i``: the writer is frozen
-    (SIGSTOP) every 0.2 ms and killed if the write's temporary is on disk, else let go. If
-    the write is too quick to be caught, it is killed once iteration ``i`` is over. True when it
-    died mid-write."""
+    """SIGKILL ``proc`` during its write of ``kind`` in iteration ``i``: once the writer has written
+    the write's gate (the file before it), it is frozen (SIGSTOP) every 0.2 ms and killed if the
+    write's temporary is on disk, else let go. If the write is too quick to be caught, it is killed
+    once iteration ``i`` is over. True when it died mid-write."""
+    started = time.time()
     target = out / WRITES[kind].format(i=i, pid=proc.pid)
-    gate = out / "policies" / f"pi_{i if kind in ('metrics', 'status') else i - 1}.pt"
+    gate = out / GATES[kind].format(i=i, prev=i - 1)
     done = out / "dataset" / f"iter_{i + 1:03d}.npz"
-    deadline = time.time() + 300
+    deadline = started + 300
+
+    def written_by_it(path: Path) -> bool:  # a file an earlier writer left does not count
+        with contextlib.suppress(FileNotFoundError):
+            return path.stat().st_mtime >= started
+        return False
+
     while proc.poll() is None and time.time() < deadline:
         time.sleep(0.0002)
-        if not gate.exists():
+        if not written_by_it(gate):
             continue
         os.kill(proc.pid, signal.SIGSTOP)
         os.waitpid(proc.pid, os.WUNTRACED)  # frozen for sure: what is on disk stays as it is
