@@ -1,8 +1,9 @@
 """`imitcli sweep`: the preflight grid, the launchers, failures at run time, resume, and the report.
 
 The sweeps run the real training app on the smoke preset, trimmed to 2 iterations of a few frames,
-into a temporary directory; every launcher must leave 4 finished runs, and the report's table is
-checked against the runs' own metrics.csv.
+into a temporary directory; the basic launcher's 2x2 grid must leave 4 finished runs whose report's
+table is checked against the runs' own metrics.csv, and the parallel launchers, two jobs at once,
+the basic launcher's metrics of the same points.
 """
 
 from __future__ import annotations
@@ -265,14 +266,21 @@ def test_basic_launcher(basic: Path, cache: Path) -> None:
 @pytest.mark.slow
 @pytest.mark.parametrize("launcher", ["parallel", "local_cluster"])
 def test_parallel_launchers(launcher: str, tmp_path: Path, cache: Path, basic: Path) -> None:
+    """Two jobs at once (the basic sweep's beta0 = 0.7 half): both finish, each with the basic
+    launcher's metrics, and the report reads them."""
     root = tmp_path / "sweep"
-    smoke_sweep(root, cache, f"hydra/launcher={launcher}")
-    check_sweep_and_report(root, cache)
+    args = ["+experiment=smoke", "dagger.beta0=0.7", "seed=0,1", *TRIM, f"perception.cache_dir={cache}"]
+    outcomes = run_sweep([*args, f"hydra.sweep.dir={root}", f"hydra/launcher={launcher}"])
+    assert [o.state for o in outcomes] == [DONE, DONE]
+    runs = sorted(p for p in root.iterdir() if (p / ".hydra").is_dir())
+    same = sorted(p for p in basic.iterdir() if (p / ".hydra").is_dir())[2:]  # beta0=0.7, seeds 0 and 1
+    untimed = lambda run: [{k: v for k, v in r.items() if k not in TIMING_COLUMNS} for r in metrics(run)]  # noqa: E731
+    assert [untimed(r) for r in runs] == [untimed(r) for r in same]
     # every job saw the 1-thread limit of the launcher preset
-    assert (RunDir(next(root.glob("0_*"))).config_path.parent / "hydra.yaml").read_text().count("OMP_NUM_THREADS: '1'")
-    # the same grid and seeds give the same AEF whichever launcher ran them
-    ours = pd.read_csv(root / "report" / "summary.csv")["final_aef"]
-    assert list(ours) == pytest.approx(list(pd.read_csv(basic / "report" / "summary.csv")["final_aef"]))
+    assert (RunDir(runs[0]).config_path.parent / "hydra.yaml").read_text().count("OMP_NUM_THREADS: '1'")
+    report = write_report([root])
+    assert report.unfinished == ()
+    assert list(pd.read_csv(root / "report" / "summary.csv")["runs"]) == [2]
 
 
 @pytest.mark.slow
