@@ -115,3 +115,4 @@ nav:
       - "2026-12-24 ten test layouts": records/2026-12-24-ten-test-layouts.md
       - "2026-12-25 clearance and collision labels": records/2026-12-25-clearance-and-collision-labels.md
       - "2026-12-25 slow weight": records/2026-12-25-slow-weight.md
+      - "2026-12-25 heads and look augmentation": records/2026-12-25-heads-and-look-augmentation.md
