@@ -148,7 +148,10 @@ def map_interruptible(pool: Executor, fn: Callable[..., T], *iterables: Iterable
     any thread: when the pool's own threads take it, a main thread blocked without a timeout on a
     result (as ``pool.map``'s is) only acts on it once that result comes, seconds later.
     """
-    futures = [pool.submit(fn, *args) for args in zip(*iterables, strict=True)]
+    # A process pool forks its workers in the first submits: a signal that came during a fork would
+    # be lost in the interpreter's at-fork handlers (see signals_deferred), and the renders go on.
+    with signals_deferred():
+        futures = [pool.submit(fn, *args) for args in zip(*iterables, strict=True)]
     try:
         for future in futures:
             while True:

@@ -202,3 +202,43 @@ def test_sigterm_to_a_parallel_sweep_ends_the_joblib_workers_and_marks_each_job(
         data = json.loads(status.read_text())
         assert data["state"] == "interrupted", data
         assert data["error"] == f"interrupted by SIGTERM; resume with imitcli sweep --resume {root}"
+
+
+FORK_SIGTERM = """
+import multiprocessing as mp, os, signal, time
+from concurrent.futures import ProcessPoolExecutor
+from imitcli.stopping import Terminated, in_child_process, killed_on_error, map_interruptible, sigterm_as_interrupt
+
+def slow(k):
+    time.sleep(20)
+    return k
+
+sent = []
+def after_fork_in_parent():
+    if not sent:
+        sent.append(1)
+        os.kill(os.getpid(), signal.SIGTERM)
+
+sigterm_as_interrupt()
+os.register_at_fork(after_in_parent=after_fork_in_parent)
+t0 = time.time()
+try:
+    pool = ProcessPoolExecutor(2, mp_context=mp.get_context("fork"), initializer=in_child_process)
+    with killed_on_error(pool):
+        list(map_interruptible(pool, slow, range(2)))
+    print("finished", time.time() - t0)
+except Terminated:
+    print("terminated", time.time() - t0)
+"""
+
+
+def test_a_sigterm_while_a_pool_forks_its_workers_is_not_lost() -> None:
+    """SIGTERM in the parent's at-fork handler (the moment the render pool forks a worker): the
+    interpreter ignores an exception raised there, so the renders went on to the end (a loaded CI
+    run's pretraining outlived the test's 60 s). map_interruptible holds it back until the forks
+    are done, then it ends the pool at once."""
+    result = subprocess.run([sys.executable, "-c", FORK_SIGTERM], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stderr[-2000:]
+    word, seconds = result.stdout.split()
+    assert word == "terminated" and float(seconds) < 10, result.stdout + result.stderr[-2000:]
+    assert "Exception ignored" not in result.stderr, result.stderr[-2000:]
