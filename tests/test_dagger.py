@@ -145,5 +145,6 @@ def test_two_scenes_with_two_rollouts_each_tag_every_row_with_its_scene_and_epis
         assert [s.stop - s.start for s in episodes_of(block)] == [F] * 4
         assert list(np.unique(block.meta[EPISODE_META])) == [0, 1, 2, 3]
         assert [len(ev.episodes) for ev in r.evaluations] == [1, 1] and len(r.evaluation.episodes) == 2
-    for s, start in enumerate(starts):
-        np.testing.assert_allclose(results[0].rollouts[2 * s].poses[0], [start.x, start.y, start.yaw], atol=1e-9)
+    firsts = [e.start for e in episodes_of(results[0].D_i)][::2]  # each scene's first rollout
+    for first, start in zip(firsts, starts, strict=True):
+        np.testing.assert_allclose(results[0].D_i.poses[first], [start.x, start.y, start.yaw], atol=1e-9)

@@ -14,7 +14,7 @@ from __future__ import annotations
 import contextlib
 from collections.abc import Callable
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, cast
+from typing import Any
 
 from imitcli.errors import RunDamaged
 from imitcli.eval_log import episode_rows, read_episode_rows, write_episode_rows, write_paths
@@ -35,9 +35,6 @@ from imitcli.learn.dagger import (
 from imitcli.learn.parallel import WorldPool
 from imitcli.progress import CountedLearner, Progress, task
 from imitcli.runs import METRIC_COLUMNS, RUNNING, RunDir, saved_config, supervise
-
-if TYPE_CHECKING:
-    from imitcli.sim import SimWorld
 
 PER_SCENE = ("aef", "expert_aef", "progress", "aef_collision")
 
@@ -139,7 +136,7 @@ def _train(cfg: Any, run: RunDir, parts: Any, first: int, on_saved: Callable[[],
     steps = plan(order, len(tasks), settings.iterations)
     with contextlib.ExitStack() as stack:
         stack.callback(parts.close)
-        worlds: list[SimWorld] = [cast("SimWorld", t.world) for t in tasks]  # a simulated run's
+        worlds = parts.worlds
         if cfg.dagger.world_processes:
             for t, world in zip(tasks, worlds, strict=True):
                 t.pool = stack.enter_context(

@@ -304,7 +304,6 @@ class IterationResult:
     step: Step
     beta: float
     D_i: Rollout  # this iteration's training rollouts, one block (rows tagged by scene when there are several)
-    rollouts: list[Rollout]  # the same rollouts one by one, in the order of step.scenes
     frames_total: int
     train_seconds: float
     evaluations: list[Evaluation]  # one per scene, in the order of the tasks
@@ -422,7 +421,7 @@ def dagger(
         driving += time.perf_counter() - t0
         if on_iteration is not None:
             fps = frames / driving if driving > 0 else 0.0
-            result = IterationResult(step, beta_of(step.k), D_i, rollouts, len(D), train_seconds, evaluations, fps)
+            result = IterationResult(step, beta_of(step.k), D_i, len(D), train_seconds, evaluations, fps)
             on_iteration(result)
     return D
 

@@ -99,17 +99,30 @@ def expert_distance(cfg: Any, frames: int) -> float:
 class Parts:
     """Everything a simulated run needs, and what it reports about itself."""
 
-    world: SimWorld  # the first scene's
     expert: Autopilot
     agent: OnlineAgent
-    poses: StartPoseSampler  # the first scene's
-    tasks: list[SceneTask]  # every scene of the run (one: the paper's), the first in ``world``
+    tasks: list[SceneTask]  # every scene of the run (one: the paper's), each in a SimWorld
     describe: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def worlds(self) -> list[SimWorld]:
+        """Each scene's world (a simulated run's tasks drive SimWorlds)."""
+        return [cast(SimWorld, task.world) for task in self.tasks]
+
+    @property
+    def world(self) -> SimWorld:
+        """The first scene's world."""
+        return self.worlds[0]
+
+    @property
+    def poses(self) -> StartPoseSampler:
+        """The first scene's training start poses."""
+        return cast(StartPoseSampler, self.tasks[0].poses)
 
     def close(self) -> None:
         """Close the worlds of the scenes after the first (the first is ``world``, closed with the process)."""
-        for task in self.tasks[1:]:
-            cast(SimWorld, task.world).close()
+        for world in self.worlds[1:]:
+            world.close()
 
     def plot(self, run: Any, rows: list[dict[str, Any]], expert_evals: list[Any], order: str) -> None:
         """aef.png, trajectories.png and head_weights.png of a run of one scene; aef.png per scene
@@ -240,7 +253,7 @@ def build_parts(cfg: Any, out: Path) -> Parts:
     }
     tasks = scene_tasks(cfg, specs, world)
     online = OnlineAgent(agent, device=device)
-    return Parts(world, Autopilot(cfg.expert), online, tasks[0].poses, tasks, describe)  # type: ignore[arg-type]
+    return Parts(Autopilot(cfg.expert), online, tasks, describe)
 
 
 def start_poses(cfg: Any, world: SimWorld) -> StartPoseSampler:
