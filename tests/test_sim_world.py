@@ -141,6 +141,33 @@ def test_random_pose_is_seeded_and_collision_free() -> None:
     world.close()
 
 
+EGL_THEN_LBFGS = """
+import numpy as np, torch
+from imitcli.config import CameraConfig, HeadConfig
+from imitcli.learn.policy import Heads, train_heads
+from imitcli.sim import SimWorld
+world = SimWorld("lane_keep", CameraConfig(width=32, height=32, renderer="egl"))
+assert world.camera.renderer_name == "egl"
+world.render()
+x = np.random.default_rng(0).normal(size=(64, 8)).astype(np.float32)
+train_heads(Heads(8, HeadConfig(max_iter=3)), x, np.zeros(64, np.float32), np.full(64, 0.6, np.float32), seed=0)
+print("fitted")
+"""
+
+
+@pytest.mark.skipif(egl_unavailable() is not None, reason=str(egl_unavailable()))
+def test_a_process_that_renders_with_egl_then_fits_the_heads_does_not_crash() -> None:
+    """The heads' first L-BFGS fit imports torch._dynamo, and with it triton's LLVM; after Mesa's
+    llvmpipe had loaded its own with the EGL plugin, that import segfaulted
+    (`imitcli train camera.renderer=egl dagger.world_processes=false`: exit 139)."""
+    import subprocess
+    import sys
+
+    result = subprocess.run([sys.executable, "-c", EGL_THEN_LBFGS], capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert "fitted" in result.stdout.splitlines()
+
+
 @pytest.mark.skipif(egl_unavailable() is not None, reason=str(egl_unavailable()))
 def test_egl_renderer_renders_with_egl() -> None:
     world = SimWorld("lane_keep", CameraConfig(width=32, height=32, renderer="egl"))

@@ -10,6 +10,7 @@ pretraining renders its images itself rather than in forked processes (:func:`ho
 
 from __future__ import annotations
 
+import importlib
 import math
 import sys
 
@@ -37,6 +38,11 @@ def load_egl(cid: int) -> bool:
         loader = pkgutil.get_loader("eglRenderer")
         if loader is None:
             return False
+        if "torch" in sys.modules:  # a process that learns, not only renders
+            # Mesa's llvmpipe loads its LLVM with the plugin; torch._dynamo, which the heads' L-BFGS
+            # imports on its first fit, then loads triton's, and that import segfaults. In the
+            # other order the two live together.
+            importlib.import_module("torch._dynamo")
         plugin = p.loadPlugin(loader.get_filename(), "_eglRendererPlugin", physicsClientId=cid)  # type: ignore[attr-defined]
     except (ImportError, AttributeError, p.error):
         return False
