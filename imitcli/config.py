@@ -346,8 +346,23 @@ class PerceptionConfig:
         choices=RUNTIMES,
         doc="what runs the frozen perception in train's rollouts: torch, or its exported ONNX graph in onnxruntime",
     )
+    render_size: int | None = spec(
+        None,
+        low=16,
+        high=1024,
+        doc="height of the images pretraining renders with the camera's optics and aspect ratio (each resized to "
+        "the network's input as a camera frame is); null: the camera's own size",
+    )
     seed: int = spec(0, low=0, doc="seed of weight init, image sampling and training")
     cache_dir: str = spec("runs/perception_cache", doc="where perception checkpoints are stored by content key")
+
+    def images_camera(self, camera: CameraConfig) -> CameraConfig:
+        """The camera pretraining renders its images with: ``camera``'s optics and aspect ratio,
+        ``render_size`` pixels high."""
+        if self.render_size is None:
+            return camera
+        width = max(1, round(self.render_size * camera.width / camera.height))
+        return dataclasses.replace(camera, width=width, height=self.render_size)
 
 
 @dataclass

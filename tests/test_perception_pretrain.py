@@ -39,6 +39,27 @@ def _tiny(tmp_path, *extra: str):
     )
 
 
+def test_pretraining_renders_its_images_at_render_size_whatever_the_camera(tmp_path) -> None:
+    """render_size=24 on the 32 px camera makes the perception (key and weights) that a 24 px camera makes
+    with render_size=null, and so does a 48 px camera; a 48 x 32 one renders 36 x 24 images."""
+    sized = _tiny(tmp_path, "perception.render_size=24", "perception.epochs=1")
+    camera24 = _tiny(tmp_path, "camera.width=24", "camera.height=24", "perception.epochs=1")
+    larger = _tiny(tmp_path, "camera.width=48", "camera.height=48", "perception.render_size=24", "perception.epochs=1")
+    plain = _tiny(tmp_path, "perception.epochs=1")
+    assert find_checkpoint(sized)[0] == find_checkpoint(camera24)[0] == find_checkpoint(larger)[0]
+    assert find_checkpoint(plain)[0] != find_checkpoint(sized)[0]
+    wide = _tiny(tmp_path, "camera.width=48", "perception.render_size=24")
+    images = wide.perception.images_camera(wide.camera)
+    assert (images.width, images.height) == (36, 24)
+
+    def features(cfg) -> np.ndarray:
+        perception = transfer_module.pretrain(cfg.backbone, cfg.pooling, cfg.perception, cfg.camera, log=str).perception
+        return perception.features(np.random.default_rng(0).integers(0, 256, (3, 32, 32, 3), dtype=np.uint8))
+
+    assert np.array_equal(features(sized), features(camera24))
+    assert not np.allclose(features(sized), features(plain))
+
+
 def test_pretrain_changes_only_the_last_layers(tmp_path) -> None:
     cfg = _tiny(tmp_path)
     fresh = build_perception(cfg.backbone, cfg.pooling, seed=cfg.perception.seed)

@@ -47,6 +47,22 @@ def test_the_default_configs_content_key_is_the_shipped_checkpoints(app: str) ->
     assert h.shape == (1, manifest["hypervector_size"]) and np.isfinite(h).all()
 
 
+@pytest.mark.parametrize("side", [96, 128, 200])
+def test_with_render_size_the_shipped_perception_serves_a_square_camera_of_any_resolution(side: int) -> None:
+    """perception.render_size=128 renders the pretraining images 128 px high whatever the camera, so a
+    square camera of any resolution finds the shipped perception; the camera's optics and aspect ratio
+    stay in the key, and without render_size so does its own size."""
+
+    def source(*overrides: str) -> str:
+        cfg = compose("train", [f"camera.width={side}", f"camera.height={side}", *overrides])
+        return locate(cfg.backbone, cfg.pooling, cfg.perception, cfg.camera, cfg.expert).source
+
+    assert source("perception.render_size=128") == "shipped"
+    assert (source() == "shipped") is (side == 128)
+    assert source("perception.render_size=128", "camera.fov_deg=60") != "shipped"
+    assert source("perception.render_size=128", f"camera.width={side * 4 // 3}") != "shipped"
+
+
 def test_the_shipped_file_says_how_it_was_made_and_fits_the_package() -> None:
     files = shipped_module.shipped_files()
     assert [f.name.split("-")[0] for f in files] == ["nature_cnn"]  # one default, one file

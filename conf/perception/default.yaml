@@ -30,5 +30,6 @@ render_processes: 0     # 0: one per core (the images are the same for any numbe
 swa: 0.0               # share of the last steps whose weights are averaged; 0.5 reads the held-out scene better but its [noon] policies collided (docs/guide/perception.md)
 ridge: null
 runtime: torch          # torch | onnx: the perception's exported graph in onnxruntime runs train's rollouts
+render_size: null       # height of the pretraining's images (the camera's aspect ratio); null: the camera's (docs/guide/perception.md)
 seed: 0
 cache_dir: runs/perception_cache

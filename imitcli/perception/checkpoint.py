@@ -105,6 +105,7 @@ def content_key(
     perception = dataclasses.asdict(cfg)
     for local in ("checkpoint", "cache_dir", "render_processes", "runtime"):  # where and how, not what
         perception.pop(local)
+    perception.pop("render_size")  # in the camera entry: the images' size is the camera's that renders them
     for option in ("mirror", "right_loops", "swa"):  # keys from before the options, for the same images and training
         if not perception[option]:
             perception.pop(option)
@@ -117,7 +118,7 @@ def content_key(
         "backbone": {**dataclasses.asdict(backbone), "weights": weights, **_padding(backbone)},
         "pooling": dataclasses.asdict(pooling),
         "perception": perception,
-        "camera": dataclasses.asdict(camera),
+        "camera": dataclasses.asdict(cfg.images_camera(camera)),
         "scenes": scenes,
     }
     if cfg.drive_steps:  # the autopilot drives between the images only then: otherwise it draws nothing

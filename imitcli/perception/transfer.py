@@ -569,8 +569,11 @@ def pretrain(
     """The whole recipe: scene images, BatchNorm re-estimation, transfer learning, held-out report.
 
     The network runs on ``device`` (a resolved one, :mod:`imitcli.device`), the renders on the CPU;
-    the perception returned is on the CPU."""
+    the perception returned is on the CPU. The images are ``camera``'s at ``cfg.render_size``
+    (:meth:`PerceptionConfig.images_camera`)."""
     from imitcli.sim import SimWorld
+
+    camera = cfg.images_camera(camera)
 
     target_weights(cfg, len(SimWorld.TARGET_NAMES))  # a bad weight list is refused before any rendering
     t0 = time.perf_counter()
