@@ -116,3 +116,4 @@ nav:
       - "2026-12-25 clearance and collision labels": records/2026-12-25-clearance-and-collision-labels.md
       - "2026-12-25 slow weight": records/2026-12-25-slow-weight.md
       - "2026-12-25 heads and look augmentation": records/2026-12-25-heads-and-look-augmentation.md
+      - "2026-12-25 camera at input size": records/2026-12-25-camera-at-input-size.md
