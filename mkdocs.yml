@@ -117,3 +117,4 @@ nav:
       - "2026-12-25 slow weight": records/2026-12-25-slow-weight.md
       - "2026-12-25 heads and look augmentation": records/2026-12-25-heads-and-look-augmentation.md
       - "2026-12-25 camera at input size": records/2026-12-25-camera-at-input-size.md
+      - "2026-12-25 prior zero-shot in 12 looks": records/2026-12-25-prior-zero-shot-12-looks.md
