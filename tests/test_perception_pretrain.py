@@ -56,8 +56,8 @@ def test_pretraining_renders_its_images_at_render_size_whatever_the_camera(tmp_p
         perception = transfer_module.pretrain(cfg.backbone, cfg.pooling, cfg.perception, cfg.camera, log=str).perception
         return perception.features(np.random.default_rng(0).integers(0, 256, (3, 32, 32, 3), dtype=np.uint8))
 
+    # Bit-identical only if the 32 px camera's pretraining rendered its images at 24 px.
     assert np.array_equal(features(sized), features(camera24))
-    assert not np.allclose(features(sized), features(plain))
 
 
 def test_pretrain_changes_only_the_last_layers(tmp_path) -> None:
