@@ -250,3 +250,46 @@ def test_slow_weight_1_is_the_plain_loss_and_ridge_refuses_another() -> None:
         compose("train", ["head=linear", "head.solver=ridge", "head.slow_weight=5"])
     with pytest.raises(ConfigError, match=r"head.slow_weight=0.5 is out of range"):
         compose("train", ["head.slow_weight=0.5"])
+
+
+
+FIT_TWICE_IN_A_FRESH_PROCESS = """
+import sys, numpy as np, torch
+from imitcli.config import HeadConfig
+from imitcli.learn.eager import _CACHE, _lazy_wraps
+from imitcli.learn.policy import Heads, train_heads
+torch.set_num_threads(1)
+rng = np.random.default_rng(0)
+X = rng.random((300, 64), dtype=np.float32)
+w = rng.normal(size=64)
+steer, throttle = np.tanh(X @ w - 0.5 * w.sum()), 1 / (1 + np.exp(-(X @ w[::-1]) + 0.5 * w.sum()))
+
+def fits():
+    found = []
+    for layout in ([], [8]):
+        heads = Heads(64, HeadConfig(hidden=layout))
+        train_heads(heads, X, steer, throttle, seed=1)
+        found += [p.detach().numpy().tobytes() for p in heads.parameters()]
+    return found
+
+eager = fits()
+print("dynamo imported", "torch._dynamo" in sys.modules)
+import torch._dynamo
+for inner in _lazy_wraps():  # torch's own path: its lazy decorator wraps each method with torch._dynamo.disable
+    delattr(inner, _CACHE)
+print("same bits", fits() == eager)
+"""
+
+
+def test_fitting_the_heads_does_not_import_torch_dynamo_and_gives_the_same_bits() -> None:
+    """L-BFGS needs no torch._dynamo (about 2 s of every training process's start); the fit of both
+    head layouts is the same to the bit as with torch's own wrap of the optimiser's methods."""
+    import subprocess
+    import sys
+
+    from imitcli.learn.eager import _lazy_wraps
+
+    assert len(_lazy_wraps()) >= 1  # torch still wraps them the way imitcli.learn.eager expects
+    script = [sys.executable, "-c", FIT_TWICE_IN_A_FRESH_PROCESS]
+    lines = subprocess.run(script, capture_output=True, text=True, check=True).stdout.splitlines()
+    assert lines == ["dynamo imported False", "same bits True"]

@@ -24,6 +24,7 @@ from torch import nn
 
 from imitcli.config import HeadConfig
 from imitcli.errors import UserError
+from imitcli.learn.eager import without_dynamo
 from imitcli.memory import Recall, stacked
 from imitcli.perception.checkpoint import check_manifest, damaged_file, read_manifest, read_payload
 from imitcli.perception.model import Perception, perception_from_manifest
@@ -183,6 +184,7 @@ PRECONDITIONER_ROWS = 1024  # rows of D (evenly spaced) that estimate the whiten
 
 
 def _lbfgs(params: list[torch.Tensor], max_iter: int) -> torch.optim.LBFGS:
+    without_dynamo()  # a fit need not import torch._dynamo (2 s of a process's start)
     return torch.optim.LBFGS(
         params,
         lr=1.0,

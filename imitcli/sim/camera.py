@@ -39,9 +39,10 @@ def load_egl(cid: int) -> bool:
         if loader is None:
             return False
         if "torch" in sys.modules:  # a process that learns, not only renders
-            # Mesa's llvmpipe loads its LLVM with the plugin; torch._dynamo, which the heads' L-BFGS
-            # imports on its first fit, then loads triton's, and that import segfaults. In the
-            # other order the two live together.
+            # Mesa's llvmpipe loads its LLVM with the plugin; torch._dynamo, which pretraining's
+            # AdamW imports on its first step (the heads' L-BFGS no longer does, see
+            # imitcli.learn.eager), then loads triton's, and that import segfaults. In the other
+            # order the two live together.
             importlib.import_module("torch._dynamo")
         plugin = p.loadPlugin(loader.get_filename(), "_eglRendererPlugin", physicsClientId=cid)  # type: ignore[attr-defined]
     except (ImportError, AttributeError, p.error):
