@@ -42,7 +42,7 @@ import numpy as np
 from imitcli.errors import DiskError, RunDamaged, RunMismatch, UserError
 from imitcli.log_files import empty_logs_under
 from imitcli.runlock import LOCK_FILE, check_unlocked, holds_lock, locked, writer_alive
-from imitcli.stopping import exit_status, stop_note, stop_reason
+from imitcli.stopping import exit_status, handled, stop_note, stop_reason
 from imitcli.storage import atomic_path, disk_error, write_json, write_npz, write_text
 
 # Re-exported: the run directory's writes go through storage, its lock is runlock's.
@@ -395,6 +395,7 @@ def _supervise(run: RunDir, body: Callable[[int], None], resume_hint: str, cfg: 
         wall = round(time.time() - started + run.status().get("wall_seconds", 0), 2)
         run.set_status(DONE, error=None, wall_seconds=wall)
     except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM (imitcli.stopping)
+        handled()
         _record(run, INTERRUPTED, f"interrupted by {stop_reason(exc)}; resume with {resume_hint}")
         print(f"\ninterrupted{stop_note(exc)}; resume with: {resume_hint}", file=sys.stderr)
         raise SystemExit(exit_status(exc)) from None

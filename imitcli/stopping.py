@@ -7,6 +7,12 @@ status.json and forked children (render workers, world processes) live on. Here 
 (the run marked ``interrupted`` with its resume line, world processes and render workers closed)
 handles SIGTERM the same way. Children ignore both signals (their parent ends them) and have the
 kernel kill them when their parent dies, even by SIGKILL (Linux' PR_SET_PDEATHSIG).
+
+A signal's KeyboardInterrupt can be lost: Python prints "Exception ignored ..." and goes on when it
+is raised inside a weakref callback (importlib's module locks, as a module is imported), a
+``__del__`` or an at-fork handler, and the run then drove to its end and exited 0. So both signals
+are also noted, and :func:`raise_if_lost` (each frame the loop drives, each wait on a worker)
+raises a noted one again until the command has handled it (:func:`handled`).
 """
 
 from __future__ import annotations
@@ -32,27 +38,55 @@ class Terminated(KeyboardInterrupt):
     """SIGTERM arrived: handled wherever Ctrl-C is, and reported as ``terminated (SIGTERM)``."""
 
 
-def _raise_terminated(_signum: int, _frame: FrameType | None) -> None:
+_noted: list[int] = []  # Ctrl-C and SIGTERM that arrived and the command has not handled yet
+
+
+def _raise_terminated(signum: int, _frame: FrameType | None) -> None:
     # One SIGTERM is enough: `timeout` sends it to the process and to its group, so a second one
     # often follows at once, and it must not break into the clean-up the first one started.
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    _noted.append(signum)
     raise Terminated
 
 
-def sigterm_as_interrupt() -> Callable[[], None]:
-    """From now on SIGTERM raises :class:`Terminated` in the main thread (a no-op in another thread).
+def _raise_interrupt(signum: int, _frame: FrameType | None) -> None:
+    _noted.append(signum)
+    raise KeyboardInterrupt
 
-    Returns what puts the previous handler back (for a command run inside another program, as
-    the tests' CliRunner does: that program's own SIGTERM handling comes back afterwards).
+
+def raise_if_lost() -> None:
+    """Raise again a Ctrl-C or SIGTERM that arrived and was not handled: its KeyboardInterrupt was
+    lost where Python ignores exceptions (see the module). A cheap check for every loop's step."""
+    if _noted:
+        raise Terminated if signal.SIGTERM in _noted else KeyboardInterrupt
+
+
+def handled() -> None:
+    """The command has handled the Ctrl-C or SIGTERM it was stopped by (:func:`raise_if_lost` is quiet again)."""
+    _noted.clear()
+
+
+def sigterm_as_interrupt() -> Callable[[], None]:
+    """From now on SIGTERM raises :class:`Terminated` in the main thread, and both it and Ctrl-C are
+    noted for :func:`raise_if_lost` (a no-op in another thread).
+
+    Returns what puts the previous handlers back (for a command run inside another program, as
+    the tests' CliRunner does: that program's own signal handling comes back afterwards).
     """
     if threading.current_thread() is not threading.main_thread():
         return lambda: None
     previous = signal.signal(signal.SIGTERM, _raise_terminated)
+    previous_int = signal.getsignal(signal.SIGINT)
+    if previous_int is signal.default_int_handler:  # a command's start: not when nested, nor where Ctrl-C is ignored
+        handled()  # a signal another command in this process handled is not this one's
+        signal.signal(signal.SIGINT, _raise_interrupt)
 
     def restore() -> None:
         # Once fired, SIGTERM stays ignored: the clean-up it started goes on to the exit.
         if signal.getsignal(signal.SIGTERM) is _raise_terminated:
             signal.signal(signal.SIGTERM, previous)
+        if signal.getsignal(signal.SIGINT) is _raise_interrupt and previous_int is signal.default_int_handler:
+            signal.signal(signal.SIGINT, previous_int)
 
     return restore
 
@@ -155,6 +189,7 @@ def map_interruptible(pool: Executor, fn: Callable[..., T], *iterables: Iterable
     try:
         for future in futures:
             while True:
+                raise_if_lost()
                 try:
                     yield future.result(timeout=POLL_S)
                     break

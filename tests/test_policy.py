@@ -252,7 +252,6 @@ def test_slow_weight_1_is_the_plain_loss_and_ridge_refuses_another() -> None:
         compose("train", ["head.slow_weight=0.5"])
 
 
-
 FIT_TWICE_IN_A_FRESH_PROCESS = """
 import sys, numpy as np, torch
 from imitcli.config import HeadConfig

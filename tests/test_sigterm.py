@@ -242,3 +242,50 @@ def test_a_sigterm_while_a_pool_forks_its_workers_is_not_lost() -> None:
     word, seconds = result.stdout.split()
     assert word == "terminated" and float(seconds) < 10, result.stdout + result.stderr[-2000:]
     assert "Exception ignored" not in result.stderr, result.stderr[-2000:]
+
+
+LOST_CTRL_C = """
+import signal, sys, weakref
+import imitcli.learn.parts as parts
+from imitcli.__main__ import run_as_module
+from imitcli.cli import main
+
+fit, fits = parts.train_heads, []
+
+class Module:
+    pass
+
+def train_heads(*args, **kwargs):  # iteration 2's fit: the Ctrl-C lands in a weakref callback, as in an import
+    fits.append(1)
+    if len(fits) == 2:
+        module = Module()
+        lock = weakref.ref(module, lambda _: signal.raise_signal(signal.SIGINT))
+        del module  # the callback runs: Python prints "Exception ignored" and goes on
+        print("fit went on after the Ctrl-C", file=sys.stderr)
+    return fit(*args, **kwargs)
+
+parts.train_heads = train_heads
+sys.argv = ["imitcli", "train", *sys.argv[1:]]
+run_as_module(main)
+"""
+
+
+def test_a_ctrl_c_that_python_swallows_still_stops_the_run_at_the_next_frame(
+    reference: Path, cache: Path, tmp_path: Path
+) -> None:
+    """A KeyboardInterrupt raised in a weakref callback (importlib's module locks: a Ctrl-C during
+    an import) is printed as "Exception ignored" and lost: the run drove on to its end and exited 0
+    (a loaded suite, Ctrl-C after iteration 1 of 8). The noted signal stops it at the next frame:
+    interrupted within iteration 2, exit 130, and the resume gives the uninterrupted metrics."""
+    out = tmp_path / "run"
+    script = [sys.executable, "-c", LOST_CTRL_C, *smoke_args(cache, out)]
+    # SIGINT at its default, as at a terminal (a pytest-xdist worker's children inherit it ignored)
+    at_a_terminal = lambda: signal.signal(signal.SIGINT, signal.SIG_DFL)  # noqa: E731
+    done = subprocess.run(script, capture_output=True, text=True, timeout=240, cwd=REPO, preexec_fn=at_a_terminal)
+    assert "Exception ignored" in done.stderr and "fit went on after the Ctrl-C" in done.stderr, done.stderr[-2000:]
+    assert done.returncode == 130, done.stderr[-2000:]
+    status = json.loads((out / "status.json").read_text())
+    assert status["state"] == "interrupted" and status["last_completed"] == 1, status
+    assert f"resume with: imitcli train resume={out}" in done.stderr
+    assert run_cli("train", f"resume={out}").returncode == 0
+    assert deterministic_rows(out) == deterministic_rows(reference)

@@ -32,7 +32,7 @@ from imitcli.errors import ConfigError, RunDamaged, SceneError, UserError
 from imitcli.paths import conf_dir
 from imitcli.progress import enabled, polled, task
 from imitcli.runs import DONE, FAILED, INTERRUPTED, RUNNING, RunDir, check_identity, check_unlocked
-from imitcli.stopping import EXIT_TERMINATED, stop_reason
+from imitcli.stopping import EXIT_TERMINATED, handled, stop_reason
 from imitcli.tracking import SweepTracker, check_available
 
 COMMAND = "train"
@@ -254,6 +254,7 @@ def launch(sweep: SweepPlan) -> list[Outcome]:
         with only:
             hydra_app.run_app(COMMAND, list(sweep.args), multirun=True)
     except KeyboardInterrupt as exc:  # here, not in a job: the launcher's workers (joblib) were killed
+        handled()
         mark_interrupted(sweep, stop_reason(exc))
         raise
     except SystemExit as exc:

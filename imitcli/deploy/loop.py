@@ -25,6 +25,7 @@ from imitcli.deploy.policy_file import Policy, is_onnx, load_policy
 from imitcli.deploy.recording import Recorder, check_target
 from imitcli.errors import UserError
 from imitcli.memory import Recall
+from imitcli.stopping import handled
 
 PARTS = ("camera", "cnn", "heads", "serial")
 
@@ -154,6 +155,7 @@ def run_deploy(opts: DeployOptions, log: Callable[[str], None] = print) -> Deplo
         link = open_link(opts, report.link_events)
         _loop(opts, agent, camera, link, report, recorder)
     except KeyboardInterrupt:
+        handled()
         log("\ninterrupted: ESTOP sent")
     finally:
         if link is not None:

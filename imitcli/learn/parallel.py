@@ -30,7 +30,7 @@ from imitcli.learn.mixed_policy import Mixer
 from imitcli.learn.rollout import Episode, ExpertLike, Learner, Rollout, batch_act, merge_hypervectors
 from imitcli.memory import with_memory
 from imitcli.sim import Pose
-from imitcli.stopping import in_child_process, signals_deferred
+from imitcli.stopping import in_child_process, raise_if_lost, signals_deferred
 
 if TYPE_CHECKING:
     from imitcli.sim import SimWorld
@@ -233,6 +233,7 @@ class WorldPool:
         hyper: list[list[np.ndarray]] = [[] for _ in episodes]
         active = [k for k, frame in enumerate(frames) if frame is not None]
         while active:
+            raise_if_lost()  # a Ctrl-C whose KeyboardInterrupt Python swallowed (imitcli.stopping)
             assert learner is not None
             batch = np.stack([frames[k] for k in active])  # type: ignore[misc]
             H, actions = _act_rows(learner, batch, [hyper[k] for k in active])

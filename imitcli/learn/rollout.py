@@ -17,6 +17,7 @@ import numpy as np
 from imitcli.learn.mixed_policy import Action, Mixer
 from imitcli.memory import with_memory
 from imitcli.sim import FrameErrors, Pose
+from imitcli.stopping import raise_if_lost
 
 
 class World(Protocol):
@@ -355,6 +356,7 @@ def rollout(
     args = (mixer, frames, start_pose, constant_throttle, keep_frames, end_early, condition)
     episode = Episode(world, expert, *args, render=learner is not None)  # the expert's own: no frames
     while not episode.done:
+        raise_if_lost()  # a Ctrl-C whose KeyboardInterrupt Python swallowed (imitcli.stopping)
         if learner is None:
             episode.advance(None, (0.0, 0.0))
         elif getattr(learner, "memory", 0) or episode.needs_agent():

@@ -35,6 +35,7 @@ from imitcli.perception.rowfile import NoRoom, RowFile, work_folder
 from imitcli.perception.scenedata import SceneImages, generate_scene_images
 from imitcli.progress import Bar, task, track
 from imitcli.sim.looks import resolve_conditions
+from imitcli.stopping import raise_if_lost
 
 Log = Callable[[str], None]
 
@@ -332,6 +333,7 @@ def _epoch(
     order = torch.randperm(len(grouped), generator=generator)
     total = 0.0
     for b in batches:
+        raise_if_lost()  # a Ctrl-C whose KeyboardInterrupt Python swallowed (imitcli.stopping)
         groups = grouped[order[b]]
         idx = groups.reshape(-1)
         x, y = cache[idx].float(), Y[idx]
