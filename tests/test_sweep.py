@@ -87,14 +87,14 @@ def test_the_paper_scale_presets_are_15_iterations_of_300_frames_over_24_seeds(
 
     with _hydra() as hydra:
         grid = _grid(hydra, _master(hydra, [f"+experiment={preset}"]))
-    assert len(grid) == 24 * len(variants)
-    assert {tuple(p[:2]) for p in grid} == {(v, f"seed={s}") for v in variants for s in range(24)}
+    # Seed-major: each --chunk of the sweep holds whole seeds of every variant, so it pairs by itself.
+    assert [tuple(p[:2]) for p in grid] == [(f"seed={s}", v) for s in range(24) for v in variants]
     if preset == "paper_fig6":  # VGG19's own grid: 6 seeds (its cost is in the preset)
         with _hydra() as hydra:
             vgg = _grid(hydra, _master(hydra, ["+experiment=paper_fig6_vgg19"]))
         assert [p[0] for p in vgg] == [f"seed={s}" for s in range(6)]
     sweep = plan([f"+experiment={preset}", "seed=0"])
-    assert [j.overrides[0] for j in sweep.jobs] == variants
+    assert [j.overrides[:2] for j in sweep.jobs] == [("seed=0", v) for v in variants]
     for job in sweep.jobs:
         d = job.config.dagger
         assert (d.iterations, d.frames, d.eval_episodes, d.eval_frames) == (15, 300, 6, 200)

@@ -18,6 +18,6 @@ dagger:
 
 hydra:
   sweeper:
-    params:
-      backbone: mobilenet,inceptionv3
+    params:  # seed first: the grid is seed-major, so each --chunk holds whole seeds of every variant, paired
       seed: range(0,24)
+      backbone: mobilenet,inceptionv3

@@ -16,6 +16,6 @@ dagger:
 
 hydra:
   sweeper:
-    params:
-      head: linear,1024-8,1024-512,1024-1024
+    params:  # seed first: the grid is seed-major, so each --chunk holds whole seeds of every variant, paired
       seed: range(0,24)
+      head: linear,1024-8,1024-512,1024-1024

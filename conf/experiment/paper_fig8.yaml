@@ -17,6 +17,6 @@ dagger:
 
 hydra:
   sweeper:
-    params:
-      pooling: avg,max
+    params:  # seed first: the grid is seed-major, so each --chunk holds whole seeds of every variant, paired
       seed: range(0,24)
+      pooling: avg,max

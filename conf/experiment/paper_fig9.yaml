@@ -16,6 +16,6 @@ dagger:
 
 hydra:
   sweeper:
-    params:
-      dagger.beta0: 0.5,0.7,0.95
+    params:  # seed first: the grid is seed-major, so each --chunk holds whole seeds of every variant, paired
       seed: range(0,24)
+      dagger.beta0: 0.5,0.7,0.95
