@@ -194,3 +194,44 @@ def test_a_camera_of_another_aspect_ratio_is_refused(policy: Path, tmp_path: Pat
 def test_dry_run_needs_no_board(video: Path, policy: Path) -> None:
     report = run_deploy(DeployOptions(policy, str(video), dry_run=True, rate=0))
     assert report.frames == FRAMES and report.drives_sent == 0 and report.final_state == "none"
+
+
+def test_a_ctrl_c_that_python_swallows_still_stops_the_robot(
+    video: Path, policy: Path, board, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A Ctrl-C whose KeyboardInterrupt lands where Python ignores exceptions (a weakref callback,
+    as in an import) is printed as "Exception ignored" and lost; the loop still ends at the next
+    frame and the board is left in ESTOP, as after any Ctrl-C."""
+    import weakref
+
+    from imitcli import stopping
+
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)  # as at a terminal
+    restore = stopping.sigterm_as_interrupt()  # what every command installs first
+    features, calls = Agent.features, []
+
+    class Module:
+        pass
+
+    def features_then_ctrl_c(self: Agent, frames: np.ndarray) -> np.ndarray:
+        calls.append(1)
+        if len(calls) == 5:
+            module = Module()
+            lock = weakref.ref(module, lambda _: signal.raise_signal(signal.SIGINT))
+            del module  # the callback raises KeyboardInterrupt: printed and ignored by Python
+            assert lock() is None
+        return features(self, frames)
+
+    monkeypatch.setattr(Agent, "features", features_then_ctrl_c)
+    ignored: list[type[BaseException] | None] = []  # what Python ignored ("Exception ignored in ...")
+    monkeypatch.setattr(sys, "unraisablehook", lambda unraisable: ignored.append(unraisable.exc_type))
+    lines: list[str] = []
+    opts = DeployOptions(policy, str(video), port=board.port, rate=0, hello_timeout=2.0, boot_wait=0.0)
+    try:
+        report = run_deploy(opts, log=lines.append)
+    finally:
+        restore()
+        signal.signal(signal.SIGINT, previous)
+    assert ignored == [KeyboardInterrupt]
+    assert report.frames == 5 and lines[-1] == "\ninterrupted: ESTOP sent"
+    assert report.final_state == "ESTOP" and board.snapshot().state == p.BoardState.ESTOP

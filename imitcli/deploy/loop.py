@@ -25,7 +25,7 @@ from imitcli.deploy.policy_file import Policy, is_onnx, load_policy
 from imitcli.deploy.recording import Recorder, check_target
 from imitcli.errors import UserError
 from imitcli.memory import Recall
-from imitcli.stopping import handled
+from imitcli.stopping import handled, raise_if_lost
 
 PARTS = ("camera", "cnn", "heads", "serial")
 
@@ -189,6 +189,7 @@ def _loop(
     last_line = start
     steer = throttle = 0.0
     while not opts.frames or report.frames < opts.frames:
+        raise_if_lost()  # a Ctrl-C that Python swallowed still stops the robot (imitcli.stopping)
         t0 = time.perf_counter()
         frame = camera.read()
         t1 = time.perf_counter()
