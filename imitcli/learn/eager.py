@@ -15,13 +15,13 @@ torch._dynamo as before: slower, never different.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from typing import Any
 
 import torch
 
 _CACHE = "__dynamo_disable"  # where torch._compile._disable_dynamo caches its wrap of a function
-_done = False
 
 
 def _probe() -> None:
@@ -42,13 +42,10 @@ def _lazy_wraps() -> list[Callable[..., Any]]:
     return found
 
 
+@functools.cache
 def without_dynamo() -> int:
-    """Let torch.optim's optimisers run without importing torch._dynamo (see the module);
-    the number of methods it took care of (4 with torch 2.14), 0 once done or where none matched."""
-    global _done
-    if _done:
-        return 0
-    _done = True
+    """Let torch.optim's optimisers run without importing torch._dynamo (see the module), once per
+    process; the number of methods it took care of (4 with torch 2.14), 0 where none matched."""
     wraps = _lazy_wraps()
     for inner in wraps:
         if getattr(inner, _CACHE, None) is None:
