@@ -286,9 +286,11 @@ def test_consistency_pulls_the_looks_of_one_pose_together(tmp_path) -> None:
     # On the poses it trains on, the term does what it says: measured 0.96 -> 0.40 (1 torch thread).
     # A loss without the term (or with its sign flipped) leaves the share near 0.96.
     assert trained[0] > 0.8 and trained[1] < 0.6 * trained[0], trained
-    # It does not carry over to poses it never saw (measured 0.66 -> 0.65): the option is off by
-    # default for that reason; the test pins the measurement, so a change that makes it carry over shows.
-    assert abs(fresh[1] - fresh[0]) < 0.1, fresh
+    # On poses it never saw it pulls far less: measured 0.66 -> 0.65 on one CPU and 0.74 -> 0.54 on an
+    # AVX-512 one (the float path of 6 epochs differs), against 0.92 -> 0.45 on the trained poses
+    # there. The option is off by default for that reason; a change that makes it carry over as far
+    # as on the trained poses fails here.
+    assert fresh[1] / fresh[0] > trained[1] / trained[0] + 0.15, (trained, fresh)
 
 
 def test_mirrored_rows_are_the_flipped_frames_with_their_mirrored_targets(tmp_path) -> None:
