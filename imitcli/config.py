@@ -250,6 +250,12 @@ class HeadConfig:
     memory: int = spec(
         0, low=0, high=16, doc="the heads also see the k hypervectors before the frame (imitcli.memory); 0: the paper's"
     )
+    memory_stride: int = spec(
+        1,
+        low=1,
+        high=32,
+        doc="frames between the hypervectors of the memory: h(t-s), h(t-2s), ..., h(t-ks); 1: the k frames just before",
+    )
     slow_weight: float = spec(
         1.0,
         low=1.0,

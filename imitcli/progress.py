@@ -20,6 +20,8 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, TypeVar
 
+from imitcli.memory import memory_stride
+
 if TYPE_CHECKING:
     import numpy as np
 
@@ -194,6 +196,11 @@ class CountedLearner:
     def memory(self) -> int:
         """The learner's heads' memory."""
         return int(self.learner.memory)
+
+    @property
+    def memory_stride(self) -> int:
+        """Frames between the hypervectors of the heads' memory (``head.memory_stride``)."""
+        return memory_stride(self.learner)
 
     def hypervector(self, frame: np.ndarray) -> np.ndarray:
         """The learner's hypervector of ``frame``; one frame done."""

@@ -22,7 +22,7 @@ from imitcli.learn.mixed_policy import Mixer
 from imitcli.learn.parts import OnlineAgent
 from imitcli.learn.policy import Agent, Heads, train_heads
 from imitcli.learn.rollout import rollout
-from imitcli.memory import Recall, stacked
+from imitcli.memory import Recall, reach, stacked, with_memory
 from imitcli.perception import build_perception
 from imitcli.perception.checkpoint import save_perception
 from imitcli.sim import Autopilot, SimWorld
@@ -41,12 +41,13 @@ def _frames(n: int = 12) -> np.ndarray:
     return np.stack(out)
 
 
-def _agent(memory: int, hidden: list[int] | None = None, seed: int = 0) -> Agent:
+def _agent(memory: int, hidden: list[int] | None = None, seed: int = 0, stride: int = 1) -> Agent:
     """A NatureCNN agent whose heads (with memory) were fitted to steer by the frames' hypervectors."""
     perception = build_perception(NATURE, PoolingConfig("avg"), seed=seed)
-    heads = Heads(perception.hypervector_size, HeadConfig(hidden=hidden or [], memory=memory, l2=1e-4), seed=seed)
+    layout = HeadConfig(hidden=hidden or [], memory=memory, memory_stride=stride, l2=1e-4)
+    heads = Heads(perception.hypervector_size, layout, seed=seed)
     agent = Agent(perception, heads, {"frame_shape": [SMALL.height, SMALL.width]})
-    X = stacked(agent.features(_frames(40)), memory)
+    X = stacked(agent.features(_frames(40)), memory, stride)
     rng = np.random.default_rng(seed)
     w = rng.normal(size=X.shape[1]).astype(np.float32)
     z = (X - X.mean(0)) @ w
@@ -64,6 +65,24 @@ def test_memory_changes_exactly_the_first_layers_inputs_and_the_manifest() -> No
     agent = _agent(2)
     assert agent.manifest["head"]["memory"] == 2 and agent.memory == 2
     assert _agent(0).manifest["head"]["memory"] == 0
+    # The stride picks which frames the memory holds, not how many: the parameters stay, the manifest says it.
+    spaced = Heads(D, HeadConfig(hidden=[8], memory=3, memory_stride=8))
+    assert spaced.trainable_parameters == remembering.trainable_parameters and spaced.input_size == 4 * D
+    assert _agent(2, stride=8).manifest["head"]["memory_stride"] == 8 and agent.manifest["head"]["memory_stride"] == 1
+
+
+def test_a_stride_spaces_the_memory_and_every_builder_agrees() -> None:
+    H = np.arange(20, dtype=np.float32)[:, None] * np.ones((1, 2), np.float32)  # row t holds t
+    X = stacked(H, 3, 4)
+    assert X[13, ::2].tolist() == [13, 9, 5, 1]  # h_t, h_(t-4), h_(t-8), h_(t-12)
+    assert X[5, ::2].tolist() == [5, 1, 0, 0]  # before the start: the episode's first frame
+    assert X[0, ::2].tolist() == [0, 0, 0, 0]
+    recall = Recall(3, 4)
+    for t in range(20):  # a driving loop's memory (the robot, drive) and a rollout's agree with training's
+        np.testing.assert_array_equal(with_memory(H[t], list(H[:t]), 3, 4), X[t])
+        np.testing.assert_array_equal(with_memory(H[t], list(H[max(0, t - reach(3, 4)) : t]), 3, 4), X[t])
+        np.testing.assert_array_equal(recall.push(H[t]), X[t])
+    np.testing.assert_array_equal(stacked(H, 3, 1), stacked(H, 3))  # stride 1: the frames just before
 
 
 def test_training_rows_stack_within_an_episode_never_across() -> None:
@@ -86,13 +105,14 @@ def _block(H: np.ndarray):  # noqa: ANN202
                    np.zeros(n, bool), 0.0)  # fmt: skip
 
 
-def test_a_rollout_feeds_the_heads_each_frame_with_the_frames_before_it() -> None:
-    agent = _agent(2, hidden=[8])
+@pytest.mark.parametrize("stride", [1, 3])
+def test_a_rollout_feeds_the_heads_each_frame_with_the_frames_before_it(stride: int) -> None:
+    agent = _agent(2, hidden=[8], stride=stride)
     with SimWorld("overtake", SMALL) as world:
         episode = rollout(
             world, Autopilot(), OnlineAgent(agent), Mixer("blend", 0.5, np.random.default_rng(0)), 25, None
         )
-    X = stacked(episode.hypervectors, 2)
+    X = stacked(episode.hypervectors, 2, stride)
     steer, throttle = agent.act_hypervectors(X)
     np.testing.assert_allclose(episode.agent[:, 0], steer, atol=1e-6)
     np.testing.assert_allclose(episode.agent[:, 1], throttle, atol=1e-6)
@@ -101,8 +121,9 @@ def test_a_rollout_feeds_the_heads_each_frame_with_the_frames_before_it() -> Non
     assert np.abs(alone[2:] - steer[2:]).max() > 1e-3
 
 
-def test_pt_onnx_and_numpy_runtime_agree_on_the_same_frames(tmp_path: Path) -> None:
-    agent = _agent(3)  # linear heads: the numpy heads of the torch-free robot read them from the graph
+@pytest.mark.parametrize("stride", [1, 2])
+def test_pt_onnx_and_numpy_runtime_agree_on_the_same_frames(tmp_path: Path, stride: int) -> None:
+    agent = _agent(3, stride=stride)  # linear heads: the numpy heads of the torch-free robot read them from the graph
     policy = agent.save(tmp_path / "pi_1.pt")
     frames = _frames(10)
     torch_actions = [agent.act(f) for f in frames]
@@ -114,7 +135,8 @@ def test_pt_onnx_and_numpy_runtime_agree_on_the_same_frames(tmp_path: Path) -> N
     perception = OnnxPerception(export_policy(checkpoint, "onnx", frame_shape=(32, 32)))
     heads = NumpyHeads.from_onnx(onnx_policy.model, "policy")
     assert heads.memory == 3 and heads.size == 4 * perception.hypervector_size
-    recall = Recall(3)
+    assert heads.memory_stride == onnx_policy.memory_stride == stride
+    recall = Recall(3, heads.memory_stride)
     numpy_actions = [heads.act(recall.push(perception.features(f[None])[0])[None]) for f in frames]
     numpy_actions = [(float(s[0]), float(t[0])) for s, t in numpy_actions]
     np.testing.assert_allclose(onnx_actions, torch_actions, atol=1e-4)

@@ -157,3 +157,34 @@ def test_evaluate_with_world_processes_gives_the_sequential_evaluation(world, po
             np.testing.assert_allclose(a.agent, b.agent, atol=1e-6)
             np.testing.assert_allclose(a.errors, b.errors, atol=1e-3)
             np.testing.assert_allclose(a.hypervectors, b.hypervectors, atol=1e-5)
+
+
+def test_heads_with_spaced_memory_see_the_same_frames_in_world_processes(world, pool) -> None:
+    """``head.memory=2 head.memory_stride=3``: each frame's heads input in the world-process loop and in
+    the sequential rollout reaches six frames back in its own episode, as training's rows do."""
+    from imitcli.memory import stacked
+
+    perception = build_perception(BackboneConfig(input_size=32), PoolingConfig("avg"), seed=0)
+    heads = Heads(perception.hypervector_size, HeadConfig(memory=2, memory_stride=3), seed=1)
+    expert, frames = Autopilot(), [world.reset()]
+    for _ in range(40):  # fitted on a real drive's rows, to a steer that the frames six back move
+        frames.append(world.step(*expert.act(world)))
+    X = stacked(perception.features(np.stack(frames)), 2, 3)
+    z = (X - X.mean(0)) @ np.random.default_rng(0).normal(size=X.shape[1]).astype(np.float32)
+    train_heads(heads, X, np.tanh(z / z.std()), 1 / (1 + np.exp(-z / z.std())), seed=0, max_iter=50)
+    remembering = OnlineAgent(Agent(perception, heads))
+    lengths = [FRAMES, FRAMES + 6]
+    specs, starts = _specs(world, lengths, mixers=_mixers()[:2])
+    sequential = [
+        rollout(world, Autopilot(), remembering, m, f, s, keep_frames=True)
+        for m, f, s in zip(_mixers()[:2], lengths, starts, strict=True)
+    ]
+    parallel = pool.run(remembering, specs)
+    # A steer this sharp carries the batched CNN's last bits into the closed loop, so the two loops'
+    # paths part; each must have fed its heads its own episode's rows, spaced 3 apart.
+    for episode in [*sequential, *parallel]:
+        steer, _ = remembering.agent.act_hypervectors(stacked(episode.hypervectors, 2, 3))
+        np.testing.assert_allclose(episode.agent[:, 0], steer, atol=1e-5)
+        one_frame_back, _ = remembering.agent.act_hypervectors(stacked(episode.hypervectors, 2, 1))
+        assert np.abs(one_frame_back[2:] - episode.agent[2:, 0]).max() > 0.05  # the stride counted
+    np.testing.assert_array_equal(sequential[0].agent[:2], parallel[0].agent[:2])

@@ -78,7 +78,9 @@ def check_device(cfg: Any) -> None:
         check_requested(cfg.device)
 
 
-HEAD_LAYOUT = ("hidden", "scale_hidden", "memory")  # what must match for a policy's heads to fit the run's
+# what must match for a policy's heads to fit the run's, and what a policy saved before a key had
+HEAD_LAYOUT = ("hidden", "scale_hidden", "memory", "memory_stride")
+OLDER_POLICIES = {"memory": 0, "memory_stride": 1}
 
 
 def check_init_policy(cfg: Any) -> None:
@@ -101,7 +103,7 @@ def check_init_policy(cfg: Any) -> None:
         )
     head, saved = asdict(cfg.head), manifest.get("head", {})
     for key in HEAD_LAYOUT:
-        theirs_value = saved.get(key, 0 if key == "memory" else None)  # policies before head.memory had none
+        theirs_value = saved.get(key, OLDER_POLICIES.get(key))
         if theirs_value != head[key]:
             raise UserError(
                 f"init={path}: its heads have {key}={theirs_value}, this run's head.{key}={head[key]}; "

@@ -24,7 +24,7 @@ from imitcli.deploy.link import BoardLink, LinkLost
 from imitcli.deploy.policy_file import Policy, is_onnx, load_policy
 from imitcli.deploy.recording import Recorder, check_target
 from imitcli.errors import UserError
-from imitcli.memory import Recall
+from imitcli.memory import Recall, memory_stride
 from imitcli.stopping import handled, raise_if_lost
 
 PARTS = ("camera", "cnn", "heads", "serial")
@@ -182,7 +182,7 @@ def _loop(
     report: DeployReport,
     recorder: Recorder | None,
 ) -> None:
-    recall = Recall(agent.memory)  # the frames before this one, for heads with memory
+    recall = Recall(agent.memory, memory_stride(agent))  # the frames before this one, for heads with memory
     period = 1.0 / opts.rate if opts.rate > 0 else 0.0
     start = time.perf_counter()
     next_at = start

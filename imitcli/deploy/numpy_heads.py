@@ -34,6 +34,7 @@ class NumpyHeads:
 
     size: int
     memory: int = 0
+    memory_stride: int = 1  # frames between the memory's hypervectors (imitcli.memory)
     mean: np.ndarray = field(default_factory=lambda: np.zeros(0, np.float32))
     scale: float = 1.0
     weight: np.ndarray = field(default_factory=lambda: np.zeros((2, 0), np.float32))  # (2, D) on normalised rows
@@ -130,10 +131,11 @@ class NumpyHeads:
         arr = {n: numpy_helper.to_array(tensors[n]).astype(np.float32) for n in names}
         meta = {p.key: p.value for p in model.metadata_props}
         mean = arr["heads.x_mean"].reshape(-1)
-        memory = int(json.loads(meta.get("imitcli_manifest", "{}")).get("head", {}).get("memory", 0))
+        head = json.loads(meta.get("imitcli_manifest", "{}")).get("head", {})
         return cls(
             size=len(mean),
-            memory=memory,
+            memory=int(head.get("memory", 0)),
+            memory_stride=int(head.get("memory_stride", 1)),
             mean=mean,
             scale=float(arr["heads.x_scale"]),
             weight=np.concatenate([arr[f"heads.{h}.0.weight"].reshape(1, -1) for h in HEADS]),

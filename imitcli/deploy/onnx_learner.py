@@ -82,8 +82,8 @@ class NumpyLearner:
             "scene": cfg.scene.name,
             "onrobot": True,
         }
-        memory = int(cfg.head.memory)
-        heads = NumpyHeads(perception.hypervector_size * (memory + 1), memory=memory)
+        memory, stride = int(cfg.head.memory), int(cfg.head.memory_stride)
+        heads = NumpyHeads(perception.hypervector_size * (memory + 1), memory=memory, memory_stride=stride)
         learner = cls(perception, heads, manifest, cfg.head.l2)
         if cfg.onrobot.start_policy:
             learner.load_heads(Path(cfg.onrobot.start_policy))
@@ -94,6 +94,11 @@ class NumpyLearner:
     def memory(self) -> int:
         """How many hypervectors before a frame the heads also see (``head.memory``)."""
         return self.heads.memory
+
+    @property
+    def memory_stride(self) -> int:
+        """Frames between the hypervectors of the heads' memory (``head.memory_stride``)."""
+        return self.heads.memory_stride
 
     def hypervector(self, frame: np.ndarray) -> np.ndarray:
         """One frame -> its hypervector (D,)."""

@@ -144,6 +144,7 @@ class OnnxPolicy:
         self.path = Path(path)
         self.model, self.manifest = read_model(self.path, ONNX_FORMAT, "policy", HINT)
         self.memory = int(self.manifest.get("head", {}).get("memory", 0))
+        self.memory_stride = int(self.manifest.get("head", {}).get("memory_stride", 1))
         inputs = ["frames", "memory"] if self.memory else ["frames"]
         outputs = [o.name for o in self.model.graph.output]
         if outputs != ["steer", "throttle", "hypervector"] or [i.name for i in self.model.graph.input] != inputs:
@@ -152,7 +153,7 @@ class OnnxPolicy:
             self.model, self.path, HINT, threads, (["hypervector", *inputs[1:]], ["steer", "throttle"]), device=device
         )
         self.hypervector_size = int(self.manifest["hypervector_size"])
-        self.recall = Recall(self.memory)
+        self.recall = Recall(self.memory, self.memory_stride)
 
     def run(
         self, frames: np.ndarray, memory: np.ndarray | None = None, batch_size: int = 64
@@ -193,7 +194,7 @@ class OnnxPolicy:
         """uint8 frames ``(N, H, W, 3)`` -> (steer ``(N,)``, throttle ``(N,)``): independent frames, or with
         memory the consecutive frames of one episode from its start."""
         if self.memory:
-            return self.act_hypervectors(stacked(self.features(frames), self.memory))
+            return self.act_hypervectors(stacked(self.features(frames), self.memory, self.memory_stride))
         s, t, _ = self.run(frames)
         return s, t
 

@@ -49,7 +49,7 @@ from imitcli.learn.dagger import (
 )
 from imitcli.learn.mixed_policy import Action
 from imitcli.learn.rollout import Rollout, World
-from imitcli.memory import stacked
+from imitcli.memory import memory_stride, stacked
 from imitcli.runs import METRIC_COLUMNS, RUNNING, RunDir, supervise
 from imitcli.threads import apply_threads
 
@@ -84,6 +84,11 @@ class RetrainingAgent:
     def memory(self) -> int:
         """The learner's heads' memory."""
         return int(self.learner.memory)
+
+    @property
+    def memory_stride(self) -> int:
+        """Frames between the hypervectors of the heads' memory (``head.memory_stride``)."""
+        return memory_stride(self.learner)
 
     def hypervector(self, frame: np.ndarray) -> np.ndarray:
         """One frame -> its hypervector (D,)."""
@@ -127,7 +132,8 @@ class Reference:
             H = D_i.hypervectors
         else:
             H = np.concatenate([self.agent.features(np.stack(frames[k : k + 32])) for k in range(0, D_i.n, 32)])
-        return self.agent.act_hypervectors(stacked(H, self.agent.memory))[0].astype(np.float64)
+        X = stacked(H, self.agent.memory, memory_stride(self.agent))
+        return self.agent.act_hypervectors(X)[0].astype(np.float64)
 
 
 def label_lag(raw: np.ndarray, filtered: np.ndarray, dt: float) -> float:

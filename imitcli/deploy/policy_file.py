@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
+from imitcli.memory import memory_stride
 from imitcli.threads import choose_threads
 
 if TYPE_CHECKING:
@@ -74,6 +75,11 @@ class PolicyLearner:
     def memory(self) -> int:
         """The policy's heads' memory."""
         return int(self.policy.memory)
+
+    @property
+    def memory_stride(self) -> int:
+        """Frames between the hypervectors of the heads' memory (``head.memory_stride``)."""
+        return memory_stride(self.policy)
 
     def hypervector(self, frame: np.ndarray) -> np.ndarray:
         """One frame -> its hypervector (D,)."""

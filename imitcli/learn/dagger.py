@@ -37,7 +37,7 @@ import numpy as np
 from imitcli.learn.mixed_policy import Envelope, Mixer, beta_schedule
 from imitcli.learn.parallel import EpisodeSpec, WorldPool
 from imitcli.learn.rollout import SCENE_META, ExpertLike, Learner, Rollout, World, episodes_of, join, rollout
-from imitcli.memory import stacked
+from imitcli.memory import memory_stride, stacked
 from imitcli.sim import Pose
 
 if TYPE_CHECKING:
@@ -131,10 +131,11 @@ class Dataset:
     def __len__(self) -> int:
         return sum(b.n for b in self.blocks)
 
-    def arrays(self, memory: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def arrays(self, memory: int = 0, stride: int = 1) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(X, steer, throttle) of all of D, ready for training; with ``memory`` each row of X holds its
-        frame's hypervector and the ``memory`` before it in the same episode (:mod:`imitcli.memory`)."""
-        X = np.concatenate([stacked(b.hypervectors[e], memory) for b in self.blocks for e in episodes_of(b)])
+        frame's hypervector and the ``memory`` before it in the same episode, ``stride`` frames apart
+        (:mod:`imitcli.memory`)."""
+        X = np.concatenate([stacked(b.hypervectors[e], memory, stride) for b in self.blocks for e in episodes_of(b)])
         labels = np.concatenate([b.expert for b in self.blocks])
         return X, labels[:, 0].astype(np.float32), labels[:, 1].astype(np.float32)
 
@@ -400,7 +401,8 @@ def dagger(
         D_i = join(rollouts, {SCENE_META: np.concatenate(tags)} if several else None)
         D.add(D_i)
         t0 = time.perf_counter()
-        agent.fit(*D.arrays(getattr(agent, "memory", 0)), seed=int(rng_for(seed, step.i, _TRAIN).integers(2**31)))
+        X, steer, throttle = D.arrays(getattr(agent, "memory", 0), memory_stride(agent))
+        agent.fit(X, steer, throttle, seed=int(rng_for(seed, step.i, _TRAIN).integers(2**31)))
         train_seconds = time.perf_counter() - t0
         following = steps[n + 1] if n + 1 < len(steps) else None
         evaluations = []

@@ -47,6 +47,11 @@ class OnlineAgent:
         """How many hypervectors before a frame the heads also see (``head.memory``)."""
         return self.agent.memory
 
+    @property
+    def memory_stride(self) -> int:
+        """Frames between the hypervectors of the heads' memory (``head.memory_stride``)."""
+        return self.agent.memory_stride
+
     def hypervector(self, frame: np.ndarray) -> np.ndarray:
         """One frame -> its hypervector (D,)."""
         return self.agent.features(frame[None])[0]

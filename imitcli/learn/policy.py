@@ -66,7 +66,7 @@ class Heads(nn.Module):
         super().__init__()
         self.config = layout or HeadConfig()
         self.hypervector_size = int(hypervector_size)
-        self.memory = int(self.config.memory)
+        self.memory, self.memory_stride = int(self.config.memory), int(self.config.memory_stride)
         # With memory k the heads read k + 1 hypervectors side by side (imitcli.memory).
         self.input_size = self.hypervector_size * (self.memory + 1)
         self.hidden = hidden_sizes(self.config, self.hypervector_size)
@@ -415,13 +415,18 @@ class Agent:
         self.perception = perception.freeze()
         self.heads = heads.eval()
         self.manifest = {**perception.manifest(), "head": asdict(heads.config), **(manifest or {})}
-        self.recall = Recall(heads.memory)  # act()'s stream of frames; reset() starts a new one
+        self.recall = Recall(heads.memory, heads.memory_stride)  # act()'s stream of frames; reset() starts a new one
         self.onnx: Any = None  # an onnxruntime session of the perception's exported graph, when it runs it
 
     @property
     def memory(self) -> int:
         """How many hypervectors before a frame the heads also see (``head.memory``)."""
         return self.heads.memory
+
+    @property
+    def memory_stride(self) -> int:
+        """Frames between the hypervectors of the heads' memory (``head.memory_stride``)."""
+        return self.heads.memory_stride
 
     def reset(self) -> None:
         """Start a new stream of frames for :meth:`act` (an episode): its memory forgets the last one."""
@@ -471,7 +476,7 @@ class Agent:
     def act_batch(self, frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """uint8 frames ``(N, H, W, 3)`` -> (steer ``(N,)``, throttle ``(N,)``): N independent frames, or
         with memory the N consecutive frames of one episode from its start."""
-        return self.act_hypervectors(stacked(self.features(frames), self.memory))
+        return self.act_hypervectors(stacked(self.features(frames), self.memory, self.memory_stride))
 
     def act(self, frame: np.ndarray) -> tuple[float, float]:
         """The next uint8 RGB frame ``(H, W, 3)`` of a stream -> (steer in [-1, 1], throttle in [0, 1]);
