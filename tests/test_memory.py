@@ -149,3 +149,14 @@ def test_pt_onnx_and_numpy_runtime_agree_on_the_same_frames(tmp_path: Path, stri
 def _fresh_act(agent: Agent, frame: np.ndarray) -> tuple[float, float]:
     agent.reset()
     return agent.act(frame)
+
+
+def test_the_stride_is_a_key_of_every_head_layout_and_is_checked() -> None:
+    from imitcli.config import ConfigError, compose
+
+    for layout in ("linear", "1024-8", "1024-512", "1024-1024"):
+        cfg = compose("train", [f"head={layout}", "head.memory=4", "head.memory_stride=8"])
+        assert (cfg.head.memory, cfg.head.memory_stride) == (4, 8)
+        assert compose("train", [f"head={layout}"]).head.memory_stride == 1
+    with pytest.raises(ConfigError, match="head.memory_stride"):
+        compose("train", ["head.memory_stride=0"])
