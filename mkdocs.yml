@@ -123,3 +123,4 @@ nav:
       - "2026-12-25 Fig. 9 at the paper's scale, parts 1-2": records/2026-12-25-paper-fig9-parts1-2.md
       - "2026-12-25 memory stride": records/2026-12-25-memory-stride.md
       - "2026-12-25 Fig. 9 at the paper's scale, parts 1-4": records/2026-12-25-paper-fig9-parts1-4.md
+      - "2026-12-25 Fig. 9 at the paper's scale, parts 1-5": records/2026-12-25-paper-fig9-parts1-5.md

@@ -1,0 +1,3 @@
+- seed=5
+- dagger.beta0=0.5
+- +experiment=paper_fig9

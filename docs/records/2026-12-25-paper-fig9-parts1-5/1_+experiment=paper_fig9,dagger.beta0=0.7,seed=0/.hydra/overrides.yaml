@@ -1,0 +1,3 @@
+- seed=0
+- dagger.beta0=0.7
+- +experiment=paper_fig9

@@ -1,0 +1,3 @@
+- seed=17
+- dagger.beta0=0.95
+- +experiment=paper_fig9
