@@ -15,6 +15,7 @@ alike from this module. NumPy only: the torch-free robot runtime uses it too.
 from __future__ import annotations
 
 from collections import deque
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -34,15 +35,14 @@ def stacked(H: np.ndarray, memory: int, stride: int = 1) -> np.ndarray:
     return H[np.maximum(index, 0)].reshape(len(H), -1)
 
 
-def with_memory(h: np.ndarray, before: list[np.ndarray], memory: int, stride: int = 1) -> np.ndarray:
+def with_memory(h: np.ndarray, before: Sequence[np.ndarray], memory: int, stride: int = 1) -> np.ndarray:
     """The heads' input of a frame whose hypervector is ``h``, after an episode's hypervectors ``before``
     (oldest first; the last ``reach(memory, stride)`` are enough): ``h`` itself with memory 0."""
     if memory == 0:
         return np.asarray(h, dtype=np.float32)
-    newest_first = before[::-1]
-    rows = [h, *newest_first[stride - 1 :: stride][:memory]]
-    oldest = before[0] if before else h  # the episode's first frame, while the episode is shorter than the reach
-    rows += [oldest] * (memory + 1 - len(rows))
+    n = len(before)
+    oldest = before[0] if n else h  # the episode's first frame, while the episode is shorter than the reach
+    rows = [h, *(before[n - j * stride] if j * stride <= n else oldest for j in range(1, memory + 1))]
     return np.concatenate(rows).astype(np.float32)
 
 
@@ -61,7 +61,7 @@ class Recall:
     def push(self, h: np.ndarray) -> np.ndarray:
         """Add a frame's hypervector ``(D,)``; the heads' input of that frame ``((memory + 1) D,)``."""
         h = np.asarray(h, dtype=np.float32)
-        x = with_memory(h, list(self._rows) if self.memory else [], self.memory, self.stride)
+        x = with_memory(h, self._rows, self.memory, self.stride)
         self._rows.append(h)
         return x
 
@@ -73,8 +73,7 @@ class Recall:
     def before_next(self, h: np.ndarray) -> np.ndarray:
         """The ``memory`` hypervectors the heads see beside a next frame whose own is ``h``, newest
         first ``(memory, D)`` (what an exported graph takes as its memory input); nothing is added."""
-        before = list(self._rows) if self.memory else []
-        return with_memory(h, before, self.memory, self.stride)[h.shape[0] :].reshape(self.memory, h.shape[0])
+        return with_memory(h, self._rows, self.memory, self.stride)[h.shape[0] :].reshape(self.memory, h.shape[0])
 
 
 def memory_stride(policy: object) -> int:

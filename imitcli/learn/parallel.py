@@ -28,7 +28,7 @@ import numpy as np
 
 from imitcli.learn.mixed_policy import Mixer
 from imitcli.learn.rollout import Episode, ExpertLike, Learner, Rollout, batch_act, merge_hypervectors
-from imitcli.memory import memory_stride, reach, with_memory
+from imitcli.memory import memory_stride, with_memory
 from imitcli.sim import Pose
 from imitcli.stopping import in_child_process, raise_if_lost, signals_deferred
 
@@ -271,8 +271,7 @@ def _act_rows(learner: Learner, batch: np.ndarray, histories: list[list[np.ndarr
     m, stride = getattr(learner, "memory", 0), memory_stride(learner)
     X = H
     if m:
-        pasts = [past[-reach(m, stride) :] for past in histories]
-        X = np.stack([with_memory(h, past, m, stride) for past, h in zip(pasts, H, strict=True)])
+        X = np.stack([with_memory(h, past, m, stride) for past, h in zip(histories, H, strict=True)])
     if batched:
         steer, throttle = learner.act_hypervectors(X)  # type: ignore[attr-defined]
         return H, np.stack([np.asarray(steer, np.float64), np.asarray(throttle, np.float64)], axis=1)

@@ -15,7 +15,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from imitcli.learn.mixed_policy import Action, Mixer
-from imitcli.memory import memory_stride, reach, with_memory
+from imitcli.memory import memory_stride, with_memory
 from imitcli.sim import FrameErrors, Pose
 from imitcli.stopping import raise_if_lost
 
@@ -361,8 +361,7 @@ def rollout(
             episode.advance(None, (0.0, 0.0))
         elif getattr(learner, "memory", 0) or episode.needs_agent():
             h, m, stride = learner.hypervector(episode.frame), getattr(learner, "memory", 0), memory_stride(learner)
-            before = episode.hyper[-reach(m, stride) :] if m else []
-            episode.advance(h, learner.act_hypervector(with_memory(h, before, m, stride)))
+            episode.advance(h, learner.act_hypervector(with_memory(h, episode.hyper, m, stride)))
         else:
             episode.advance_deferred()
     if learner is None:
